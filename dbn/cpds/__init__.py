@@ -1,0 +1,24 @@
+"""CPD types, registered by their YAML ``type`` name (see :mod:`dbn.cpds.base`)."""
+
+from .base import CPD, DegenerateEMWarning, add_stats, cpd_class, cpd_types, register_cpd
+from .deterministic import DeterministicCPD
+from .tabular import TabularCPD
+
+__all__ = [
+    "CPD",
+    "DegenerateEMWarning",
+    "DeterministicCPD",
+    "TabularCPD",
+    "add_stats",
+    "cpd_class",
+    "cpd_types",
+    "register_cpd",
+]
+
+try:  # continuous CPDs (their own modules)
+    from .gaussian import GaussianCPD  # noqa: F401
+    from .gmm import GMMCPD  # noqa: F401
+
+    __all__ += ["GaussianCPD", "GMMCPD"]
+except ImportError:  # pragma: no cover - during bootstrap only
+    pass

@@ -1,0 +1,66 @@
+"""One hierarchy of typed errors for every public entry point of the engine.
+
+Every message names the parameter, file or YAML path at fault and what was expected,
+so that the command line can print it as one line and exit 2.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "DBNError",
+    "SpecError",
+    "EvidenceError",
+    "ZeroProbabilityError",
+    "ModelFileError",
+    "DataError",
+    "ParameterError",
+]
+
+
+class DBNError(Exception):
+    """Base class of every error the library raises on bad input."""
+
+
+class ParameterError(DBNError, ValueError):
+    """A CPD or model parameter is invalid (shape, normalisation, definiteness)."""
+
+
+class SpecError(ParameterError):
+    """A YAML/dict spec is invalid; the message starts with the YAML path."""
+
+    def __init__(self, path: str, message: str, source: str | None = None):
+        self.path = path
+        self.source = source
+        where = f"{source}: " if source else ""
+        at = f"{path}: " if path else ""
+        super().__init__(f"{where}{at}{message}")
+
+
+class EvidenceError(DBNError, ValueError):
+    """Evidence (observed values, sequences, batches) does not fit the model."""
+
+
+class ZeroProbabilityError(EvidenceError):
+    """The evidence has probability zero under the model.
+
+    Attributes
+    ----------
+    node : str or None
+        A node whose evidence is impossible, when it can be identified.
+    frame : int or None
+        The time step (0-based) at which the probability vanished.
+    sequence : int or None
+        Index of the sequence in the batch.
+    """
+
+    def __init__(self, message: str, node=None, frame=None, sequence=None):
+        self.node, self.frame, self.sequence = node, frame, sequence
+        super().__init__(message)
+
+
+class ModelFileError(DBNError, ValueError):
+    """A model file is missing, corrupted, of a wrong version, or not a model file."""
+
+
+class DataError(DBNError, ValueError):
+    """A data file (CSV, NPZ, dataset folder) breaks the data format."""
