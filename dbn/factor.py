@@ -75,7 +75,9 @@ class Factor:
         peak = np.max(log_values, axis=axes, keepdims=True) if axes else log_values.copy()
         peak = np.where(np.isfinite(peak), peak, 0.0)
         values = np.exp(log_values - peak)
-        return cls(tuple(variables), values, peak.reshape(log_values.shape[:batch_ndim]), batch_ndim)
+        return cls(
+            tuple(variables), values, peak.reshape(log_values.shape[:batch_ndim]), batch_ndim
+        )
 
     @classmethod
     def from_values(cls, variables: Sequence[str], values, batch_ndim: int = 0) -> Factor:
@@ -151,9 +153,7 @@ class Factor:
 
     def _reduce(self, keep: Iterable[str], op) -> Factor:
         keep = [v for v in self.variables if v in set(keep)]
-        drop = tuple(
-            self.batch_ndim + i for i, v in enumerate(self.variables) if v not in keep
-        )
+        drop = tuple(self.batch_ndim + i for i, v in enumerate(self.variables) if v not in keep)
         values = op(self.values, axis=drop) if drop else self.values
         axes = tuple(range(self.batch_ndim, values.ndim))
         peak = values.max(axis=axes) if axes else values.copy()
@@ -188,13 +188,19 @@ class Factor:
         axes = tuple(range(self.batch_ndim, self.values.ndim))
         total = self.values.sum(axis=axes, keepdims=True)
         safe = np.where(total > 0, total, 1.0)
-        return Factor(self.variables, self.values / safe, np.zeros(self.batch_shape), self.batch_ndim)
+        return Factor(
+            self.variables, self.values / safe, np.zeros(self.batch_shape), self.batch_ndim
+        )
 
     def transpose(self, order: Sequence[str]) -> Factor:
         """The same factor with variable axes in ``order``."""
         if sorted(order) != sorted(self.variables):
-            raise ValueError(f"transpose order {tuple(order)} is not a permutation of {self.variables}")
-        return Factor(tuple(order), self._aligned(order, self.batch_ndim), self.log_scale, self.batch_ndim)
+            raise ValueError(
+                f"transpose order {tuple(order)} is not a permutation of {self.variables}"
+            )
+        return Factor(
+            tuple(order), self._aligned(order, self.batch_ndim), self.log_scale, self.batch_ndim
+        )
 
     def __repr__(self) -> str:
         b = f", batch={self.batch_shape}" if self.batch_ndim else ""

@@ -237,7 +237,11 @@ class TabularCPD(CPD):
         if self.tie is not None:
             out["tie"] = self.tie.tolist()
         if self.prior is not None:
-            out["prior"] = float(self.prior.flat[0]) if np.all(self.prior == self.prior.flat[0]) else self.prior.tolist()
+            out["prior"] = (
+                float(self.prior.flat[0])
+                if np.all(self.prior == self.prior.flat[0])
+                else self.prior.tolist()
+            )
         if self.frozen:
             out["frozen"] = True
         return out

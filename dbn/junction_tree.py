@@ -1,0 +1,453 @@
+"""Exact inference by junction tree, compiled once and run on batches.
+
+Compilation (:class:`JunctionTree`): the interaction graph of the factor scopes (which
+is the moral graph when the scopes are CPD families) is triangulated by greedy
+elimination with a pluggable cost (:class:`MinFill`, :class:`MinWeight`,
+:class:`WeightedMinFill`), its maximal cliques are joined into a tree by a maximum
+spanning tree over separator sizes, each factor is assigned to the smallest clique that
+holds its scope, and the message schedule towards a root is fixed.
+
+Propagation (:meth:`JunctionTree.calibrate`) is Shafer-Shenoy on arrays with a leading
+batch axis (one row per record, or per sequence of a time step): every message is one
+``numpy.einsum`` over the clique's factors and incoming messages, normalised per batch
+row so that long chains never underflow; the log normalisers add up to log Z.  Clique
+potentials are never materialised by the sum-product pass.  :meth:`JunctionTree.mpe`
+is the max-product pass with traceback.
+
+References
+----------
+.. [1] S. L. Lauritzen, D. J. Spiegelhalter (1988). Local computations with
+   probabilities on graphical structures. JRSS B 50(2).
+.. [2] P. P. Shenoy, G. Shafer (1990). Axioms for probability and belief-function
+   propagation. UAI.
+.. [3] D. Koller, N. Friedman (2009). Probabilistic Graphical Models, ch. 9-10.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import networkx as nx
+import numpy as np
+
+__all__ = [
+    "EliminationCost",
+    "MinFill",
+    "MinWeight",
+    "WeightedMinFill",
+    "triangulate",
+    "JunctionTree",
+    "Calibration",
+]
+
+
+# ---------------------------------------------------------------------- elimination
+class EliminationCost:
+    """Strategy interface of greedy elimination: the cost of eliminating ``node`` next."""
+
+    def cost(self, graph: nx.Graph, node, cards: Mapping) -> float:  # pragma: no cover
+        raise NotImplementedError
+
+
+class MinFill(EliminationCost):
+    """Number of fill-in edges eliminating ``node`` would add (ties: smaller clique weight)."""
+
+    def cost(self, graph, node, cards):
+        nbrs = list(graph.neighbors(node))
+        fill = sum(1 for i, a in enumerate(nbrs) for b in nbrs[i + 1 :] if not graph.has_edge(a, b))
+        return fill + MinWeight().cost(graph, node, cards) * 1e-12
+
+
+class MinWeight(EliminationCost):
+    """Log of the product of cardinalities of the clique eliminating ``node`` would form."""
+
+    def cost(self, graph, node, cards):
+        return float(np.log(cards[node]) + sum(np.log(cards[n]) for n in graph.neighbors(node)))
+
+
+class WeightedMinFill(EliminationCost):
+    """Sum over fill-in edges of the product of their endpoints' cardinalities."""
+
+    def cost(self, graph, node, cards):
+        nbrs = list(graph.neighbors(node))
+        return (
+            float(
+                sum(
+                    cards[a] * cards[b]
+                    for i, a in enumerate(nbrs)
+                    for b in nbrs[i + 1 :]
+                    if not graph.has_edge(a, b)
+                )
+            )
+            + MinWeight().cost(graph, node, cards) * 1e-9
+        )
+
+
+_HEURISTICS = {"min_fill": MinFill, "min_weight": MinWeight, "weighted_min_fill": WeightedMinFill}
+
+
+def triangulate(
+    graph: nx.Graph, cards: Mapping, heuristic: str | EliminationCost = "min_fill"
+) -> tuple[list[frozenset], list]:
+    """Greedy elimination: returns the maximal cliques of the triangulated graph and the
+    elimination order.
+
+    Steps: repeatedly pick the node of least cost, connect its neighbours (fill-in),
+    record {node} | neighbours as a candidate clique, remove the node; finally keep the
+    candidates that are not subsets of another.  Ties break on the node order of
+    ``graph`` so compilation is deterministic.
+    """
+    if isinstance(heuristic, str):
+        try:
+            heuristic = _HEURISTICS[heuristic]()
+        except KeyError:
+            raise ValueError(
+                f"heuristic must be one of {sorted(_HEURISTICS)} (got '{heuristic}')"
+            ) from None
+    g = graph.copy()
+    order, candidates = [], []
+    position = {n: i for i, n in enumerate(graph.nodes)}
+    while g.number_of_nodes():
+        node = min(g.nodes, key=lambda n: (heuristic.cost(g, n, cards), position[n]))
+        nbrs = list(g.neighbors(node))
+        for i, a in enumerate(nbrs):
+            for b in nbrs[i + 1 :]:
+                g.add_edge(a, b)
+        candidates.append(frozenset([node, *nbrs]))
+        order.append(node)
+        g.remove_node(node)
+    cliques: list[frozenset] = []
+    for c in sorted(candidates, key=len, reverse=True):
+        if not any(c <= k for k in cliques):
+            cliques.append(c)
+    return cliques, order
+
+
+# ---------------------------------------------------------------------- the tree
+@dataclass(frozen=True)
+class _Message:
+    """One directed message: from clique ``src`` to ``dst`` over ``sep``."""
+
+    src: int
+    dst: int
+    sep: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The result of a sum-product pass (see :meth:`JunctionTree.calibrate`).
+
+    Attributes
+    ----------
+    log_z : ndarray, shape (B,)
+        log of the sum over all variables of the product of the factors (the factors'
+        own log scales not included).
+    messages : dict
+        (src, dst) -> normalised message array, shape (B, *sep cards).
+    factors : list of ndarray
+        The factor arrays the pass used.
+    """
+
+    log_z: np.ndarray
+    messages: dict
+    factors: list
+    tree: JunctionTree = field(repr=False)
+
+    def belief(self, variables: Sequence[str], exclude: Iterable[int] = ()) -> np.ndarray:
+        """Normalised marginal over ``variables`` (all within one clique), shape (B, *cards).
+
+        ``exclude`` lists factor indices left out of the product (Shafer-Shenoy message
+        "towards" a factor: used by the interface algorithm to pass beta backwards).
+        """
+        return self.tree._belief(self, tuple(variables), frozenset(exclude))
+
+
+class JunctionTree:
+    """A compiled junction tree over discrete variables.
+
+    Parameters
+    ----------
+    cards : mapping str -> int
+        Cardinality of every variable.
+    scopes : sequence of tuple of str
+        Scope of each factor the tree will be given (in this order) by ``calibrate``.
+        A factor array has shape (*cards of scope) or (B, *cards of scope) when batched.
+    batched : sequence of bool
+        Whether each factor has a leading batch axis.
+    cliques_required : sequence of sets of str, optional
+        Sets that must lie within one clique (the interfaces of a 1.5-slice network).
+    root : set of str, optional
+        A set that the root clique must contain (messages are collected towards it).
+    heuristic : str or EliminationCost
+        Triangulation cost: ``min_fill`` (default), ``min_weight``, ``weighted_min_fill``.
+    """
+
+    def __init__(
+        self,
+        cards: Mapping[str, int],
+        scopes: Sequence[Sequence[str]],
+        batched: Sequence[bool],
+        cliques_required: Sequence[Iterable[str]] = (),
+        root: Iterable[str] | None = None,
+        heuristic: str | EliminationCost = "min_fill",
+    ):
+        self.cards = {v: int(c) for v, c in cards.items()}
+        self.scopes = [tuple(s) for s in scopes]
+        self.batched = [bool(b) for b in batched]
+        graph = nx.Graph()
+        graph.add_nodes_from(self.cards)
+        for group in [*self.scopes, *[tuple(c) for c in cliques_required]]:
+            for i, a in enumerate(group):
+                for b in group[i + 1 :]:
+                    graph.add_edge(a, b)
+        cliques, self.elimination_order = triangulate(graph, self.cards, heuristic)
+        self.cliques = [tuple(v for v in self.cards if v in c) for c in cliques]
+        root_set = frozenset(root or ())
+        candidates = [i for i, c in enumerate(self.cliques) if root_set <= set(c)]
+        if not candidates:  # pragma: no cover - guaranteed by cliques_required
+            raise ValueError(f"no clique contains the root set {sorted(root_set)}")
+        self.root = min(candidates, key=lambda i: self.size(i))
+        self._build_tree()
+        self.assignment = [self._home(s) for s in self.scopes]
+        self._factors_of = [
+            [k for k, c in enumerate(self.assignment) if c == i] for i in range(len(self.cliques))
+        ]
+
+    # -------------------------------------------------------------- structure
+    def size(self, i: int) -> int:
+        """Number of entries of clique ``i``'s table."""
+        return int(np.prod([self.cards[v] for v in self.cliques[i]], dtype=np.int64))
+
+    def _build_tree(self) -> None:
+        cg = nx.Graph()
+        cg.add_nodes_from(range(len(self.cliques)))
+        for i in range(len(self.cliques)):
+            for j in range(i + 1, len(self.cliques)):
+                w = len(set(self.cliques[i]) & set(self.cliques[j]))
+                # weight 0 edges join disconnected components with empty separators
+                cg.add_edge(i, j, weight=w)
+        tree = nx.maximum_spanning_tree(cg) if len(self.cliques) > 1 else cg
+        self.parent: dict[int, int | None] = {self.root: None}
+        self.children: dict[int, list[int]] = {i: [] for i in range(len(self.cliques))}
+        self.preorder = [self.root]
+        for a, b in nx.bfs_edges(tree, self.root):
+            self.parent[b] = a
+            self.children[a].append(b)
+            self.preorder.append(b)
+        self.neighbors = {
+            i: [*self.children[i], *([self.parent[i]] if self.parent[i] is not None else [])]
+            for i in range(len(self.cliques))
+        }
+
+    def separator(self, i: int, j: int) -> tuple[str, ...]:
+        return tuple(v for v in self.cliques[i] if v in self.cliques[j])
+
+    def _home(self, scope: Sequence[str]) -> int:
+        fits = [i for i, c in enumerate(self.cliques) if set(scope) <= set(c)]
+        if not fits:  # pragma: no cover - scopes are cliques of the graph
+            raise ValueError(f"no clique contains the scope {scope}")
+        return min(fits, key=lambda i: (self.size(i), i != self.root))
+
+    def clique_of(self, variables: Iterable[str]) -> int:
+        """The smallest clique containing ``variables``."""
+        return self._home(tuple(variables))
+
+    @property
+    def upward(self) -> list[_Message]:
+        """Messages towards the root, leaves first."""
+        return [
+            _Message(i, self.parent[i], self.separator(i, self.parent[i]))
+            for i in reversed(self.preorder)
+            if self.parent[i] is not None
+        ]
+
+    @property
+    def downward(self) -> list[_Message]:
+        """Messages away from the root, root first."""
+        return [
+            _Message(self.parent[i], i, self.separator(self.parent[i], i))
+            for i in self.preorder
+            if self.parent[i] is not None
+        ]
+
+    @property
+    def max_clique_size(self) -> int:
+        return max(self.size(i) for i in range(len(self.cliques)))
+
+    # -------------------------------------------------------------- sum-product
+    def _operands(self, clique: int, factors, messages, skip_from=None, exclude=frozenset()):
+        """Interleaved einsum operands of clique ``clique``'s factors and incoming messages."""
+        ops = []
+        for k in self._factors_of[clique]:
+            if k in exclude or factors[k] is None:
+                continue
+            ops.append((factors[k], self.scopes[k], self.batched[k]))
+        for n in self.neighbors[clique]:
+            if n != skip_from and (n, clique) in messages:
+                ops.append((messages[(n, clique)], self.separator(n, clique), True))
+        return ops
+
+    def _contract(self, ops, target: tuple[str, ...], batch: int) -> np.ndarray:
+        """sum over everything but ``target`` of the product of ``ops``; shape (B, *target)."""
+        if not ops:
+            shape = (batch,) + tuple(self.cards[v] for v in target)
+            return np.ones(shape)
+        labels: dict[str, int] = {}
+        args: list = []
+        for arr, scope, is_batched in ops:
+            sub = [labels.setdefault(v, len(labels) + 1) for v in scope]
+            args += [arr, ([0] + sub) if is_batched else sub]
+        out = [0] + [labels.setdefault(v, len(labels) + 1) for v in target]
+        any_batched = any(b for _, _, b in ops)
+        if not any_batched:  # no batch axis anywhere: contract, then broadcast
+            out = out[1:]
+        key = tuple((a.shape, tuple(s)) for a, s in zip(args[0::2], args[1::2], strict=True)) + (
+            tuple(out),
+        )
+        path = _einsum_path(key)
+        res = np.einsum(*args, out, optimize=path) if len(ops) > 1 else np.einsum(*args, out)
+        if not any_batched:
+            res = np.broadcast_to(res, (batch,) + res.shape).copy()
+        return res
+
+    def calibrate(
+        self, factors: Sequence[np.ndarray], batch: int, full: bool = True
+    ) -> Calibration:
+        """Shafer-Shenoy propagation: the upward pass, and the downward pass if ``full``.
+
+        Parameters
+        ----------
+        factors : list of ndarray
+            One array per scope given at compilation: shape (*cards) or (B, *cards).
+        batch : int
+            B, the number of batch rows.
+        full : bool
+            If False only messages towards the root are computed (enough for log Z and
+            for beliefs of the root clique).
+
+        Returns
+        -------
+        Calibration
+            log Z per row and the messages, from which :meth:`Calibration.belief` reads
+            any clique-contained marginal.
+        """
+        messages: dict = {}
+        log_z = np.zeros(batch)
+        for m in self.upward:
+            ops = self._operands(m.src, factors, messages, skip_from=m.dst)
+            msg = self._contract(ops, m.sep, batch)
+            msg, log_norm = _normalise(msg)
+            log_z += log_norm
+            messages[(m.src, m.dst)] = msg
+        root_ops = self._operands(self.root, factors, messages)
+        total = self._contract(root_ops, (), batch)
+        with np.errstate(divide="ignore"):
+            log_z += np.log(total)
+        if full:
+            for m in self.downward:
+                ops = self._operands(m.src, factors, messages, skip_from=m.dst)
+                msg, _ = _normalise(self._contract(ops, m.sep, batch))
+                messages[(m.src, m.dst)] = msg
+        return Calibration(log_z, messages, list(factors), self)
+
+    def _belief(self, cal: Calibration, variables, exclude) -> np.ndarray:
+        clique = self.clique_of(variables)
+        ops = self._operands(clique, cal.factors, cal.messages, exclude=exclude)
+        batch = len(cal.log_z)
+        return _normalise(self._contract(ops, tuple(variables), batch))[0]
+
+    # -------------------------------------------------------------- max-product
+    def mpe(self, factors: Sequence[np.ndarray], batch: int):
+        """Max-product propagation towards the root with traceback.
+
+        Returns
+        -------
+        assignment : dict str -> ndarray (B,) of int
+            A most probable joint configuration of every variable.
+        log_max : ndarray (B,)
+            log of the product of the factors at that configuration (factors' own log
+            scales not included).
+        """
+        tables: dict[int, np.ndarray] = {}
+        messages: dict = {}
+        log_max = np.zeros(batch)
+        for i in reversed(self.preorder):
+            table = self._clique_table(i, factors, messages, batch)
+            tables[i] = table
+            p = self.parent[i]
+            if p is None:
+                continue
+            sep = self.separator(i, p)
+            axes = tuple(1 + k for k, v in enumerate(self.cliques[i]) if v not in sep)
+            msg = table.max(axis=axes) if axes else table
+            msg, log_norm = _normalise(msg, np.max)
+            log_max += log_norm
+            messages[(i, p)] = msg
+        assignment: dict[str, np.ndarray] = {}
+        rows = np.arange(batch)
+        for i in self.preorder:
+            table = tables[i]
+            scope = self.cliques[i]
+            fixed = [k for k, v in enumerate(scope) if v in assignment]
+            free = [k for k, v in enumerate(scope) if v not in assignment]
+            sub = table.transpose([0, *(1 + k for k in fixed), *(1 + k for k in free)])
+            sub = sub[(rows, *(assignment[scope[k]] for k in fixed))]
+            flat = sub.reshape(batch, -1)
+            best = flat.argmax(axis=1)
+            if i == self.root:
+                with np.errstate(divide="ignore"):
+                    log_max += np.log(flat[rows, best])
+            if free:
+                idx = np.unravel_index(best, [self.cards[scope[k]] for k in free])
+                for k, v in zip(free, idx, strict=True):
+                    assignment[scope[k]] = v
+        return assignment, log_max
+
+    def _clique_table(self, i, factors, messages, batch) -> np.ndarray:
+        """The product of clique ``i``'s factors and its children's messages, (B, *cards)."""
+        scope = self.cliques[i]
+        table = np.ones((batch,) + tuple(self.cards[v] for v in scope))
+        for arr, fscope, is_batched in self._operands(
+            i, factors, messages, skip_from=self.parent[i]
+        ):
+            table = table * _align(arr, fscope, scope, is_batched)
+        return table
+
+
+def _align(arr: np.ndarray, scope, target, batched: bool) -> np.ndarray:
+    """View ``arr`` over ``scope`` broadcastable to (B, *target)."""
+    order = [v for v in target if v in scope]
+    perm = [scope.index(v) for v in order]
+    if batched:
+        arr = arr.transpose([0, *(1 + p for p in perm)])
+        lead = [arr.shape[0]]
+    else:
+        arr = arr.transpose(perm)
+        lead = [1]
+    it = iter(arr.shape[1:] if batched else arr.shape)
+    shape = lead + [next(it) if v in scope else 1 for v in target]
+    return arr.reshape(shape)
+
+
+def _normalise(msg: np.ndarray, reduce=np.sum) -> tuple[np.ndarray, np.ndarray]:
+    """Scale each batch row of ``msg`` to total (or max) 1; returns (scaled, log scale)."""
+    if msg.ndim == 1:
+        total = msg.copy()
+        scaled = np.ones_like(msg)
+    else:
+        total = reduce(msg.reshape(len(msg), -1), axis=1)
+        safe = np.where(total > 0, total, 1.0)
+        scaled = msg / safe.reshape((-1,) + (1,) * (msg.ndim - 1))
+    with np.errstate(divide="ignore"):
+        return scaled, np.log(total)
+
+
+@lru_cache(maxsize=4096)
+def _einsum_path(key) -> list:
+    """A contraction order for an einsum signature, computed once per shape signature."""
+    args = []
+    for shape, sub in key[:-1]:
+        args += [np.empty(shape), list(sub)]
+    return np.einsum_path(*args, list(key[-1]), optimize="greedy")[0]

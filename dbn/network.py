@@ -1,0 +1,505 @@
+"""Static Bayesian networks with exact junction-tree inference and EM.
+
+Discrete nodes are variables of the junction tree; continuous nodes (Gaussian, GMM)
+must be leaves with discrete parents, and enter inference as likelihood factors over
+their parents (``CPD.factor(values)``), so a missing observation contributes 1.
+Every query is computed for a whole batch of records at once.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import networkx as nx
+import numpy as np
+
+from .cpds import CPD
+from .em import run_em
+from .errors import EvidenceError, ParameterError, SpecError, ZeroProbabilityError
+from .junction_tree import JunctionTree
+from .variables import Variable, check_names, encode_column
+
+__all__ = ["BayesianNetwork", "FamilyLayout"]
+
+
+def scaled_likelihood(cpd: CPD, values: np.ndarray, parent_cards) -> tuple[np.ndarray, np.ndarray]:
+    """A continuous child's evidence as a scaled factor over its parents.
+
+    Returns (values (N, *parent_cards) with row maximum 1, log scale (N,)).
+    """
+    ll = cpd.log_likelihood(values)
+    peak = ll.max(axis=1)
+    peak = np.where(np.isfinite(peak), peak, 0.0)
+    lik = np.exp(ll - peak[:, None])
+    return lik.reshape((len(ll), *parent_cards)), peak
+
+
+@dataclass(frozen=True)
+class FamilyLayout:
+    """Where each node's factors sit in a junction tree's factor list.
+
+    ``table_of[node]`` indexes the CPD table factor of a discrete node,
+    ``evidence_of[node]`` its evidence factor, ``likelihood_of[node]`` the likelihood
+    factor of a continuous node; ``family[node]`` the variable names of the family
+    (parents first, child last; for continuous nodes, the parents only).
+    """
+
+    scopes: tuple
+    batched: tuple
+    table_of: dict
+    evidence_of: dict
+    likelihood_of: dict
+    family: dict
+
+
+def layout_families(nodes: Sequence[tuple[str, tuple[str, ...], bool]], extra=()) -> FamilyLayout:
+    """Factor scopes for nodes given as (name, parent variable names, discrete)."""
+    scopes, batched = [], []
+    table_of, evidence_of, likelihood_of, family = {}, {}, {}, {}
+    for name, pa, discrete in nodes:
+        if discrete:
+            table_of[name] = len(scopes)
+            scopes.append((*pa, name))
+            batched.append(False)
+            family[name] = (*pa, name)
+    for name, pa, discrete in nodes:
+        if discrete:
+            evidence_of[name] = len(scopes)
+            scopes.append((name,))
+            batched.append(True)
+        else:
+            likelihood_of[name] = len(scopes)
+            scopes.append(tuple(pa))
+            batched.append(True)
+            family[name] = tuple(pa)
+    for scope in extra:
+        scopes.append(tuple(scope))
+        batched.append(True)
+    return FamilyLayout(tuple(scopes), tuple(batched), table_of, evidence_of, likelihood_of, family)
+
+
+def indicator(codes: np.ndarray, card: int, soft: np.ndarray | None = None) -> np.ndarray | None:
+    """Evidence factor (N, card): one-hot where observed, ones where not, times the soft
+    likelihoods if given; None when nothing is observed (the factor would be all ones)."""
+    observed = np.flatnonzero(codes >= 0)
+    if soft is None and not observed.size:
+        return None
+    out = np.ones((len(codes), card)) if soft is None else np.array(soft, dtype=float)
+    onehot = np.zeros((observed.size, card))
+    onehot[np.arange(observed.size), codes[observed]] = 1.0
+    out[observed] *= onehot
+    return out
+
+
+class BayesianNetwork:
+    """A static Bayesian network of discrete and continuous (leaf) nodes.
+
+    Parameters
+    ----------
+    variables : sequence of Variable
+    parents : mapping str -> sequence of str
+        Parents of each node, in CPD table order.
+    cpds : mapping str -> CPD or None
+        One CPD per node; None marks a node to be initialised by :meth:`fit`.
+    name : str, optional
+
+    Raises
+    ------
+    ParameterError
+        If the graph has a cycle, a parent is unknown or continuous, a continuous node
+        has children, or a CPD does not fit its node (parents, cardinalities).
+    """
+
+    kind = "bayesian_network"
+
+    def __init__(
+        self,
+        variables: Sequence[Variable],
+        parents: Mapping[str, Sequence[str]],
+        cpds: Mapping[str, CPD | None],
+        name: str | None = None,
+        spec_extra: Mapping | None = None,
+    ):
+        self.variables = {v.name: v for v in variables}
+        self.parents = {n: tuple(parents.get(n, ())) for n in self.variables}
+        self.name = name
+        self._spec_extra = dict(spec_extra or {})
+        self._decls = None
+        self.graph = nx.DiGraph()
+        self.graph.add_nodes_from(self.variables)
+        for child, pa in self.parents.items():
+            for p in pa:
+                if p not in self.variables:
+                    raise ParameterError(f"parent '{p}' of '{child}' is not a node")
+                if not self.variables[p].discrete:
+                    raise ParameterError(
+                        f"parent '{p}' of '{child}' is continuous; parents must be discrete"
+                    )
+                self.graph.add_edge(p, child)
+        if not nx.is_directed_acyclic_graph(self.graph):
+            cycle = nx.find_cycle(self.graph)
+            raise ParameterError(
+                "the graph has a cycle: " + " -> ".join([a for a, _ in cycle] + [cycle[0][0]])
+            )
+        self.order = list(nx.lexicographical_topological_sort(self.graph))
+        self.cpds: dict[str, CPD | None] = {}
+        for n in self.variables:
+            self.cpds[n] = self._check_cpd(n, cpds.get(n))
+        self._compile()
+
+    # -------------------------------------------------------------- construction
+    def _check_cpd(self, node: str, cpd: CPD | None) -> CPD | None:
+        if cpd is None:
+            return None
+        var = self.variables[node]
+        cards = tuple(self.variables[p].card for p in self.parents[node])
+        if tuple(cpd.parent_cards) != cards:
+            raise ParameterError(
+                f"CPD of '{node}' has parent cardinalities {list(cpd.parent_cards)}, expected "
+                f"{list(cards)} for parents {list(self.parents[node])}"
+            )
+        if cpd.discrete != var.discrete:
+            raise ParameterError(
+                f"CPD of '{node}' is {'discrete' if cpd.discrete else 'continuous'} but the node is not"
+            )
+        if var.discrete and cpd.card != var.card:
+            raise ParameterError(f"CPD of '{node}' has {cpd.card} states, the node {var.card}")
+        if not var.discrete and getattr(cpd, "dim", var.dim) != var.dim:
+            raise ParameterError(f"CPD of '{node}' has dimension {cpd.dim}, the node {var.dim}")
+        return cpd
+
+    def _compile(self) -> None:
+        discrete = [n for n in self.order if self.variables[n].discrete]
+        for n in self.order:
+            if not self.variables[n].discrete and any(True for _ in self.graph.successors(n)):
+                raise ParameterError(
+                    f"continuous node '{n}' has children; continuous nodes must be leaves"
+                )
+        self.layout = layout_families(
+            [(n, self.parents[n], self.variables[n].discrete) for n in self.order]
+        )
+        cards = {n: self.variables[n].card for n in discrete}
+        self.tree = JunctionTree(cards, self.layout.scopes, self.layout.batched) if cards else None
+
+    @classmethod
+    def from_spec(cls, spec: Mapping, source: str | None = None) -> BayesianNetwork:
+        """Build from a ``kind: bayesian_network`` spec dict (see DESIGN.md, Specs)."""
+        from .spec import build_cpd, parse_nodes
+
+        decls = parse_nodes(spec, dynamic=False, source=source)
+        variables = [d.var for d in decls.values()]
+        parents = {n: d.parents for n, d in decls.items()}
+        cpds = {}
+        for n, d in decls.items():
+            cards = [decls[p].var.card for p in d.parents]
+            cpds[n] = build_cpd(d, d.parents, cards, d.cpd, f"nodes.{n}.cpd", source)
+        try:
+            bn = cls(variables, parents, cpds, name=spec.get("name"), spec_extra=_extra_keys(spec))
+        except ParameterError as exc:
+            if isinstance(exc, SpecError):
+                raise
+            raise SpecError("nodes", str(exc), source) from None
+        bn._decls = decls
+        return bn
+
+    def to_spec(self) -> dict[str, Any]:
+        """The network as a spec dict (plain data; includes learned parameters)."""
+        nodes = {}
+        for n in self.order:
+            v = self.variables[n]
+            body: dict[str, Any] = {"type": v.type}
+            if v.discrete:
+                body["states"] = list(v.states)
+            else:
+                body["dim"] = v.dim
+            body["parents"] = list(self.parents[n])
+            if self._decls is not None:
+                body.update({k: val for k, val in self._decls[n].extra.items()})
+            if self.cpds[n] is not None:
+                body["cpd"] = self.cpds[n].to_dict()
+            nodes[n] = body
+        out = {"kind": self.kind, **self._spec_extra, "nodes": nodes}
+        if self.name:
+            out["name"] = self.name
+        return out
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write a safe model file (``.npz`` + JSON header, no pickle)."""
+        from .modelfile import save_model
+
+        save_model(self, path)
+
+    # -------------------------------------------------------------- evidence
+    def _encode_records(self, records: Sequence[Mapping]) -> tuple[dict[str, np.ndarray], int]:
+        """A list of records {node: value} -> encoded columns (int -1 / float NaN missing)."""
+        if isinstance(records, (str, bytes)) or not isinstance(records, Sequence):
+            raise EvidenceError("evidence must be a dict {node: value} or a list of such dicts")
+        n = len(records)
+        for i, r in enumerate(records):
+            if not isinstance(r, Mapping):
+                raise EvidenceError(
+                    f"record {i}: must be a dict {{node: value}}, got {type(r).__name__}"
+                )
+            check_names(self.variables, list(r), f"record {i}: ")
+        out = {}
+        for k in sorted({k for r in records for k in r}):
+            var = self.variables[k]
+            if var.discrete:
+                vals = np.empty(n, dtype=object)
+                vals[:] = [r.get(k) for r in records]
+                out[k] = encode_column(var, vals, n, "evidence: ")
+            else:
+                vals = np.full((n, var.dim), np.nan)
+                for i, r in enumerate(records):
+                    if r.get(k) is not None:
+                        vals[i] = encode_column(var, r[k], None, f"record {i}: ")[0]
+                out[k] = vals
+        return out, n
+
+    def _encode_columns(self, columns: Mapping) -> tuple[dict[str, np.ndarray], int]:
+        """A dict of columns {node: array over N records} -> encoded columns."""
+        check_names(self.variables, list(columns), "data: ")
+        cols = {k: encode_column(self.variables[k], v, None, "data: ") for k, v in columns.items()}
+        lengths = {k: len(v) for k, v in cols.items()}
+        if len(set(lengths.values())) > 1:
+            raise EvidenceError(f"data: columns have different lengths {lengths}")
+        return cols, (next(iter(lengths.values())) if lengths else 0)
+
+    def _batch(self, evidence) -> tuple[dict[str, np.ndarray], int, bool]:
+        """One record (a dict) or a batch (a list of dicts): (columns, N, single)."""
+        if evidence is None:
+            evidence = {}
+        if isinstance(evidence, Mapping):
+            cols, n = self._encode_records([evidence])
+            return cols, n, True
+        cols, n = self._encode_records(evidence)
+        return cols, n, False
+
+    def _require_parameters(self) -> None:
+        missing = [n for n, c in self.cpds.items() if c is None]
+        if missing:
+            raise ParameterError(
+                f"nodes {missing} have no parameters; give them in the spec or call fit()"
+            )
+
+    def _factors(self, cols: Mapping[str, np.ndarray], n: int, soft=None):
+        """The factor list of a batch, and the factors' log scales (N,)."""
+        factors: list = [None] * len(self.layout.scopes)
+        log_scale = np.zeros(n)
+        for node, k in self.layout.table_of.items():
+            cpd = self.cpds[node]
+            factors[k] = cpd.table.reshape(cpd.parent_cards + (cpd.card,))
+        for node, k in self.layout.evidence_of.items():
+            codes = cols.get(node)
+            s = None if soft is None else soft.get(node)
+            if codes is None and s is None:
+                continue
+            if codes is None:
+                codes = np.full(n, -1, dtype=np.int64)
+            if s is not None:
+                s = np.broadcast_to(np.asarray(s, dtype=float), (n, self.variables[node].card))
+            factors[k] = indicator(codes, self.variables[node].card, s)
+        for node, k in self.layout.likelihood_of.items():
+            values = cols.get(node)
+            if values is None:
+                continue
+            cpd = self.cpds[node]
+            lik, peak = scaled_likelihood(cpd, values, cpd.parent_cards)
+            log_scale += peak
+            factors[k] = lik
+        return factors, log_scale
+
+    def _calibrate(self, evidence, soft=None, full=True):
+        self._require_parameters()
+        cols, n, _ = self._batch(evidence)
+        if soft is not None:
+            check_names(self.variables, list(soft), "soft evidence: ")
+        factors, log_scale = self._factors(cols, n, soft)
+        if self.tree is None:
+            raise ParameterError("the network has no discrete node to infer")
+        cal = self.tree.calibrate(factors, n, full=full)
+        log_z = cal.log_z + log_scale
+        bad = np.flatnonzero(~np.isfinite(log_z))
+        if bad.size:
+            observed = sorted(cols)
+            raise ZeroProbabilityError(
+                f"the evidence of record {int(bad[0])} has probability zero under the model "
+                f"(observed nodes: {observed})",
+                sequence=int(bad[0]),
+            )
+        return cal, log_z, cols, n
+
+    # -------------------------------------------------------------- queries
+    def log_probability(self, evidence, soft=None):
+        """log P(evidence): a float for one record, an array (N,) for a batch."""
+        single = isinstance(evidence, Mapping) or evidence is None
+        _, log_z, _, _ = self._calibrate(evidence, soft, full=False)
+        return float(log_z[0]) if single else log_z
+
+    def marginals(self, evidence=None, soft=None):
+        """Posterior marginals of every discrete node.
+
+        Returns
+        -------
+        dict str -> ndarray (card,)   (for one record)
+        list of such dicts             (for a batch)
+        """
+        single = isinstance(evidence, Mapping) or evidence is None
+        cal, _, _, n = self._calibrate(evidence, soft)
+        out = {node: cal.belief((node,)) for node in self.layout.table_of}
+        if single:
+            return {k: v[0] for k, v in out.items()}
+        return [{k: v[i] for k, v in out.items()} for i in range(n)]
+
+    def family_marginals(self, evidence=None, soft=None):
+        """Posterior over each node's family: (*parent_cards, card) for discrete nodes,
+        (*parent_cards) for continuous ones (their parents), per record."""
+        single = isinstance(evidence, Mapping) or evidence is None
+        cal, _, _, n = self._calibrate(evidence, soft)
+        out = {node: cal.belief(fam) for node, fam in self.layout.family.items()}
+        if single:
+            return {k: v[0] for k, v in out.items()}
+        return [{k: v[i] for k, v in out.items()} for i in range(n)]
+
+    def joint_marginal(self, nodes: Sequence[str], evidence=None, soft=None) -> np.ndarray:
+        """The joint posterior of ``nodes`` (which must lie in one clique), axes in the
+        order given."""
+        check_names(self.variables, nodes, "joint_marginal: ")
+        cal, _, _, n = self._calibrate(evidence, soft)
+        if not any(set(nodes) <= set(c) for c in self.tree.cliques):
+            raise EvidenceError(
+                f"nodes {list(nodes)} do not lie in one clique of the junction tree; "
+                "query a clique-contained set"
+            )
+        b = cal.belief(tuple(nodes))
+        return b[0] if isinstance(evidence, Mapping) or evidence is None else b
+
+    def map(self, evidence=None, soft=None, return_log_probability: bool = False):
+        """The most probable explanation: a jointly most probable state of every
+        unobserved discrete node, with observed nodes at their values (state names)."""
+        self._require_parameters()
+        cols, n, single = self._batch(evidence)
+        factors, log_scale = self._factors(cols, n, soft)
+        assignment, log_max = self.tree.mpe(factors, n)
+        log_max = log_max + log_scale
+        if not np.all(np.isfinite(log_max)):
+            raise ZeroProbabilityError("the evidence has probability zero under the model")
+        named = [
+            {v: self.variables[v].states[int(a[i])] for v, a in assignment.items()}
+            for i in range(n)
+        ]
+        result = named[0] if single else named
+        if return_log_probability:
+            return result, (float(log_max[0]) if single else log_max)
+        return result
+
+    predict = map
+
+    def sample(self, n: int, seed: int | None = None) -> dict[str, np.ndarray]:
+        """Ancestral sampling: ``{node: (n,) int states or (n, dim) floats}``."""
+        self._require_parameters()
+        rng = np.random.default_rng(seed)
+        out: dict[str, np.ndarray] = {}
+        for node in self.order:
+            cpd = self.cpds[node]
+            pa = self.parents[node]
+            config = (
+                cpd.parent_config(np.stack([out[p] for p in pa], axis=1))
+                if pa
+                else np.zeros(n, np.int64)
+            )
+            out[node] = cpd.sample(config, rng)
+        return out
+
+    # -------------------------------------------------------------- learning
+    def fit(
+        self,
+        data,
+        max_iter: int = 100,
+        tol: float = 1e-6,
+        seed: int | None = None,
+        n_jobs: int = 1,
+        executor=None,
+        progress: bool = False,
+        chunk_size: int = 4096,
+    ) -> BayesianNetwork:
+        """Maximum likelihood (complete data: one closed-form pass) or EM (any node
+        missing in any record).  Sets ``history_`` (log-likelihood per iteration)."""
+        cols, n = (
+            self._encode_columns(data) if isinstance(data, Mapping) else self._encode_records(data)
+        )
+        rng = np.random.default_rng(seed)
+        for node, cpd in self.cpds.items():
+            if cpd is None:
+                self._initialise(node, cols.get(node), rng)
+        chunks = [
+            {k: v[i : i + chunk_size] for k, v in cols.items()} for i in range(0, n, chunk_size)
+        ]
+        complete = all(
+            k in cols and np.all(cols[k] >= 0) for k in self.variables if self.variables[k].discrete
+        )
+        if complete:
+            max_iter = min(max_iter, 1)  # the likelihood surface is concave per CPD: one M-step
+        monitor = run_em(self, chunks, max_iter, tol, n_jobs, executor, progress, "EM")
+        self.history_ = monitor.history
+        return self
+
+    def _initialise(self, node, values, rng) -> None:
+        from .spec import NodeDecl, initial_cpd
+
+        decl = (
+            self._decls[node]
+            if self._decls
+            else NodeDecl(self.variables[node], list(self.parents[node]))
+        )
+        cards = [self.variables[p].card for p in self.parents[node]]
+        if values is not None and not self.variables[node].discrete:
+            values = values[~np.all(np.isnan(values), axis=1)]
+        self.cpds[node] = initial_cpd(
+            decl,
+            list(self.parents[node]),
+            cards,
+            rng,
+            values if values is not None and len(values) else None,
+        )
+
+    def _spec_for_workers(self) -> dict:
+        return self.to_spec()
+
+    def _e_step(self, chunks) -> tuple[dict, float]:
+        """Expected sufficient statistics of every CPD over ``chunks`` (encoded columns)."""
+        stats = {n: c.init_stats() for n, c in self.cpds.items()}
+        total = 0.0
+        for cols in chunks:
+            n = len(next(iter(cols.values())))
+            factors, log_scale = self._factors(cols, n)
+            cal = self.tree.calibrate(factors, n, full=True)
+            log_z = cal.log_z + log_scale
+            if not np.all(np.isfinite(log_z)):
+                raise ZeroProbabilityError(
+                    "a record has probability zero under the current parameters"
+                )
+            total += float(log_z.sum())
+            for node, fam in self.layout.family.items():
+                cpd = self.cpds[node]
+                belief = cal.belief(fam)
+                if self.variables[node].discrete:
+                    stats[node] = cpd.accumulate(stats[node], belief.reshape(n, -1, cpd.card))
+                elif node in cols:
+                    stats[node] = cpd.accumulate(stats[node], belief.reshape(n, -1), cols[node])
+        return stats, total
+
+    def _m_step(self, stats) -> None:
+        self.cpds = {n: c.maximize(stats[n]) for n, c in self.cpds.items()}
+
+    def __repr__(self) -> str:
+        return (
+            f"BayesianNetwork({len(self.variables)} nodes{', ' + self.name if self.name else ''})"
+        )
+
+
+def _extra_keys(spec: Mapping) -> dict:
+    return {k: v for k, v in spec.items() if k not in ("kind", "nodes", "name")}
