@@ -1,0 +1,292 @@
+"""The table frame from a chessboard lying on the table.
+
+DATA_FORMAT.md defines the frame: metres, x along the board's longer row of inner
+corners, y along the shorter, z up out of the table, right-handed, origin at the inner
+corner next to one of the board's two black corner squares.  With an odd x even number
+of inner corners (9 x 6 gives 10 x 7 squares) the two black corner squares lie at the
+same end of the long side, so the end fixes x; the right-handed, z-up requirement
+then fixes y.
+
+``cv2.findChessboardCorners`` returns the grid in rows of ``inner_corners[0]`` but in
+any of four orders (as found, mirrored along either axis, or rotated 180 degrees).
+:func:`normalise_corner_order` reorders the corners into the frame above by looking at
+the image itself (which end of the board is black) and at the geometry (z must point
+towards the camera, which is above the table).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .camera import CameraPose, Intrinsics
+
+__all__ = [
+    "CalibrationError",
+    "TableFrame",
+    "find_chessboard",
+    "normalise_corner_order",
+    "calibrate_table",
+    "save_table_frame",
+    "load_table_frame",
+]
+
+
+class CalibrationError(ValueError):
+    """No usable chessboard (or an invalid calibration file); the message names the file."""
+
+
+@dataclass(frozen=True)
+class TableFrame:
+    """The table frame as seen by one camera.
+
+    Attributes
+    ----------
+    pose : CameraPose
+        Table frame to camera frame.
+    inner_corners : tuple of int
+        (long, short) inner-corner counts of the board that defined it.
+    square : float
+        Square side in metres.
+    reprojection_error : float
+        RMS corner reprojection error in pixels (NaN if unknown).
+    """
+
+    pose: CameraPose
+    inner_corners: tuple[int, int] = (9, 6)
+    square: float = 0.025
+    reprojection_error: float = float("nan")
+
+    def to_table(self, points: np.ndarray) -> np.ndarray:
+        """Camera-frame points, shape (..., 3), to the table frame."""
+        return self.pose.to_table(points)
+
+    def to_camera(self, points: np.ndarray) -> np.ndarray:
+        """Table-frame points, shape (..., 3), to the camera frame."""
+        return self.pose.to_camera(points)
+
+    def to_dict(self) -> dict:
+        """Plain data (JSON-ready)."""
+        return {
+            "R_table_to_camera": self.pose.R.tolist(),
+            "t_table_to_camera": self.pose.t.tolist(),
+            "inner_corners": list(self.inner_corners),
+            "square": self.square,
+            "reprojection_error": self.reprojection_error,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TableFrame:
+        """Inverse of :meth:`to_dict`; raises KeyError/ValueError on bad data."""
+        R = np.asarray(d["R_table_to_camera"], float)
+        t = np.asarray(d["t_table_to_camera"], float)
+        if R.shape != (3, 3) or t.shape != (3,):
+            raise ValueError(f"R must be 3 x 3 and t of length 3, got {R.shape} and {t.shape}")
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise ValueError("R_table_to_camera is not a rotation")
+        return cls(
+            CameraPose(R, t),
+            tuple(int(n) for n in d.get("inner_corners", (9, 6))),
+            float(d.get("square", 0.025)),
+            float(d.get("reprojection_error", float("nan"))),
+        )
+
+
+def _board_size(inner_corners: tuple[int, int]) -> tuple[int, int]:
+    long, short = max(inner_corners), min(inner_corners)
+    if (long + short) % 2 == 0:
+        # all four corner squares then have one colour and the frame is ambiguous
+        raise ValueError(
+            f"chessboard inner_corners {list(inner_corners)}: one count must be odd and the "
+            "other even (e.g. 9 x 6) so that the black corner squares fix the origin"
+        )
+    return long, short
+
+
+def _gray(image: np.ndarray) -> np.ndarray:
+    if image.ndim == 2:
+        return image if image.dtype == np.uint8 else np.clip(image, 0, 255).astype(np.uint8)
+    return cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
+
+
+def find_chessboard(
+    image: np.ndarray, inner_corners: tuple[int, int] = (9, 6)
+) -> np.ndarray | None:
+    """Detect the chessboard's inner corners with sub-pixel refinement.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3) RGB or (H, W) gray, uint8
+    inner_corners : (int, int)
+        Inner-corner counts in either order.
+
+    Returns
+    -------
+    ndarray, shape (short, long, 2) or None
+        Corner pixels (column, row) in the detector's order, one row of the grid per
+        row of the array; None if no board is found.
+    """
+    long, short = _board_size(inner_corners)
+    gray = _gray(image)
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    found, corners = cv2.findChessboardCorners(gray, (long, short), flags=flags)
+    if not found:
+        return None
+    # the search window scales with the board's size in the image (a tiny board in a
+    # 320 x 240 frame has squares of ~8 px; an 11 x 11 window would straddle corners)
+    spacing = np.median(np.linalg.norm(np.diff(corners.reshape(short, long, 2), axis=1), axis=2))
+    win = int(np.clip(spacing * 0.4, 2, 11))
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
+    corners = cv2.cornerSubPix(gray, corners, (win, win), (-1, -1), criteria)
+    return corners.reshape(short, long, 2).astype(float)
+
+
+def _square_intensity(gray: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Mean gray level in a small window around each of ``points`` (N, 2)."""
+    h, w = gray.shape
+    out = np.empty(len(points))
+    for i, (u, v) in enumerate(np.round(points).astype(int)):  # a handful of points
+        u0, u1 = np.clip([u - 1, u + 2], 0, w)
+        v0, v1 = np.clip([v - 1, v + 2], 0, h)
+        out[i] = gray[v0:v1, u0:u1].mean() if u1 > u0 and v1 > v0 else np.nan
+    return out
+
+
+def normalise_corner_order(
+    corners: np.ndarray,
+    image: np.ndarray,
+    intr: Intrinsics,
+    square: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reorder detected corners into the DATA_FORMAT table frame and solve the pose.
+
+    Parameters
+    ----------
+    corners : ndarray, shape (short, long, 2)
+        As returned by :func:`find_chessboard`.
+    image : ndarray
+        The image they were found in (to tell black corner squares from white).
+    intr : Intrinsics
+    square : float
+        Square side in metres.
+
+    Returns
+    -------
+    corners : ndarray, shape (short, long, 2)
+        ``corners[j, i]`` is the corner at table point ``(i * square, j * square, 0)``.
+    R : ndarray, shape (3, 3)
+    t : ndarray, shape (3,)
+        Table frame to camera frame.
+    """
+    gray = _gray(image)
+    c = corners
+    # the board's corner squares outside the grid corners (0, 0) and (0, long - 1):
+    # half a square further out along both grid directions
+    dx0, dy0 = c[0, 1] - c[0, 0], c[1, 0] - c[0, 0]
+    dx1, dy1 = c[0, -1] - c[0, -2], c[1, -1] - c[0, -1]
+    first = c[0, 0] - 0.5 * dx0 - 0.5 * dy0
+    last = c[0, -1] + 0.5 * dx1 - 0.5 * dy1
+    i_first, i_last = _square_intensity(gray, np.stack([first, last]))
+    if i_last < i_first:  # the black end is the detector's last column: mirror x
+        c = c[:, ::-1]
+    short, long = c.shape[:2]
+    grid = np.zeros((short, long, 3))
+    grid[..., 0] = np.arange(long)[None, :] * square
+    grid[..., 1] = np.arange(short)[:, None] * square
+    obj = grid.reshape(-1, 3)
+    K = intr.matrix
+    for attempt in range(2):
+        ok, rvec, tvec = cv2.solvePnP(
+            obj, c.reshape(-1, 1, 2), K, None, flags=cv2.SOLVEPNP_ITERATIVE
+        )
+        if not ok:
+            raise ValueError("solvePnP failed")
+        R, _ = cv2.Rodrigues(rvec)
+        t = tvec.ravel()
+        # the camera is above the table: its centre must have z > 0 in the table frame
+        if (-R.T @ t)[2] > 0 or attempt == 1:
+            break
+        c = c[::-1]  # the other row order: y flips, which flips z too
+    return c, R, t
+
+
+def calibrate_table(
+    image: np.ndarray,
+    intr: Intrinsics,
+    inner_corners: tuple[int, int] = (9, 6),
+    square: float = 0.025,
+    source: str | os.PathLike = "<image>",
+) -> TableFrame:
+    """The table frame from one colour image of the chessboard.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8, RGB
+    intr : Intrinsics
+    inner_corners : (int, int)
+        Inner-corner counts (either order; one odd, one even).
+    square : float
+        Square side in metres.
+    source : str or path
+        Named in the error message.
+
+    Returns
+    -------
+    TableFrame
+
+    Raises
+    ------
+    CalibrationError
+        If no chessboard is found, naming ``source``.
+    """
+    try:
+        long, short = _board_size(inner_corners)
+    except ValueError as e:
+        raise CalibrationError(f"{source}: {e}") from None
+    corners = find_chessboard(image, (long, short))
+    if corners is None:
+        raise CalibrationError(
+            f"{source}: no {long} x {short} chessboard found (the board must be fully "
+            "visible, with a white border, in the first frames)"
+        )
+    c, R, t = normalise_corner_order(corners, image, intr, square)
+    grid = np.zeros((short * long, 3))
+    grid[:, 0] = np.tile(np.arange(long), short) * square
+    grid[:, 1] = np.repeat(np.arange(short), long) * square
+    proj, _ = cv2.projectPoints(grid, cv2.Rodrigues(R)[0], t, intr.matrix, None)
+    rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - c.reshape(-1, 2)) ** 2, 1))))
+    return TableFrame(CameraPose(R, t), (long, short), float(square), rms)
+
+
+def save_table_frame(frame: TableFrame, path: str | os.PathLike) -> None:
+    """Write ``frame`` as JSON, atomically (temporary file, then rename)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(frame.to_dict(), f, indent=2)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_table_frame(path: str | os.PathLike) -> TableFrame:
+    """Read a frame written by :func:`save_table_frame`.
+
+    Raises
+    ------
+    CalibrationError
+        If the file is unreadable or malformed, naming it.
+    """
+    try:
+        with open(path) as f:
+            return TableFrame.from_dict(json.load(f))
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise CalibrationError(f"{path}: not a table-frame file ({e})") from None
