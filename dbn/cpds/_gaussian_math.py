@@ -1,0 +1,1046 @@
+"""Shared numerics of the Gaussian and Gaussian-mixture CPDs.
+
+Both CPDs are adapters over one :class:`Gaussians` object: K Gaussians in R^D with one
+covariance type, K = P for a Gaussian CPD and K = P * M for a mixture (flat index
+``p * M + m``).  This module holds everything that does not depend on that layout:
+
+* parameter validation (:func:`parse_gaussians`), with messages that name the parameter;
+* log-densities with missing components marginalised exactly (:meth:`Gaussians.log_pdf`);
+* the exact E-step with missing components (:meth:`Gaussians.expected_moments`);
+* the regularised M-step (:func:`m_step`);
+* data-driven starting points (:func:`data_spread`, :func:`kmeans_pp`);
+* :class:`GaussianFamilyCPD`, the CPD plumbing both classes share (views, statistics,
+  spec round trip, initialisation).
+
+Covariance storage, by type: ``full`` (K, D, D); ``diag`` (K, D) variances;
+``spherical`` (K,) variances; ``tied`` one (D, D) matrix shared by all K Gaussians.
+
+Missing values are NaN components of an observation.  The marginal of a Gaussian over
+the observed components o is N(x_o; mu_o, Sigma_oo), so for ``full``/``tied`` the rows
+are grouped by missingness pattern and each pattern's marginal (its Cholesky factor and
+the regression of the missing on the observed components) is computed once; for
+``diag``/``spherical`` masking the sums is exact and needs no grouping at all.
+
+References
+----------
+.. [1] R. J. A. Little and D. B. Rubin, *Statistical Analysis with Missing Data*, 2nd ed.,
+   Wiley, 2002, sections 8.2 and 11.2 (EM for the multivariate normal with missing values).
+.. [2] C. M. Bishop, *Pattern Recognition and Machine Learning*, Springer, 2006, section 2.3.2
+   (conditional Gaussians) and section 9.2 (EM for Gaussian mixtures).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..errors import EvidenceError, ParameterError
+from .base import CPD, DegenerateEMWarning
+
+__all__ = [
+    "COVARIANCE_TYPES",
+    "GAUSSIAN_PRIOR_KEYS",
+    "GaussianFamilyCPD",
+    "Gaussians",
+    "as_values",
+    "check_covariance_type",
+    "data_spread",
+    "kmeans_pp",
+    "labeler",
+    "m_step",
+    "parse_gaussians",
+    "parse_prior",
+    "row_weights",
+    "squeeze_configs",
+    "zero_stats",
+]
+
+COVARIANCE_TYPES = ("full", "diag", "spherical", "tied")
+
+LOG_2PI = float(np.log(2.0 * np.pi))
+#: Expected counts at or below this are "no data" (the M-step keeps previous parameters).
+EMPTY_WEIGHT = 1e-10
+#: Elements per temporary block in the (rows x Gaussians x dims) products: ~2 MB keeps
+#: a block in cache, which measured faster than one big product.
+_BLOCK = 1 << 20
+#: Missingness patterns whose marginals are cached per Gaussians object.
+_CACHE_SIZE = 512
+
+Labeler = Callable[[int], str]
+
+
+# ---------------------------------------------------------------------- validation
+def check_covariance_type(covariance: str, child: str) -> str:
+    if covariance not in COVARIANCE_TYPES:
+        raise ParameterError(
+            f"covariance of '{child}' must be one of {', '.join(COVARIANCE_TYPES)} "
+            f"(got {covariance!r})"
+        )
+    return covariance
+
+
+def labeler(prefix: tuple[int, ...], has_parents: bool) -> Labeler:
+    """A function naming Gaussian k of a (P,) or (P, M) layout in error messages."""
+
+    def label(k: int) -> str:
+        idx = np.unravel_index(int(k), prefix)
+        parts = [f"parent configuration {int(idx[0])}"] if has_parents else []
+        if len(prefix) > 1:
+            parts.append(f"component {int(idx[1])}")
+        return ", ".join(parts)
+
+    return label
+
+
+def _at(label: Labeler, k: int) -> str:
+    text = label(k)
+    return f" for {text}" if text else ""
+
+
+def _numeric(value, name: str, child: str) -> np.ndarray:
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name} of '{child}' is not numeric: {exc}") from None
+
+
+def _fit_shape(arr: np.ndarray, targets: Sequence[tuple[int, ...]], n_configs: int):
+    """``arr`` reshaped to the first of ``targets`` it matches, or None.
+
+    With a single parent configuration the leading (P = 1) axis may be left out, as the
+    specs write a CPD without parents.
+    """
+    for target in targets:
+        if arr.shape == target:
+            return arr
+        if n_configs == 1 and (1,) + arr.shape == target:
+            return arr.reshape(target)
+    return None
+
+
+def _shape_error(name: str, child: str, got, expected: Sequence[str], what: str) -> ParameterError:
+    return ParameterError(
+        f"{name} of '{child}' has shape {tuple(got)}, expected {' or '.join(expected)} ({what})"
+    )
+
+
+def parse_gaussians(
+    mean,
+    cov,
+    covariance: str,
+    prefix: tuple[int, ...],
+    child: str,
+    label: Labeler,
+) -> Gaussians:
+    """Validate spec parameters and return the K = prod(prefix) Gaussians.
+
+    Parameters
+    ----------
+    mean : array_like, shape prefix + (D,)
+    cov : array_like
+        ``full``: prefix + (D, D).  ``diag``: prefix + (D,) variances or prefix + (D, D)
+        diagonal matrices.  ``spherical``: prefix variances or prefix + (D, D) scaled
+        identities.  ``tied``: (D, D), or prefix + (D, D) identical matrices.
+        With P = prefix[0] = 1 the leading axis may be left out.
+    covariance : {"full", "diag", "spherical", "tied"}
+    prefix : tuple of int
+        (P,) for a Gaussian CPD, (P, M) for a mixture.
+    child : str
+        The node, for messages.
+    label : callable
+        Names Gaussian k in messages (see :func:`labeler`).
+
+    Raises
+    ------
+    ParameterError
+        Wrong shapes (naming the parameter, expected and got), non-finite values,
+        non-positive variances, non-symmetric or non-positive-definite covariances.
+    """
+    check_covariance_type(covariance, child)
+    n_configs = prefix[0]
+    if len(prefix) == 1:
+        what = f"one per parent configuration, P = {n_configs}"
+    else:
+        what = f"P = {n_configs} parent configurations x M = {prefix[1]} components"
+    pre = "(" + ", ".join(str(p) for p in prefix) + ", "
+    mean = _numeric(mean, "mean", child)
+    if n_configs == 1 and mean.ndim == len(prefix):
+        mean = mean[None]
+    if mean.ndim != len(prefix) + 1 or mean.shape[:-1] != prefix or mean.shape[-1] < 1:
+        raise _shape_error("mean", child, mean.shape, [pre + "D)"], what)
+    D = mean.shape[-1]
+    if not np.all(np.isfinite(mean)):
+        raise ParameterError(f"mean of '{child}' has non-finite entries")
+
+    cov = _numeric(cov, "cov", child)
+    if not np.all(np.isfinite(cov)):
+        raise ParameterError(f"cov of '{child}' has non-finite entries")
+    full_shape = prefix + (D, D)
+    if covariance == "full":
+        fitted = _fit_shape(cov, [full_shape], n_configs)
+        expected = [f"{pre}{D}, {D})"]
+    elif covariance == "diag":
+        fitted = _fit_shape(cov, [prefix + (D,), full_shape], n_configs)
+        expected = [f"{pre}{D}) variances", f"{pre}{D}, {D}) diagonal matrices"]
+    elif covariance == "spherical":
+        fitted = _fit_shape(cov, [prefix, full_shape], n_configs)
+        expected = [f"{tuple(prefix)} variances", f"{pre}{D}, {D}) scaled identities"]
+    else:
+        fitted = _fit_shape(cov, [(D, D), full_shape], n_configs)
+        expected = [f"({D}, {D}) shared by all", f"{pre}{D}, {D}) identical matrices"]
+    if fitted is None:
+        raise _shape_error("cov", child, cov.shape, expected, f"covariance: {covariance}")
+    K = int(np.prod(prefix))
+    if covariance == "full":
+        cov = fitted.reshape(K, D, D)
+        _check_spd(cov, child, label)
+    elif covariance == "tied":
+        cov = _one_tied(fitted.reshape(-1, D, D), child, label)
+        _check_spd(cov[None], child, lambda k: "")
+    else:
+        cov = _variances(fitted, fitted.shape == full_shape, covariance, K, D, child, label)
+    if covariance in ("full", "tied"):
+        cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))  # exactly symmetric from here on
+    return Gaussians(mean.reshape(K, D), cov, covariance)
+
+
+def _one_tied(mats: np.ndarray, child: str, label: Labeler) -> np.ndarray:
+    """The shared (D, D) matrix of a tied covariance given as one or K identical matrices."""
+    differ = np.flatnonzero(np.abs(mats - mats[0]).max(axis=(1, 2)) > 0)
+    if differ.size:
+        raise ParameterError(
+            f"cov of '{child}': with covariance 'tied' every matrix must be the same, but "
+            f"the one{_at(label, int(differ[0]))} differs from the first"
+        )
+    return mats[0]
+
+
+def _variances(
+    cov: np.ndarray, matrices: bool, covariance: str, K: int, D: int, child: str, label: Labeler
+) -> np.ndarray:
+    """Diag (K, D) or spherical (K,) variances, from variances or (..., D, D) matrices."""
+    if matrices:
+        mats = cov.reshape(K, D, D)
+        diag = np.diagonal(mats, axis1=1, axis2=2)
+        target = diag if covariance == "diag" else diag[:, :1]
+        bad = np.flatnonzero(np.abs(mats - target[:, :, None] * np.eye(D)).max(axis=(1, 2)) > 0)
+        if bad.size:
+            kind = "diagonal" if covariance == "diag" else "a multiple of the identity"
+            raise ParameterError(
+                f"cov of '{child}'{_at(label, int(bad[0]))} must be {kind} "
+                f"(covariance: {covariance})"
+            )
+        cov = diag if covariance == "diag" else diag[:, 0]
+    var = cov.reshape(K, D) if covariance == "diag" else cov.reshape(K)
+    bad = np.argwhere(var.reshape(K, -1) <= 0)
+    if bad.size:
+        k, d = (int(i) for i in bad[0])
+        value = var.reshape(K, -1)[k, d]
+        sign = "negative" if value < 0 else "zero"
+        dim = f", dimension {d}" if covariance == "diag" else ""
+        raise ParameterError(
+            f"cov of '{child}' has a {sign} variance {value:.6g}{_at(label, k)}{dim}; "
+            "variances must be > 0"
+        )
+    return var
+
+
+def _check_spd(mats: np.ndarray, child: str, label: Labeler) -> None:
+    """Raise unless every matrix of ``mats`` (K, D, D) is symmetric positive definite."""
+    D = mats.shape[-1]
+    diag = np.diagonal(mats, axis1=1, axis2=2)
+    bad = np.argwhere(diag <= 0)
+    if bad.size:
+        k, d = (int(i) for i in bad[0])
+        sign = "negative" if diag[k, d] < 0 else "zero"
+        raise ParameterError(
+            f"cov of '{child}' has a {sign} variance {diag[k, d]:.6g}{_at(label, k)}, "
+            f"dimension {d}; variances must be > 0"
+        )
+    scale = np.abs(mats).max(axis=(1, 2))
+    asym = np.abs(mats - np.swapaxes(mats, 1, 2)).max(axis=(1, 2)) > 1e-8 * np.maximum(scale, 1.0)
+    if asym.any():
+        k = int(np.flatnonzero(asym)[0])
+        raise ParameterError(f"covariance of '{child}'{_at(label, k)} is not symmetric (cov)")
+    sym = 0.5 * (mats + np.swapaxes(mats, 1, 2))
+    try:
+        np.linalg.cholesky(sym)
+        return
+    except np.linalg.LinAlgError:
+        pass
+    eig = np.linalg.eigvalsh(sym).min(axis=1)
+    # Cholesky can fail on eigenvalues that eigvalsh rounds to a tiny positive value
+    k = int(np.argmin(eig / np.maximum(scale, 1e-300)))
+    raise ParameterError(
+        f"covariance of '{child}'{_at(label, k)} is not positive definite "
+        f"(cov has smallest eigenvalue {eig[k]:.6g}, D = {D})"
+    )
+
+
+def parse_prior(prior, child: str, keys: Mapping[str, float]) -> dict[str, float] | None:
+    """Validate a prior mapping against its allowed ``keys`` (name -> default).
+
+    Returns the mapping as given (floats), or None for no prior; :func:`prior_values`
+    fills in the defaults.
+    """
+    if prior is None:
+        return None
+    if not isinstance(prior, Mapping):
+        raise ParameterError(
+            f"prior of '{child}' must be a mapping with keys {', '.join(keys)} (got {prior!r})"
+        )
+    out = {}
+    for key, value in prior.items():
+        if key not in keys:
+            raise ParameterError(
+                f"prior of '{child}': unknown key {key!r} (expected {', '.join(keys)})"
+            )
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError(
+                f"prior of '{child}': {key} must be a number (got {value!r})"
+            ) from None
+        if not np.isfinite(value) or value < 0:
+            raise ParameterError(f"prior of '{child}': {key} must be finite and >= 0 (got {value})")
+        out[str(key)] = value
+    return out
+
+
+def prior_values(prior: Mapping[str, float] | None, keys: Mapping[str, float]) -> dict[str, float]:
+    """The prior with defaults filled in."""
+    return {k: float((prior or {}).get(k, default)) for k, default in keys.items()}
+
+
+def as_values(values, dim: int, child: str) -> np.ndarray:
+    """Observations as a float array (N, dim); a 1-D array is accepted when dim = 1."""
+    try:
+        x = np.asarray(values, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise EvidenceError(f"values of '{child}' are not numeric: {exc}") from None
+    if x.ndim == 1 and dim == 1:
+        x = x[:, None]
+    if x.ndim != 2 or x.shape[1] != dim:
+        raise EvidenceError(
+            f"values of '{child}' have shape {x.shape}, expected (N, {dim}) with NaN for missing"
+        )
+    if np.isinf(x).any():
+        raise EvidenceError(f"values of '{child}' contain infinities (use NaN for missing)")
+    return x
+
+
+def row_weights(family_marginal, n_rows: int, n_configs: int, weight, child: str) -> np.ndarray:
+    """The posterior over parent configurations times the row weights, shape (N, P)."""
+    q = np.asarray(family_marginal, dtype=float)
+    if q.size != n_rows * n_configs:
+        raise EvidenceError(
+            f"family marginal for '{child}' has shape {q.shape}, expected ({n_rows}, {n_configs}): "
+            "one posterior over the parent configurations per observation"
+        )
+    q = q.reshape(n_rows, n_configs)
+    if weight is not None:
+        w = np.asarray(weight, dtype=float)
+        if w.ndim and w.shape != (n_rows,):
+            raise EvidenceError(f"weight for '{child}' has shape {w.shape}, expected ({n_rows},)")
+        q = q * (w[:, None] if w.ndim else w)
+    if not np.all(np.isfinite(q)) or np.any(q < 0):
+        raise EvidenceError(f"family marginal for '{child}' must be finite and non-negative")
+    return q
+
+
+def zero_stats(prefix: tuple[int, ...], dim: int, covariance: str) -> dict[str, np.ndarray]:
+    """Zero expected sufficient statistics for prod(prefix) Gaussians.
+
+    Keys: ``sum_w`` prefix, ``sum_x`` prefix + (D,), ``sum_xx`` prefix + (D, D) for
+    full/tied (outer products) or prefix + (D,) for diag/spherical (squares).
+    """
+    second = (dim, dim) if covariance in ("full", "tied") else (dim,)
+    return {
+        "sum_w": np.zeros(prefix),
+        "sum_x": np.zeros(prefix + (dim,)),
+        "sum_xx": np.zeros(prefix + second),
+    }
+
+
+def squeeze_configs(arr: np.ndarray, n_configs: int) -> list:
+    """Array as a plain list, without the leading P axis when P = 1 (as specs write it)."""
+    return np.asarray(arr[0] if n_configs == 1 else arr).tolist()
+
+
+# ---------------------------------------------------------------------- the Gaussians
+@dataclass(frozen=True)
+class _Marginal:
+    """One missingness pattern's marginal and conditional, batched over K' Gaussians.
+
+    K' = K, or 1 for a tied covariance.  With o the observed and m the missing indices:
+    ``linv`` = inverse of chol(Sigma_oo), (K', |o|, |o|); ``logdet`` = log|Sigma_oo|, (K',);
+    ``reg`` = Sigma_mo Sigma_oo^-1, (K', |m|, |o|); ``ccov`` = Sigma_mm - reg Sigma_om,
+    (K', |m|, |m|) (Bishop PRML eq. 2.81-2.82).  ``whiten`` (|o| + 1, K |o|) maps a row
+    [x_o - c_o, 1] (c the centre of the means) to L_k^-1 (x_o - mu_k,o) for all k in one
+    product; ``const`` (K,) = -(log|Sigma_oo| + |o| log 2 pi) / 2.
+    """
+
+    observed: np.ndarray
+    missing: np.ndarray
+    reg: np.ndarray
+    ccov: np.ndarray
+    whiten: np.ndarray
+    const: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Gaussians:
+    """K Gaussians in R^D sharing one covariance type (immutable).
+
+    Parameters
+    ----------
+    means : ndarray, shape (K, D)
+    cov : ndarray
+        (K, D, D) full, (K, D) diag variances, (K,) spherical variances, (D, D) tied.
+    covariance : {"full", "diag", "spherical", "tied"}
+    """
+
+    means: np.ndarray
+    cov: np.ndarray
+    covariance: str
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        for name in ("means", "cov"):
+            arr = np.array(getattr(self, name), dtype=float)
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+
+    @property
+    def n(self) -> int:
+        return self.means.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.means.shape[1]
+
+    def variances(self) -> np.ndarray:
+        """Per-dimension variances (K, D) (diag and spherical only)."""
+        if self.covariance == "diag":
+            return self.cov
+        return np.repeat(self.cov[:, None], self.dim, axis=1)
+
+    def matrices(self) -> np.ndarray:
+        """Covariance matrices (K, D, D) for any covariance type."""
+        if self.covariance == "full":
+            return self.cov
+        if self.covariance == "tied":
+            return np.broadcast_to(self.cov, (self.n, self.dim, self.dim))
+        return self.variances()[:, :, None] * np.eye(self.dim)
+
+    def _stacked(self) -> np.ndarray:
+        """(K', D, D): the K full matrices, or the one tied matrix."""
+        return self.cov if self.covariance == "full" else self.cov[None]
+
+    def _marginal(self, observed: np.ndarray) -> _Marginal:
+        key = observed.tobytes()
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        o, m = np.flatnonzero(observed), np.flatnonzero(~observed)
+        S = self._stacked()
+        # numpy's Cholesky is LAPACK potrf batched over K (scipy.linalg batches only
+        # from scipy 1.15 on); the inverse of a triangular factor is as accurate as a
+        # triangular solve for the well-conditioned matrices validation admits.
+        chol = np.linalg.cholesky(S[:, o[:, None], o])
+        linv = np.tril(np.linalg.inv(chol))
+        logdet = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+        t = S[:, m[:, None], o] @ np.swapaxes(linv, 1, 2)  # Sigma_mo L^-T
+        reg = t @ linv
+        ccov = S[:, m[:, None], m] - t @ np.swapaxes(t, 1, 2)
+        K, k = self.n, o.size
+        linv = np.broadcast_to(linv, (K, k, k))
+        centre = self.means.mean(axis=0)[o]
+        # the shift rides in the product as a last row against a column of ones, which
+        # saves a pass over the (rows x K|o|) result
+        shift = np.einsum("kij,kj->ki", linv, self.means[:, o] - centre)
+        whiten = np.vstack([linv.transpose(2, 0, 1).reshape(k, K * k), -shift.reshape(1, -1)])
+        const = -0.5 * (np.broadcast_to(logdet, (K,)) + k * LOG_2PI)
+        out = _Marginal(o, m, reg, ccov, whiten, const)
+        if len(self._cache) >= _CACHE_SIZE:
+            self._cache.clear()
+        self._cache[key] = out
+        return out
+
+    # ------------------------------------------------------------------ densities
+    def log_pdf(self, x: np.ndarray) -> np.ndarray:
+        """log N(x_n,o; mu_k,o, Sigma_k,oo) over the observed components o of each row.
+
+        Parameters
+        ----------
+        x : ndarray, shape (N, D)
+            NaN marks a missing component.
+
+        Returns
+        -------
+        ndarray, shape (N, K)
+            Exactly 0 for a wholly missing row.
+        """
+        observed = ~np.isnan(x)
+        if self.covariance in ("diag", "spherical"):
+            return self._log_pdf_diag(x, observed)
+        return self._log_pdf_full(x, observed)
+
+    def _log_pdf_diag(self, x: np.ndarray, observed: np.ndarray) -> np.ndarray:
+        # sum_d o_nd [(x_nd - mu_kd)^2 / v_kd + log(2 pi v_kd)], expanded into three
+        # masked matrix products; centring first keeps the expansion's cancellation small.
+        centre = self.means.mean(axis=0)
+        var = self.variances()
+        mu = self.means - centre
+        o = observed.astype(float)
+        x0 = np.where(observed, x - centre, 0.0)
+        inv = 1.0 / var
+        quad = (
+            (x0 * x0) @ inv.T
+            - 2.0 * (x0 @ (mu * inv).T)
+            + o @ (mu * mu * inv + np.log(var) + LOG_2PI).T
+        )
+        return -0.5 * quad
+
+    def _log_pdf_full(self, x: np.ndarray, observed: np.ndarray) -> np.ndarray:
+        N, K = len(x), self.n
+        out = np.zeros((N, K))
+        centre = self.means.mean(axis=0)
+        for pattern, rows in group_patterns(observed):
+            if not pattern.any():
+                continue  # a wholly missing row has likelihood 1
+            mg = self._marginal(pattern)
+            k = mg.observed.size
+            xg = x if rows is None else x[rows]
+            for s in _blocks(len(xg), K * k):
+                xa = np.empty((s.stop - s.start, k + 1))
+                xa[:, :k] = xg[s][:, mg.observed] - centre[mg.observed]
+                xa[:, k] = 1.0
+                y = (xa @ mg.whiten).reshape(-1, K, k)
+                res = mg.const - 0.5 * np.einsum("nki,nki->nk", y, y)
+                if rows is None:
+                    out[s] = res
+                else:
+                    out[rows[s]] = res
+        return out
+
+    # ------------------------------------------------------------------ E-step
+    def expected_moments(
+        self, x: np.ndarray, resp: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Expected sufficient statistics of the complete data, weighted by ``resp``.
+
+        For a row with observed components o and missing m, the E-step of EM replaces
+        x_m by E[x_m | x_o] = mu_m + Sigma_mo Sigma_oo^-1 (x_o - mu_o) and adds the
+        conditional covariance Sigma_mm - Sigma_mo Sigma_oo^-1 Sigma_om to the second
+        moment (Little & Rubin 2002, section 11.2.1), per Gaussian.  Wholly missing rows
+        carry no information about the parameters and are skipped (their likelihood is
+        1 whatever the parameters).
+
+        Parameters
+        ----------
+        x : ndarray, shape (N, D)
+        resp : ndarray, shape (N, K)
+            Posterior weight of Gaussian k for row n (times the row weight).
+
+        Returns
+        -------
+        sum_w : ndarray (K,)
+        sum_x : ndarray (K, D)
+        sum_xx : ndarray (K, D, D) for full/tied, (K, D) squares for diag/spherical
+        """
+        observed = ~np.isnan(x)
+        if self.covariance in ("diag", "spherical"):
+            return self._moments_diag(x, observed, resp)
+        return self._moments_full(x, observed, resp)
+
+    def _moments_diag(self, x, observed, resp):
+        # independent components: E[x_d | x_o] = mu_d and Var = v_d for a missing d
+        r = resp * observed.any(axis=1)[:, None]
+        x0 = np.where(observed, x, 0.0)
+        n_missing = r.T @ (~observed).astype(float)  # (K, D) expected missing counts
+        sum_x = r.T @ x0 + n_missing * self.means
+        sum_xx = r.T @ (x0 * x0) + n_missing * (self.means**2 + self.variances())
+        return r.sum(axis=0), sum_x, sum_xx
+
+    def _moments_full(self, x, observed, resp):
+        K, D = self.means.shape
+        sum_w, sum_x, sum_xx = np.zeros(K), np.zeros((K, D)), np.zeros((K, D, D))
+        for pattern, rows in group_patterns(observed):
+            if not pattern.any():
+                continue
+            xg = x if rows is None else x[rows]
+            rg = resp if rows is None else resp[rows]
+            w = rg.sum(axis=0)
+            sum_w += w
+            mg = self._marginal(pattern)
+            o, m = mg.observed, mg.missing
+            for s in _blocks(len(xg), K * D):
+                xs, rs = xg[s], rg[s]
+                if m.size == 0:
+                    sum_x += rs.T @ xs
+                    sum_xx += (rs.T[:, :, None] * xs).transpose(0, 2, 1) @ xs
+                    continue
+                xhat = np.empty((K, len(xs), D))
+                xhat[:, :, o] = xs[:, o]
+                diff = xs[None, :, o] - self.means[:, None, o]
+                xhat[:, :, m] = self.means[:, None, m] + diff @ np.swapaxes(mg.reg, 1, 2)
+                sum_x += np.einsum("nk,knd->kd", rs, xhat)
+                sum_xx += (xhat * rs.T[:, :, None]).transpose(0, 2, 1) @ xhat
+            if m.size:
+                sum_xx[:, m[:, None], m] += w[:, None, None] * mg.ccov
+        return sum_w, sum_x, sum_xx
+
+    # ------------------------------------------------------------------ sampling
+    def sample(self, k: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One draw from Gaussian ``k[n]`` per entry, shape (N, D)."""
+        k = np.asarray(k, dtype=np.int64).reshape(-1)
+        z = rng.standard_normal((len(k), self.dim))
+        if self.covariance in ("diag", "spherical"):
+            return self.means[k] + np.sqrt(self.variances()[k]) * z
+        chol = np.linalg.cholesky(self._stacked())
+        if self.covariance == "tied":
+            return self.means[k] + z @ chol[0].T
+        return self.means[k] + np.einsum("nij,nj->ni", chol[k], z)
+
+
+def group_patterns(observed: np.ndarray) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """Rows grouped by missingness pattern: a list of (pattern (D,) bool, row indices).
+
+    Row indices are None when every row is fully observed (the common case, no copy).
+    """
+    N, D = observed.shape
+    if observed.all():
+        return [(np.ones(D, dtype=bool), None)]
+    if D <= 62:
+        # pack each row's mask into one integer: np.unique on int64 is far faster
+        # than on boolean rows
+        codes = observed.astype(np.int64) @ (np.int64(1) << np.arange(D, dtype=np.int64))
+        uniq, inverse = np.unique(codes, return_inverse=True)
+        patterns = ((uniq[:, None] >> np.arange(D)) & 1).astype(bool)
+    else:
+        patterns, inverse = np.unique(observed, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(inverse, kind="stable")
+    bounds = np.searchsorted(inverse[order], np.arange(len(patterns) + 1))
+    return [(patterns[g], order[bounds[g] : bounds[g + 1]]) for g in range(len(patterns))]
+
+
+def _blocks(n_rows: int, per_row: int):
+    """Row slices bounding temporaries at about ``_BLOCK`` elements."""
+    step = max(1, _BLOCK // max(per_row, 1))
+    for start in range(0, n_rows, step):
+        yield slice(start, min(start + step, n_rows))
+
+
+# ---------------------------------------------------------------------- M-step
+def m_step(
+    previous: Gaussians,
+    sum_w: np.ndarray,
+    sum_x: np.ndarray,
+    sum_xx: np.ndarray,
+    cov_prior_weight: float,
+    cov_floor: float,
+    child: str,
+    label: Labeler,
+) -> Gaussians:
+    """Weighted maximum-likelihood Gaussians from expected statistics, regularised.
+
+    mu_k = sum_x / sum_w; Sigma_k = sum_xx / sum_w - mu_k mu_k^T (Bishop PRML eq.
+    9.24-9.25), pooled over k for ``tied`` (weighted by sum_w), the per-dimension
+    variances for ``diag`` and their mean for ``spherical``.  Then ``cov_prior_weight``
+    times the identity is added (BNT's ``cov_prior_weight``, sklearn's ``reg_covar``), and
+    variances / eigenvalues below ``cov_floor`` are raised to it.
+
+    A Gaussian with no expected data keeps its previous mean and covariance; that and any
+    flooring are reported with :class:`DegenerateEMWarning`.
+
+    Parameters
+    ----------
+    previous : Gaussians
+        The current parameters (kept where there is no data).
+    sum_w : ndarray (K,)
+    sum_x : ndarray (K, D)
+    sum_xx : ndarray (K, D, D) or (K, D)
+    """
+    K, D = previous.means.shape
+    sum_w = np.asarray(sum_w, dtype=float).reshape(K)
+    sum_x = np.asarray(sum_x, dtype=float).reshape(K, D)
+    covariance = previous.covariance
+    sum_xx = np.asarray(sum_xx, dtype=float)
+    sum_xx = sum_xx.reshape((K, D, D) if covariance in ("full", "tied") else (K, D))
+    ok = (sum_w > EMPTY_WEIGHT) & np.isfinite(sum_w)
+    ok &= np.isfinite(sum_x).all(axis=1) & np.isfinite(sum_xx.reshape(K, -1)).all(axis=1)
+    safe_w = np.where(ok, sum_w, 1.0)
+    means = np.where(ok[:, None], sum_x / safe_w[:, None], previous.means)
+    floored: list[int] = []
+
+    if covariance == "full":
+        cov = sum_xx / safe_w[:, None, None] - means[:, :, None] * means[:, None, :]
+        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2)) + cov_prior_weight * np.eye(D)
+        cov, low = _floor_eigenvalues(cov, cov_floor)
+        floored = [int(k) for k in np.flatnonzero(low & ok)]
+        cov = np.where(ok[:, None, None], cov, previous.cov)
+    elif covariance == "tied":
+        if ok.any():
+            scatter = sum_xx[ok].sum(axis=0) - np.einsum(
+                "k,ki,kj->ij", sum_w[ok], means[ok], means[ok]
+            )
+            cov = scatter / sum_w[ok].sum()
+            cov = 0.5 * (cov + cov.T) + cov_prior_weight * np.eye(D)
+            cov, low = _floor_eigenvalues(cov[None], cov_floor)
+            cov = cov[0]
+            floored = [-1] if low[0] else []
+        else:
+            cov = previous.cov
+    else:
+        var = sum_xx / safe_w[:, None] - means**2
+        if covariance == "spherical":
+            var = var.mean(axis=1)
+        var = var + cov_prior_weight
+        low = var < cov_floor
+        var = np.maximum(var, cov_floor)
+        low = low.reshape(K, -1).any(axis=1)
+        floored = [int(k) for k in np.flatnonzero(low & ok)]
+        cov = np.where(ok if covariance == "spherical" else ok[:, None], var, previous.cov)
+
+    empty = np.flatnonzero(~ok)
+    if empty.size:
+        where = "; ".join(label(k) or "the only Gaussian" for k in empty[:5])
+        more = f" and {empty.size - 5} more" if empty.size > 5 else ""
+        warnings.warn(
+            f"EM for '{child}': no expected data for {where}{more}; "
+            "kept the previous mean and covariance",
+            DegenerateEMWarning,
+            stacklevel=3,
+        )
+    if floored:
+        where = (
+            "the tied covariance"
+            if floored == [-1]
+            else "; ".join(label(k) or "the only Gaussian" for k in floored[:5])
+        )
+        warnings.warn(
+            f"EM for '{child}': singular or near-singular covariance ({where}); variances / "
+            f"eigenvalues raised to cov_floor = {cov_floor:g}",
+            DegenerateEMWarning,
+            stacklevel=3,
+        )
+    return Gaussians(means, cov, covariance)
+
+
+def _floor_eigenvalues(cov: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Raise eigenvalues of each (D, D) matrix below ``floor`` to it; which were raised.
+
+    Matrices already above the floor are returned untouched (bit for bit), so a
+    reference such as ``Sigma_ML + 0.01 I`` is reproduced exactly.
+    """
+    eig = np.linalg.eigvalsh(cov)
+    low = ~(eig.min(axis=1) >= floor)  # NaN counts as low
+    if low.any():
+        bad = np.nan_to_num(cov[low], nan=0.0, posinf=0.0, neginf=0.0)
+        w, v = np.linalg.eigh(bad)
+        fixed = (v * np.maximum(w, floor)[:, None, :]) @ np.swapaxes(v, 1, 2)
+        cov = cov.copy()
+        cov[low] = 0.5 * (fixed + np.swapaxes(fixed, 1, 2))
+    return cov, low
+
+
+# ---------------------------------------------------------------------- initialisation
+def data_spread(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """NaN-aware mean (D,) and a positive-definite covariance (D, D) of the rows of ``x``.
+
+    The covariance is the pairwise-complete one (each entry over the rows where both
+    components are observed), projected to positive definite by raising its
+    eigenvalues to 1e-3 of the mean variance: a broad, safe starting point for EM.
+    """
+    observed = ~np.isnan(x)
+    D = x.shape[1]
+    counts = observed.sum(axis=0)
+    mean = _column_means(x)
+    xc = np.where(observed, x - mean, 0.0)
+    o = observed.astype(float)
+    pairs = o.T @ o
+    cov = (xc.T @ xc) / np.maximum(pairs - 1.0, 1.0)
+    var = np.diagonal(cov).copy()
+    var[counts < 2] = 1.0
+    scale = float(var[var > 0].mean()) if np.any(var > 0) else 1.0
+    var = np.where(var > 0, var, scale)
+    np.fill_diagonal(cov, var)
+    cov, _ = _floor_eigenvalues(0.5 * (cov + cov.T)[None], 1e-3 * scale)
+    return mean, cov[0].reshape(D, D)
+
+
+def _column_means(x: np.ndarray) -> np.ndarray:
+    """Means of the observed entries per column (D,); 0 for a column never observed."""
+    observed = ~np.isnan(x)
+    counts = observed.sum(axis=0)
+    return np.where(observed, x, 0.0).sum(axis=0) / np.maximum(counts, 1)
+
+
+def kmeans_pp(x: np.ndarray, n_centres: int, rng: np.random.Generator) -> np.ndarray:
+    """k-means++ seeding: ``n_centres`` data rows (D,), each drawn with probability
+    proportional to its squared distance from the centres chosen so far (Arthur and
+    Vassilvitskii 2007).  Missing components are filled with the column means first.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, D), N >= 1
+    """
+    filled = np.where(np.isnan(x), _column_means(x), x)
+    centres = [filled[rng.integers(len(filled))]]
+    dist = ((filled - centres[0]) ** 2).sum(axis=1)
+    for _ in range(1, n_centres):
+        total = dist.sum()
+        if total > 0:
+            idx = rng.choice(len(filled), p=dist / total)
+        else:
+            idx = rng.integers(len(filled))
+        centres.append(filled[idx])
+        dist = np.minimum(dist, ((filled - filled[idx]) ** 2).sum(axis=1))
+    return np.array(centres)
+
+
+def observed_rows(values, dim: int, child: str) -> np.ndarray | None:
+    """The rows of ``values`` with at least one observed component, or None."""
+    if values is None:
+        return None
+    x = as_values(values, dim, child)
+    x = x[~np.isnan(x).all(axis=1)]
+    return x if len(x) else None
+
+
+def covariance_from_matrix(cov: np.ndarray, covariance: str, prefix: tuple[int, ...]) -> np.ndarray:
+    """A (D, D) starting covariance in the storage of ``covariance`` for prod(prefix)."""
+    D = cov.shape[0]
+    if covariance == "tied":
+        return cov
+    if covariance == "full":
+        return np.broadcast_to(cov, prefix + (D, D)).copy()
+    if covariance == "diag":
+        return np.broadcast_to(np.diagonal(cov), prefix + (D,)).copy()
+    return np.full(prefix, float(np.diagonal(cov).mean()))
+
+
+def node_dim(child: str, node: Mapping[str, Any], x: np.ndarray | None) -> int:
+    """The node's declared ``dim`` (or the data's), checked against the data."""
+    dim = node.get("dim")
+    if dim is None:
+        if x is None:
+            raise ParameterError(f"node '{child}' needs 'dim'")
+        return int(np.asarray(x).reshape(len(x), -1).shape[1])
+    try:
+        dim = int(dim)
+    except (TypeError, ValueError):
+        raise ParameterError(f"dim of '{child}' must be a positive integer (got {dim!r})") from None
+    if dim < 1:
+        raise ParameterError(f"dim of '{child}' must be a positive integer (got {dim})")
+    return dim
+
+
+def resolve_covariance(child: str, data: Mapping[str, Any], node: Mapping[str, Any]) -> str:
+    """The covariance type from the cpd mapping and/or the node declaration (must agree)."""
+    in_cpd, in_node = data.get("covariance"), node.get("covariance")
+    if in_cpd is not None and in_node is not None and in_cpd != in_node:
+        raise ParameterError(
+            f"covariance of '{child}': the node declares {in_node!r} but its cpd says {in_cpd!r}"
+        )
+    return check_covariance_type(in_cpd or in_node or "full", child)
+
+
+def check_keys(
+    child: str, data: Mapping[str, Any], required: Sequence[str], allowed: Sequence[str]
+):
+    """Raise for a missing or unknown key of a cpd mapping."""
+    for key in required:
+        if key not in data:
+            raise ParameterError(f"cpd of '{child}' needs '{key}'")
+    for key in data:
+        if key not in allowed:
+            raise ParameterError(
+                f"cpd of '{child}': unknown key {key!r} (expected {', '.join(allowed)})"
+            )
+
+
+# ---------------------------------------------------------------------- shared CPD plumbing
+#: Prior keys of every Gaussian-family CPD and their defaults: ``cov_prior_weight`` times
+#: the identity is added to each ML covariance (BNT's default is 0.01; ours 0), then
+#: variances / eigenvalues are floored at ``cov_floor``.
+GAUSSIAN_PRIOR_KEYS: dict[str, float] = {"cov_prior_weight": 0.0, "cov_floor": 1e-6}
+
+
+class GaussianFamilyCPD(CPD):
+    """What :class:`~dbn.cpds.gaussian.GaussianCPD` and :class:`~dbn.cpds.gmm.GMMCPD`
+    share: K = prod(prefix) Gaussians over the child, prefix (P,) or (P, M).
+
+    A subclass sets ``_ARRAYS`` (its spec's array keys, which are also its attribute
+    names, in constructor order) and ``PRIOR_KEYS``, and implements
+    :meth:`log_likelihood`, :meth:`sample`, :meth:`maximize`, :meth:`_responsibilities`
+    and :meth:`_initial_arrays`.
+    """
+
+    discrete = False
+    _ARRAYS: ClassVar[tuple[str, ...]] = ("mean", "cov")
+    PRIOR_KEYS: ClassVar[dict[str, float]] = GAUSSIAN_PRIOR_KEYS
+
+    def _setup(self, prefix: tuple[int, ...], mean, cov, covariance: str, prior) -> None:
+        self._prefix = tuple(int(p) for p in prefix)
+        self._label = labeler(self._prefix, bool(self.parents))
+        self._g = parse_gaussians(mean, cov, covariance, self._prefix, self.child, self._label)
+        self.prior = parse_prior(prior, self.child, self.PRIOR_KEYS)
+
+    def _replace(self, **attrs: Any):
+        """A copy with some attributes replaced (CPDs are immutable values)."""
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        new.__dict__.update(attrs)
+        return new
+
+    # ------------------------------------------------------------------ views
+    @property
+    def covariance(self) -> str:
+        return self._g.covariance
+
+    @property
+    def dim(self) -> int:
+        return self._g.dim
+
+    @property
+    def mean(self) -> np.ndarray:
+        """prefix + (D,): (P, D), or (P, M, D) for a mixture."""
+        return self._g.means.reshape(self._prefix + (self.dim,))
+
+    @property
+    def cov(self) -> np.ndarray:
+        """In the storage of the covariance type: prefix + (D, D) full, prefix + (D,)
+        diag, prefix spherical, or (D, D) tied."""
+        if self.covariance == "tied":
+            return self._g.cov
+        return self._g.cov.reshape(self._prefix + self._g.cov.shape[1:])
+
+    def covariance_matrices(self) -> np.ndarray:
+        """Every covariance as a matrix, prefix + (D, D), whatever the type."""
+        return np.array(self._g.matrices()).reshape(self._prefix + (self.dim, self.dim))
+
+    def _values(self, values) -> np.ndarray:
+        return as_values(values, self.dim, self.child)
+
+    # ------------------------------------------------------------------ learning
+    def init_stats(self) -> dict[str, np.ndarray]:
+        return zero_stats(self._prefix, self.dim, self.covariance)
+
+    def _responsibilities(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Posterior weight (N, K) of each Gaussian per row, given q (N, P)."""
+        raise NotImplementedError
+
+    def accumulate(self, stats, family_marginal, values=None, weight=None):
+        """``stats`` plus the expected statistics of N observations.
+
+        Parameters
+        ----------
+        stats : dict
+            As from :meth:`init_stats`.
+        family_marginal : ndarray, shape (N, P)
+            Posterior over the parent configurations for each row.
+        values : ndarray, shape (N, D)
+            Observations, NaN for a missing component: those are filled by their
+            conditional expectations (the exact E-step, Little and Rubin 2002, 11.2).
+            None (the node was never observed) adds nothing: unobserved rows carry no
+            information on the parameters.
+        weight : float or ndarray (N,), optional
+            Row weights (default 1).
+        """
+        if values is None:
+            return {k: np.array(v, dtype=float) for k, v in stats.items()}
+        x = self._values(values)
+        q = row_weights(family_marginal, len(x), self.n_parent_configs, weight, self.child)
+        moments = self._g.expected_moments(x, self._responsibilities(x, q))
+        return {
+            key: stats[key] + m.reshape(self._prefix + m.shape[1:])
+            for key, m in zip(("sum_w", "sum_x", "sum_xx"), moments, strict=True)
+        }
+
+    def _fit_gaussians(self, stats, prior) -> tuple[dict[str, float], Gaussians]:
+        """The prior in force (defaults filled in) and the M-step's Gaussians."""
+        p = prior_values(
+            parse_prior(self.with_prior(prior), self.child, self.PRIOR_KEYS), self.PRIOR_KEYS
+        )
+        K = self._g.n
+        g = m_step(
+            self._g,
+            np.reshape(stats["sum_w"], K),
+            np.reshape(stats["sum_x"], (K, self.dim)),
+            np.reshape(stats["sum_xx"], (K,) + np.shape(stats["sum_xx"])[len(self._prefix) :]),
+            p["cov_prior_weight"],
+            p["cov_floor"],
+            self.child,
+            self._label,
+        )
+        return p, g
+
+    # ------------------------------------------------------------------ data
+    def to_dict(self) -> dict[str, Any]:
+        """``_ARRAYS`` as plain lists (no leading P axis when P = 1), ``covariance``, and
+        ``prior`` / ``frozen`` when not the defaults."""
+        out: dict[str, Any] = {}
+        for key in self._ARRAYS:
+            arr = getattr(self, key)
+            tied = key == "cov" and self.covariance == "tied"
+            out[key] = arr.tolist() if tied else squeeze_configs(arr, self.n_parent_configs)
+        out["covariance"] = self.covariance
+        if self.prior is not None:
+            out["prior"] = dict(self.prior)
+        if self.frozen:
+            out["frozen"] = True
+        return out
+
+    @classmethod
+    def from_dict(cls, data, child, parents=(), parent_cards=(), **node):
+        """Build from a spec's ``cpd:`` mapping (the array keys, ``covariance``, ``prior``,
+        ``frozen``).  The node's declared ``dim`` and ``covariance`` must agree with it."""
+        check_keys(child, data, cls._ARRAYS, cls._ARRAYS + ("covariance", "prior", "frozen"))
+        cpd = cls(
+            child,
+            *(data[key] for key in cls._ARRAYS),
+            parents,
+            parent_cards,
+            covariance=resolve_covariance(child, data, node),
+            prior=data.get("prior", node.get("prior")),
+            frozen=bool(data.get("frozen", False)),
+        )
+        if node.get("dim") is not None and node_dim(child, node, None) != cpd.dim:
+            raise ParameterError(
+                f"mean of '{child}' has dimension {cpd.dim} but the node declares "
+                f"dim: {node['dim']}"
+            )
+        return cpd
+
+    @classmethod
+    def initialize(cls, child, parents, parent_cards, rng, values=None, **node):
+        """A starting CPD for EM from the spread of ``values`` (N, D) (see
+        :meth:`_initial_arrays`); without data, means drawn from N(0, I) and identity
+        covariances.
+
+        ``node`` gives ``dim`` (else taken from ``values``), ``covariance`` (default
+        full), ``prior``, and for a mixture ``components``.  Reproducible for a given
+        ``rng``.
+        """
+        covariance = check_covariance_type(node.get("covariance") or "full", child)
+        P = int(np.prod(parent_cards, dtype=np.int64)) if len(parent_cards) else 1
+        x = None if values is None else np.asarray(values, dtype=float)
+        dim = node_dim(child, node, x)
+        x = observed_rows(x, dim, child)
+        arrays = cls._initial_arrays(child, P, dim, x, rng, covariance, node)
+        return cls(
+            child, *arrays, parents, parent_cards, covariance=covariance, prior=node.get("prior")
+        )
+
+    @classmethod
+    def _initial_arrays(cls, child, P, dim, x, rng, covariance, node) -> tuple:
+        """The constructor's arrays (``_ARRAYS`` order) for :meth:`initialize`; ``x`` is
+        the rows with some observed component, or None."""
+        raise NotImplementedError

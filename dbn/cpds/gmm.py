@@ -1,0 +1,237 @@
+"""Gaussian-mixture CPD: a mixture of M Gaussians per configuration of the discrete parents.
+
+p(x | parents = p) = sum_m w[p, m] N(x; mu[p, m], Sigma[p, m]).  The mixture component
+is a hidden discrete variable, as in BNT and in the paper; here it is summed out inside
+the CPD (log-sum-exp) for inference, and recovered as responsibilities in
+:meth:`GMMCPD.accumulate`, so it adds nothing to the junction tree's cliques.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from ..errors import ParameterError
+from . import _gaussian_math as gm
+from .base import DegenerateEMWarning, register_cpd
+
+__all__ = ["GMMCPD"]
+
+_ROW_TOL = 1e-6
+#: The Gaussian prior keys plus ``weight_prior``, a Dirichlet pseudo-count added to every
+#: component's expected count in the M-step of the weights.
+GMM_PRIOR_KEYS = {**gm.GAUSSIAN_PRIOR_KEYS, "weight_prior": 0.0}
+
+
+def _parse_weights(weights, n_configs: int, child: str) -> np.ndarray:
+    try:
+        w = np.array(weights, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"weights of '{child}' are not numeric: {exc}") from None
+    if w.ndim == 1 and n_configs == 1:
+        w = w[None]
+    if w.ndim != 2 or w.shape[0] != n_configs or w.shape[1] < 1:
+        raise ParameterError(
+            f"weights of '{child}' have shape {w.shape}, expected ({n_configs}, M): one row "
+            "of mixture weights per parent configuration"
+        )
+    bad = np.argwhere(~np.isfinite(w) | (w < 0))
+    if bad.size:
+        p, m = (int(i) for i in bad[0])
+        raise ParameterError(
+            f"weights of '{child}': entry [{p}, {m}] = {w[p, m]} is negative or not finite"
+        )
+    sums = w.sum(axis=1)
+    bad_rows = np.flatnonzero(np.abs(sums - 1.0) > _ROW_TOL)
+    if bad_rows.size:
+        raise ParameterError(
+            f"weights of '{child}': rows must sum to 1 (row {int(bad_rows[0])} sums to "
+            f"{sums[bad_rows[0]]:.6g}; {bad_rows.size} bad rows)"
+        )
+    return w / sums[:, None]
+
+
+@register_cpd
+class GMMCPD(gm.GaussianFamilyCPD):
+    """p(x | parents = p) = sum_m ``weights[p, m]`` N(x; ``mean[p, m]``, Sigma_pm).
+
+    Parameters
+    ----------
+    child : str
+    weights : array_like, shape (P, M)
+        Mixture weights per parent configuration (rows sum to 1); (M,) when P = 1.
+    mean : array_like, shape (P, M, D)
+        (M, D) when P = 1.
+    cov : array_like
+        ``full``: (P, M, D, D).  ``diag``: (P, M, D) variances or (P, M, D, D) diagonal
+        matrices.  ``spherical``: (P, M) variances or (P, M, D, D) scaled identities.
+        ``tied``: one (D, D) matrix shared by every component of every parent
+        configuration (sklearn's and hmmlearn's meaning), or (P, M, D, D) identical
+        matrices.  The leading P axis may be left out when P = 1.
+    parents, parent_cards : sequences
+        Discrete parents and their cardinalities.
+    covariance : {"full", "diag", "spherical", "tied"}
+    prior : mapping, optional
+        ``cov_prior_weight`` (default 0; BNT uses 0.01) and ``cov_floor`` (default 1e-6)
+        as for :class:`~dbn.cpds.gaussian.GaussianCPD`; ``weight_prior`` (default 0): a
+        Dirichlet pseudo-count added to each component's expected count.
+    frozen : bool
+        Not trained by EM.
+
+    Attributes
+    ----------
+    weights : ndarray (P, M)
+    mean : ndarray (P, M, D)
+    cov : ndarray
+        (P, M, D, D) full, (P, M, D) diag, (P, M) spherical, or (D, D) tied.
+    dim, n_components : int
+
+    Raises
+    ------
+    ParameterError
+        Bad shapes, weights that are negative or do not sum to 1, and the covariance
+        errors of the Gaussian CPD.
+
+    Notes
+    -----
+    Expected sufficient statistics (:meth:`init_stats`): ``sum_w`` (P, M), ``sum_x``
+    (P, M, D), ``sum_xx`` (P, M, D, D) for full/tied or (P, M, D) for diag/spherical.
+    EM is Bishop's (PRML section 9.2.2) with the E-step for missing components of Little
+    and Rubin (2002, section 11.2), per component.
+    """
+
+    type_name = "gmm"
+    _ARRAYS = ("weights", "mean", "cov")
+    PRIOR_KEYS = GMM_PRIOR_KEYS
+
+    def __init__(
+        self,
+        child: str,
+        weights,
+        mean,
+        cov,
+        parents: Sequence[str] = (),
+        parent_cards: Sequence[int] = (),
+        covariance: str = "full",
+        prior: Mapping[str, float] | None = None,
+        frozen: bool = False,
+    ):
+        super().__init__(child, parents, parent_cards, frozen)
+        w = _parse_weights(weights, self.n_parent_configs, self.child)
+        self._setup(w.shape, mean, cov, covariance, prior)
+        w.flags.writeable = False
+        self.weights = w
+
+    @property
+    def n_components(self) -> int:
+        return self._prefix[1]
+
+    # ------------------------------------------------------------------ inference
+    def _log_joint(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """log w_pm + log N(x_n | p, m), (N, P, M), and its log-sum-exp over m, (N, P)."""
+        with np.errstate(divide="ignore"):
+            log_w = np.log(self.weights)
+        joint = self._g.log_pdf(x).reshape((len(x),) + self._prefix) + log_w
+        # log-sum-exp over the (few) components as slab operations: numpy's reductions
+        # over a short last axis are several times slower
+        peak = joint[:, :, 0].copy()
+        for m in range(1, self.n_components):
+            np.maximum(peak, joint[:, :, m], out=peak)
+        peak[~np.isfinite(peak)] = 0.0
+        mass = np.zeros_like(peak)
+        for m in range(self.n_components):
+            mass += np.exp(joint[:, :, m] - peak)
+        total = peak + np.log(mass)
+        # a wholly missing row has likelihood exactly 1 (the weights sum to 1 only to
+        # round-off)
+        total[np.isnan(x).all(axis=1)] = 0.0
+        return joint, total
+
+    def log_likelihood(self, values: np.ndarray) -> np.ndarray:
+        """log sum_m w_pm N(x_n; mu_pm, Sigma_pm) over the observed components, (N, P).
+
+        Parameters
+        ----------
+        values : ndarray, shape (N, D)
+            NaN marks a missing component; a wholly missing row gives 0.
+        """
+        return self._log_joint(self._values(values))[1]
+
+    def sample(self, parent_config: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One draw per parent configuration index (N,): a component, then a Gaussian."""
+        parent_config = np.asarray(parent_config, dtype=np.int64).reshape(-1)
+        cum = np.cumsum(self.weights, axis=1)[parent_config]
+        u = rng.random(len(parent_config)) * cum[:, -1]
+        m = np.minimum((cum <= u[:, None]).sum(axis=1), self.n_components - 1)
+        return self._g.sample(parent_config * self.n_components + m, rng)
+
+    # ------------------------------------------------------------------ learning
+    def _responsibilities(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """q_n(p) w_pm N(x_n,o | p, m) / sum_m' w_pm' N(x_n,o | p, m') on the observed
+        components o of each row (Bishop PRML eq. 9.23), shape (N, P * M)."""
+        joint, total = self._log_joint(x)
+        return (q[:, :, None] * np.exp(joint - total[:, :, None])).reshape(len(x), -1)
+
+    def maximize(self, stats, prior=None) -> GMMCPD:
+        """Weights from the expected counts (plus ``weight_prior``), and each component's
+        weighted ML mean and covariance, regularised (see the class).
+
+        A component without expected data keeps its mean and covariance, a parent
+        configuration without any keeps its weights; both are reported with a
+        :class:`~dbn.cpds.base.DegenerateEMWarning`.
+        """
+        if self.frozen:
+            return self
+        p, g = self._fit_gaussians(stats, prior)
+        counts = np.reshape(stats["sum_w"], self._prefix) + p["weight_prior"]
+        totals = counts.sum(axis=1)
+        empty = ~(totals > gm.EMPTY_WEIGHT)
+        new_w = counts / np.where(empty, 1.0, totals)[:, None]
+        weights = np.where(empty[:, None], self.weights, new_w)
+        if empty.any() and self.n_components > 1:
+            warnings.warn(
+                f"EM for '{self.child}': no expected data for parent configuration(s) "
+                f"{np.flatnonzero(empty)[:10].tolist()}; kept their mixture weights",
+                DegenerateEMWarning,
+                stacklevel=2,
+            )
+        weights.flags.writeable = False
+        return self._replace(weights=weights, _g=g)
+
+    # ------------------------------------------------------------------ data
+    @classmethod
+    def from_dict(cls, data, child, parents=(), parent_cards=(), **node) -> GMMCPD:
+        """Build from a spec's ``cpd:`` mapping (keys weights, mean, cov, covariance, prior,
+        frozen).  The node's declared ``dim``, ``components`` and ``covariance`` must
+        agree with the arrays."""
+        cpd = super().from_dict(data, child, parents, parent_cards, **node)
+        if node.get("components") is not None and int(node["components"]) != cpd.n_components:
+            raise ParameterError(
+                f"weights of '{child}' have {cpd.n_components} components but the node "
+                f"declares components: {node['components']}"
+            )
+        return cpd
+
+    @classmethod
+    def _initial_arrays(cls, child, P, dim, x, rng, covariance, node):
+        """Uniform weights over ``node['components']`` (default 1); the M means of each
+        parent configuration seeded k-means++ style from the data rows; every
+        covariance the data's."""
+        M = int(node.get("components") or 1)
+        if M < 1:
+            raise ParameterError(f"components of '{child}' must be >= 1 (got {M})")
+        weights = np.full((P, M), 1.0 / M)
+        if x is None:
+            cov = gm.covariance_from_matrix(np.eye(dim), covariance, (P, M))
+            return weights, rng.standard_normal((P, M, dim)), cov
+        _, cov = gm.data_spread(x)
+        if len(x) > 5000:  # seeding needs the spread, not every row
+            x = x[rng.choice(len(x), size=5000, replace=False)]
+        mean = np.stack([gm.kmeans_pp(x, M, rng) for _ in range(P)])
+        return weights, mean, gm.covariance_from_matrix(cov, covariance, (P, M))
+
+    def __repr__(self) -> str:
+        pa = f" | {', '.join(self.parents)}" if self.parents else ""
+        return f"GMMCPD({self.child}{pa}; M={self.n_components}, D={self.dim}, {self.covariance})"
