@@ -1,8 +1,42 @@
 """dbn: exact, fast inference and learning for discrete and Gaussian-mixture (dynamic)
-Bayesian networks.  Knows nothing of HHMMs, tasks or cameras."""
+Bayesian networks.
 
-from . import errors
+The engine knows nothing of HHMMs, tasks or cameras.  Entry points:
+
+- :func:`load` a YAML spec or dict (``kind: bayesian_network``, ``dbn``, or a plugin's);
+- :class:`BayesianNetwork` (junction tree) and :class:`DynamicBayesianNetwork`
+  (batched interface algorithm);
+- :func:`load_model` / ``model.save`` for safe model files;
+- :mod:`dbn.cpds` for the CPD types and :func:`register_cpd`, :func:`register_kind` to
+  extend them; :mod:`dbn.errors` for the error hierarchy.
+"""
+
+from . import cpds, errors
+from .cpds import CPD, register_cpd
+from .dynamic import DynamicBayesianNetwork, OnlineFilter
+from .em import ConvergenceMonitor
 from .factor import Factor
+from .junction_tree import JunctionTree
+from .modelfile import load_model, save_model
+from .network import BayesianNetwork
+from .spec import load, register_kind
+from .variables import Variable
 
-__all__ = ["Factor", "errors"]
+__all__ = [
+    "CPD",
+    "BayesianNetwork",
+    "ConvergenceMonitor",
+    "DynamicBayesianNetwork",
+    "Factor",
+    "JunctionTree",
+    "OnlineFilter",
+    "Variable",
+    "cpds",
+    "errors",
+    "load",
+    "load_model",
+    "register_cpd",
+    "register_kind",
+    "save_model",
+]
 __version__ = "0.1.0"

@@ -290,24 +290,33 @@ class JunctionTree:
         return ops
 
     def _contract(self, ops, target: tuple[str, ...], batch: int) -> np.ndarray:
-        """sum over everything but ``target`` of the product of ``ops``; shape (B, *target)."""
+        """sum over everything but ``target`` of the product of ``ops``; shape (B, *target).
+
+        Target variables that no operand mentions are constant: broadcast as ones.
+        """
+        present = {v for _, scope, _ in ops for v in scope}
+        if any(v not in present for v in target):
+            inner = tuple(v for v in target if v in present)
+            res = self._contract(ops, inner, batch)
+            shape = (batch,) + tuple(self.cards[v] if v in present else 1 for v in target)
+            full = (batch,) + tuple(self.cards[v] for v in target)
+            return np.broadcast_to(res.reshape(shape), full).copy()
         if not ops:
-            shape = (batch,) + tuple(self.cards[v] for v in target)
-            return np.ones(shape)
+            return np.ones((batch,))
         labels: dict[str, int] = {}
         args: list = []
         for arr, scope, is_batched in ops:
             sub = [labels.setdefault(v, len(labels) + 1) for v in scope]
             args += [arr, ([0] + sub) if is_batched else sub]
-        out = [0] + [labels.setdefault(v, len(labels) + 1) for v in target]
+        out = [0] + [labels[v] for v in target]
         any_batched = any(b for _, _, b in ops)
         if not any_batched:  # no batch axis anywhere: contract, then broadcast
             out = out[1:]
-        key = tuple((a.shape, tuple(s)) for a, s in zip(args[0::2], args[1::2], strict=True)) + (
-            tuple(out),
-        )
-        path = _einsum_path(key)
-        res = np.einsum(*args, out, optimize=path) if len(ops) > 1 else np.einsum(*args, out)
+        if len(ops) > 1:
+            key = tuple((a.shape, tuple(s)) for a, s in zip(args[0::2], args[1::2], strict=True))
+            res = np.einsum(*args, out, optimize=_einsum_path(key + (tuple(out),)))
+        else:
+            res = np.einsum(*args, out)
         if not any_batched:
             res = np.broadcast_to(res, (batch,) + res.shape).copy()
         return res
@@ -359,17 +368,8 @@ class JunctionTree:
         return _normalise(self._contract(ops, tuple(variables), batch))[0]
 
     # -------------------------------------------------------------- max-product
-    def mpe(self, factors: Sequence[np.ndarray], batch: int):
-        """Max-product propagation towards the root with traceback.
-
-        Returns
-        -------
-        assignment : dict str -> ndarray (B,) of int
-            A most probable joint configuration of every variable.
-        log_max : ndarray (B,)
-            log of the product of the factors at that configuration (factors' own log
-            scales not included).
-        """
+    def _max_upward(self, factors, batch):
+        """Max-product messages towards the root; returns (clique tables, log scale)."""
         tables: dict[int, np.ndarray] = {}
         messages: dict = {}
         log_max = np.zeros(batch)
@@ -385,6 +385,36 @@ class JunctionTree:
             msg, log_norm = _normalise(msg, np.max)
             log_max += log_norm
             messages[(i, p)] = msg
+        return tables, log_max
+
+    def max_marginal(self, factors: Sequence[np.ndarray], batch: int, target: Sequence[str]):
+        """max over every variable not in ``target`` (a subset of the root clique) of the
+        product of the factors.
+
+        Returns (table (B, *target cards) scaled to maximum 1, log scale (B,)).
+        """
+        tables, log_max = self._max_upward(factors, batch)
+        root = tables[self.root]
+        scope = self.cliques[self.root]
+        axes = tuple(1 + k for k, v in enumerate(scope) if v not in target)
+        table = root.max(axis=axes) if axes else root
+        kept = [v for v in scope if v in target]
+        table = table.transpose([0, *(1 + kept.index(v) for v in target)])
+        table, log_norm = _normalise(table, np.max)
+        return table, log_max + log_norm
+
+    def mpe(self, factors: Sequence[np.ndarray], batch: int):
+        """Max-product propagation towards the root with traceback.
+
+        Returns
+        -------
+        assignment : dict str -> ndarray (B,) of int
+            A most probable joint configuration of every variable.
+        log_max : ndarray (B,)
+            log of the product of the factors at that configuration (factors' own log
+            scales not included).
+        """
+        tables, log_max = self._max_upward(factors, batch)
         assignment: dict[str, np.ndarray] = {}
         rows = np.arange(batch)
         for i in self.preorder:

@@ -1,0 +1,530 @@
+"""Dynamic Bayesian networks (2TBN): a prior slice and a transition slice.
+
+Each node lists its parents in the same slice (``parents``) and in the previous slice
+(``previous``).  CPD tables are ordered previous-slice parents first, then same-slice
+parents.  The transition CPDs are tied over slices t >= 1; a node with previous-slice
+parents has its own slice-0 CPD (``initial``, over its same-slice parents only); a node
+without them uses its CPD in every slice, slice 0 included.  Inference is the batched
+interface algorithm of :mod:`dbn.interface`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import networkx as nx
+import numpy as np
+
+from .cpds import CPD
+from .em import run_em
+from .errors import EvidenceError, ParameterError, SpecError
+from .interface import InterfaceEngine, encode_batch, marginal_of
+from .variables import Variable
+
+__all__ = ["DynamicBayesianNetwork", "OnlineFilter"]
+
+
+class DynamicBayesianNetwork:
+    """A two-slice temporal Bayesian network.
+
+    Parameters
+    ----------
+    variables : sequence of Variable
+    parents : mapping node -> list of same-slice parents
+    previous : mapping node -> list of previous-slice parents
+    cpds : mapping node -> CPD or None
+        Transition CPDs (slices t >= 1; every slice for nodes without previous parents).
+        Parents ordered ``previous`` first, then ``parents``.
+    initial_cpds : mapping node -> CPD or None
+        Slice-0 CPDs of nodes with previous-slice parents (over ``parents`` only).
+    """
+
+    kind = "dbn"
+
+    def __init__(
+        self,
+        variables: Sequence[Variable],
+        parents: Mapping[str, Sequence[str]],
+        previous: Mapping[str, Sequence[str]],
+        cpds: Mapping[str, CPD | None],
+        initial_cpds: Mapping[str, CPD | None] | None = None,
+        name: str | None = None,
+        spec_extra: Mapping | None = None,
+    ):
+        self.variables = {v.name: v for v in variables}
+        self.parents = {n: tuple(parents.get(n, ())) for n in self.variables}
+        self.previous = {n: tuple(previous.get(n, ())) for n in self.variables}
+        self.name = name
+        self._spec_extra = dict(spec_extra or {})
+        self._decls = None
+        for n in self.variables:
+            for p in (*self.parents[n], *self.previous[n]):
+                if p not in self.variables:
+                    raise ParameterError(f"parent '{p}' of '{n}' is not a node")
+                if not self.variables[p].discrete:
+                    raise ParameterError(
+                        f"parent '{p}' of '{n}' is continuous; parents must be discrete"
+                    )
+        graph = nx.DiGraph()
+        graph.add_nodes_from(self.variables)
+        graph.add_edges_from((p, n) for n in self.variables for p in self.parents[n])
+        if not nx.is_directed_acyclic_graph(graph):
+            cycle = nx.find_cycle(graph)
+            raise ParameterError(
+                "the slice graph has a cycle: " + " -> ".join([a for a, _ in cycle] + [cycle[0][0]])
+            )
+        self.order = list(nx.lexicographical_topological_sort(graph))
+        has_next_child = {p for n in self.variables for p in self.previous[n]}
+        self.interface = [n for n in self.order if n in has_next_child]
+        for n, var in self.variables.items():
+            if not var.discrete and (
+                n in has_next_child or any(n in self.parents[c] for c in self.variables)
+            ):
+                raise ParameterError(
+                    f"continuous node '{n}' has children; continuous nodes must be leaves"
+                )
+        initial_cpds = dict(initial_cpds or {})
+        for n in self.variables:
+            if not self.previous[n] and initial_cpds.get(n) is not None:
+                raise ParameterError(
+                    f"'{n}' has no previous-slice parents; its cpd serves slice 0 too, so it takes no 'initial'"
+                )
+        self.cpds = {n: self._check(n, cpds.get(n), 1) for n in self.variables}
+        self.initial_cpds = {
+            n: self._check(n, initial_cpds.get(n), 0) for n in self.variables if self.previous[n]
+        }
+        self._engine = None
+
+    # -------------------------------------------------------------- structure
+    def family_parents(self, node: str, part: int) -> tuple[str, ...]:
+        """Parent node names of ``node``'s CPD in slice 0 (part 0) or t >= 1 (part 1)."""
+        if part == 0 or not self.previous[node]:
+            return self.parents[node]
+        return self.previous[node] + self.parents[node]
+
+    def _check(self, node: str, cpd: CPD | None, part: int) -> CPD | None:
+        if cpd is None:
+            return None
+        var = self.variables[node]
+        pa = (
+            self.family_parents(node, part)
+            if (part == 1 or self.previous[node])
+            else self.parents[node]
+        )
+        cards = tuple(self.variables[p].card for p in pa)
+        which = "initial" if part == 0 else "cpd"
+        if tuple(cpd.parent_cards) != cards:
+            raise ParameterError(
+                f"{which} of '{node}' has parent cardinalities {list(cpd.parent_cards)}, expected "
+                f"{list(cards)} for parents {list(pa)}"
+            )
+        if cpd.discrete != var.discrete:
+            raise ParameterError(f"{which} of '{node}' does not match the node's type")
+        if var.discrete and cpd.card != var.card:
+            raise ParameterError(f"{which} of '{node}' has {cpd.card} states, the node {var.card}")
+        return cpd
+
+    def cpd_at(self, node: str, part: int) -> CPD:
+        """The CPD used in slice 0 (part 0) or slices t >= 1 (part 1)."""
+        if part == 0 and self.previous[node]:
+            cpd = self.initial_cpds[node]
+        else:
+            cpd = self.cpds[node]
+        if cpd is None:
+            raise ParameterError(
+                f"node '{node}' has no {'initial ' if part == 0 and self.previous[node] else ''}"
+                "parameters; give them in the spec or call fit()"
+            )
+        return cpd
+
+    def stats_slice(self, node: str, part: int) -> int:
+        """Which CPD slice-``part`` statistics of ``node`` belong to (0: its initial CPD)."""
+        return 0 if part == 0 and self.previous[node] else 1
+
+    @property
+    def engine(self) -> InterfaceEngine:
+        if self._engine is None:
+            self._engine = InterfaceEngine(self)
+        return self._engine
+
+    @property
+    def hidden_nodes(self) -> list[str]:
+        return [n for n in self.order if self.variables[n].discrete]
+
+    # -------------------------------------------------------------- specs
+    @classmethod
+    def from_spec(cls, spec: Mapping, source: str | None = None) -> DynamicBayesianNetwork:
+        """Build from a ``kind: dbn`` spec dict (DESIGN.md's minimum spec format)."""
+        from .spec import build_cpd, parse_nodes
+
+        decls = parse_nodes(spec, dynamic=True, source=source)
+        cpds, initial = {}, {}
+        for n, d in decls.items():
+            pa_all = d.previous + d.parents
+            cards = [decls[p].var.card for p in pa_all]
+            cpds[n] = build_cpd(d, pa_all, cards, d.cpd, f"nodes.{n}.cpd", source)
+            if d.previous:
+                cards0 = [decls[p].var.card for p in d.parents]
+                initial[n] = build_cpd(
+                    d, d.parents, cards0, d.initial, f"nodes.{n}.initial", source
+                )
+                if d.initial is None and d.cpd is not None:
+                    raise SpecError(
+                        f"nodes.{n}.initial",
+                        "missing: a node with previous-slice parents needs a slice-0 CPD over "
+                        f"its same-slice parents {d.parents}",
+                        source,
+                    )
+            elif d.initial is not None:
+                raise SpecError(
+                    f"nodes.{n}.initial",
+                    "only nodes with previous-slice parents take 'initial' (the cpd serves slice 0)",
+                    source,
+                )
+        try:
+            model = cls(
+                [d.var for d in decls.values()],
+                {n: d.parents for n, d in decls.items()},
+                {n: d.previous for n, d in decls.items()},
+                cpds,
+                initial,
+                name=spec.get("name"),
+                spec_extra={k: v for k, v in spec.items() if k not in ("kind", "nodes", "name")},
+            )
+        except SpecError:
+            raise
+        except ParameterError as exc:
+            raise SpecError("nodes", str(exc), source) from None
+        model._decls = decls
+        return model
+
+    def to_spec(self) -> dict[str, Any]:
+        """The network as a ``kind: dbn`` spec dict including current parameters."""
+        nodes = {}
+        for n in self.order:
+            v = self.variables[n]
+            body: dict[str, Any] = {"type": v.type}
+            if v.discrete:
+                body["states"] = list(v.states)
+            else:
+                body["dim"] = v.dim
+            body["parents"] = list(self.parents[n])
+            if self.previous[n]:
+                body["previous"] = list(self.previous[n])
+            if self._decls is not None:
+                body.update(dict(self._decls[n].extra))
+            if self.previous[n] and self.initial_cpds.get(n) is not None:
+                body["initial"] = self.initial_cpds[n].to_dict()
+            if self.cpds[n] is not None:
+                body["cpd"] = self.cpds[n].to_dict()
+            nodes[n] = body
+        out = {"kind": self.kind, **self._spec_extra, "nodes": nodes}
+        if self.name:
+            out["name"] = self.name
+        return out
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write a safe model file (``.npz`` + JSON header, no pickle)."""
+        from .modelfile import save_model
+
+        save_model(self, path)
+
+    # -------------------------------------------------------------- batches
+    @staticmethod
+    def _as_batch(sequences) -> tuple[list, bool]:
+        if isinstance(sequences, Mapping):
+            return [sequences], True
+        if isinstance(sequences, (str, bytes)) or not isinstance(sequences, Sequence):
+            raise EvidenceError("expected a sequence {node: array} or a list of sequences")
+        return list(sequences), False
+
+    def _unsort(self, batch, arrays: Mapping[str, np.ndarray], single: bool):
+        out = [dict() for _ in range(batch.B)]
+        for k, i in enumerate(batch.order):
+            L = int(batch.lengths[k])
+            for node, arr in arrays.items():
+                out[i][node] = arr[:L, k]
+        return out[0] if single else out
+
+    # -------------------------------------------------------------- inference
+    def log_probability(self, sequences) -> np.ndarray | float:
+        """log P(y_{1:T}) per sequence: an array (n,) for a batch, a float for one."""
+        seqs, single = self._as_batch(sequences)
+        batch = encode_batch(self, seqs)
+        _, log_c, _ = self.engine.forward(batch)
+        ll = np.empty(batch.B)
+        ll[batch.order] = log_c.sum(axis=0)
+        return float(ll[0]) if single else ll
+
+    def filter(self, sequences):
+        """Filtered marginals P(X_t | y_{1:t}) of every discrete node: {node: (T, card)}."""
+        seqs, single = self._as_batch(sequences)
+        batch = encode_batch(self, seqs)
+        _, _, filtered = self.engine.forward(batch, beliefs=self.hidden_nodes)
+        return self._unsort(batch, filtered, single)
+
+    def predict_proba(self, sequences):
+        """Smoothed marginals P(X_t | y_{1:T}) of every discrete node: {node: (T, card)}."""
+        seqs, single = self._as_batch(sequences)
+        batch = encode_batch(self, seqs)
+        _, smoothed, _ = self.engine.smooth(batch, beliefs=self.hidden_nodes)
+        return self._unsort(batch, smoothed, single)
+
+    def predict(self, sequences):
+        """Marginal MAP state per frame of every discrete node: {node: (T,) int}."""
+        proba = self.predict_proba(sequences)
+        if isinstance(proba, dict):
+            return {k: v.argmax(axis=1) for k, v in proba.items()}
+        return [{k: v.argmax(axis=1) for k, v in p.items()} for p in proba]
+
+    def viterbi(self, sequences, return_log_probability: bool = False):
+        """The most probable joint path of all discrete nodes: {node: (T,) int}.
+
+        With ``return_log_probability`` also log P(path, y) per sequence.
+        """
+        seqs, single = self._as_batch(sequences)
+        batch = encode_batch(self, seqs)
+        path, log_p = self.engine.viterbi(batch)
+        out = self._unsort(batch, path, single)
+        if return_log_probability:
+            lp = np.empty(batch.B)
+            lp[batch.order] = log_p
+            return out, (float(lp[0]) if single else lp)
+        return out
+
+    def online(self) -> OnlineFilter:
+        """A streaming filter: ``step(frame) -> {node: (card,)}`` in O(1) memory."""
+        return OnlineFilter(self)
+
+    # -------------------------------------------------------------- sampling
+    def sample(self, n: int, length: int | Sequence[int], seed: int | None = None) -> list[dict]:
+        """Draw ``n`` sequences (ancestral sampling, vectorised over the sequences).
+
+        Returns a list of {node: (T,) int states or (T, dim) floats}.
+        """
+        if isinstance(length, (int, np.integer)):
+            lengths = np.full(n, int(length))
+        else:
+            lengths = np.asarray(length, dtype=int)
+            if len(lengths) != n:
+                raise ParameterError(f"length must be an int or {n} lengths (got {len(lengths)})")
+        if n < 1 or np.any(lengths < 1):
+            raise ParameterError("sample needs n >= 1 and lengths >= 1")
+        rng = np.random.default_rng(seed)
+        T = int(lengths.max())
+        draws: dict[str, list] = {v: [] for v in self.variables}
+        prev: dict[str, np.ndarray] = {}
+        for t in range(T):
+            now: dict[str, np.ndarray] = {}
+            for node in self.order:
+                part = 0 if t == 0 else 1
+                cpd = self.cpd_at(node, part)
+                pa = self.family_parents(node, part)
+                cols = [
+                    prev[p] if (part == 1 and i < len(self.previous[node])) else now[p]
+                    for i, p in enumerate(pa)
+                ]
+                config = (
+                    cpd.parent_config(np.stack(cols, axis=1)) if cols else np.zeros(n, np.int64)
+                )
+                now[node] = cpd.sample(config, rng)
+                draws[node].append(now[node])
+            prev = now
+        out = []
+        for i in range(n):
+            L = int(lengths[i])
+            out.append({v: np.asarray([d[i] for d in draws[v][:L]]) for v in self.variables})
+        return out
+
+    # -------------------------------------------------------------- learning
+    def fit(
+        self,
+        sequences,
+        max_iter: int = 100,
+        tol: float = 1e-6,
+        seed: int | None = None,
+        n_jobs: int = 1,
+        executor=None,
+        progress: bool = False,
+        restarts: int = 1,
+    ) -> DynamicBayesianNetwork:
+        """EM over many sequences (partial evidence on any node in any frame).
+
+        Parameters
+        ----------
+        sequences : list of {node: array over frames}
+        max_iter, tol : EM budget and relative tolerance on the log-likelihood gain.
+        seed : seeds the initialisation of CPDs the spec left without parameters.
+        n_jobs : local processes for the E-step (-1: all cores).
+        executor : any ``concurrent.futures.Executor`` (e.g. Dask's
+            ``client.get_executor()``); the E-step is mapped over it.
+        progress : show a progress bar with the log-likelihood.
+        restarts : number of random initialisations (best final likelihood kept) when
+            some CPDs start without parameters.
+
+        Sets ``history_``: log-likelihood of the data before each M-step, then under the
+        final parameters.
+        """
+        seqs, _ = self._as_batch(sequences)
+        batch = encode_batch(self, seqs)  # validates once
+        chunks = [seqs[i] for i in range(len(seqs))]
+        uninitialised = [n for n in self.variables if self.cpds[n] is None] + [
+            n for n, c in self.initial_cpds.items() if c is None
+        ]
+        rng = np.random.default_rng(seed)
+        best = None
+        for _ in range(max(1, restarts if uninitialised else 1)):
+            start = (dict(self.cpds), dict(self.initial_cpds))
+            if uninitialised:
+                self._initialise(batch, rng)
+            monitor = run_em(self, chunks, max_iter, tol, n_jobs, executor, progress, "EM")
+            if best is None or monitor.history[-1] > best[0]:
+                best = (
+                    monitor.history[-1],
+                    dict(self.cpds),
+                    dict(self.initial_cpds),
+                    monitor.history,
+                )
+            self.cpds, self.initial_cpds = start
+        _, self.cpds, self.initial_cpds, self.history_ = best
+        return self
+
+    def _initialise(self, batch, rng) -> None:
+        from .spec import NodeDecl, initial_cpd
+
+        for part, store in ((1, self.cpds), (0, self.initial_cpds)):
+            for node in list(store):
+                if store[node] is not None:
+                    continue
+                decl = (
+                    self._decls[node]
+                    if self._decls
+                    else NodeDecl(self.variables[node], list(self.parents[node]))
+                )
+                pa = self.family_parents(node, part)
+                cards = [self.variables[p].card for p in pa]
+                values = None
+                if not self.variables[node].discrete and node in batch.values:
+                    v = batch.values[node].reshape(-1, self.variables[node].dim)
+                    v = v[~np.all(np.isnan(v), axis=1)]
+                    values = v if len(v) else None
+                store[node] = initial_cpd(decl, list(pa), cards, rng, values)
+
+    def _spec_for_workers(self) -> dict:
+        return self.to_spec()
+
+    def _e_step(self, sequences) -> tuple[dict, float]:
+        """Expected sufficient statistics of every CPD over a list of sequences."""
+        batch = encode_batch(self, sequences)
+        log_lik, _, counts = self.engine.smooth(batch, stats=True)
+        stats: dict = {}
+        for node in self.variables:
+            for part in (0, 1):
+                cpd = self.initial_cpds.get(node) if part == 0 else self.cpds[node]
+                if cpd is None or (part == 0 and not self.previous[node]):
+                    continue
+                stats[f"{part}:{node}"] = cpd.init_stats()
+        valid = batch.valid()
+        for node in self.variables:
+            var = self.variables[node]
+            if var.discrete:
+                for part in (0, 1):
+                    if (node, part) in counts:
+                        key = f"{part}:{node}"
+                        stats[key] = self.cpd_at(node, part).accumulate(
+                            stats[key], counts[(node, part)]
+                        )
+            elif ("posterior", node) in counts:
+                post = counts[("posterior", node)]
+                vals = batch.values[node]
+                for part in (0, 1):
+                    mask = valid.copy()
+                    if self.previous[node]:
+                        if part == 0:
+                            mask[1:] = False
+                        else:
+                            mask[0] = False
+                    elif part == 0:
+                        continue
+                    mask &= ~np.all(np.isnan(vals), axis=2)
+                    if mask.any():
+                        key = f"{self.stats_slice(node, part)}:{node}"
+                        cpd = self.cpd_at(node, part)
+                        stats[key] = cpd.accumulate(stats[key], post[mask], vals[mask])
+        return stats, float(log_lik.sum())
+
+    def _m_step(self, stats) -> None:
+        self.cpds = {
+            n: (c.maximize(stats[f"1:{n}"]) if c is not None else None)
+            for n, c in self.cpds.items()
+        }
+        self.initial_cpds = {
+            n: (c.maximize(stats[f"0:{n}"]) if c is not None else None)
+            for n, c in self.initial_cpds.items()
+        }
+
+    def __repr__(self) -> str:
+        return f"DynamicBayesianNetwork({len(self.variables)} nodes per slice, interface {self.interface})"
+
+
+class OnlineFilter:
+    """Streaming filtering: one frame at a time, O(1) memory.
+
+    ``step(frame)`` takes ``{node: value}`` for the current frame (missing nodes
+    unobserved) and returns P(X_t | y_{1:t}) for every discrete node; ``log_likelihood``
+    accumulates log P(y_{1:t}).  Equal to :meth:`DynamicBayesianNetwork.filter`.
+    """
+
+    def __init__(self, dbn: DynamicBayesianNetwork):
+        self.dbn = dbn
+        self.engine = dbn.engine
+        self.reset()
+
+    def reset(self) -> None:
+        self.t = 0
+        self.alpha = None
+        self.log_likelihood = 0.0
+        self._tables = self.engine.tables()
+
+    def step(self, frame: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        """Absorb one frame; returns the filtered beliefs {node: (card,)}."""
+        eng = self.engine
+        t_local = 0 if self.t == 0 else 1
+        seq = {}
+        for node, value in frame.items():
+            if node not in self.dbn.variables:
+                raise EvidenceError(f"frame {self.t}: unknown node '{node}'")
+            var = self.dbn.variables[node]
+            if var.discrete:
+                seq[node] = [None] * t_local + [value]
+            else:
+                vec = np.asarray(value, dtype=float).reshape(1, var.dim)
+                seq[node] = np.concatenate([np.full((t_local, var.dim), np.nan), vec])
+        if not seq:  # nothing observed: a frame of pure prediction
+            seq[self.dbn.hidden_nodes[0]] = [None] * (t_local + 1)
+        # a frame after the first is encoded as slice 1 of a two-frame batch, so that the
+        # transition CPDs evaluate it
+        batch = encode_batch(self.dbn, [seq])
+        lik, lik_scale = eng.likelihoods(batch)
+        ev = eng.evidence(batch)
+        sl = eng.slice1 if t_local else eng.slice0
+        factors = eng._factors(sl, self._tables[t_local], ev, lik, t_local, 1, self.alpha)
+        beliefs = self.dbn.hidden_nodes
+        full = any(v not in eng.interface for v in beliefs)
+        cal = sl.tree.calibrate(factors, 1, full=full)
+        log_c = cal.log_z + lik_scale[t_local, :1]
+        eng._check(log_c, t_local, batch)
+        self.log_likelihood += float(log_c[0])
+        self.alpha = cal.belief(eng.interface)
+        out = {
+            v: (
+                marginal_of(self.alpha, eng.interface, v)
+                if v in eng.interface
+                else cal.belief((v,))
+            )[0]
+            for v in beliefs
+        }
+        self.t += 1
+        return out

@@ -1,0 +1,442 @@
+"""The interface algorithm: exact, batched inference in a 2TBN over time.
+
+Murphy (2002, ch. 3): the forward interface I_t (the slice-t nodes with children in
+slice t+1) d-separates the past from the future.  One junction tree is compiled for
+slice 0 and one for the 1.5-slice network (I_{t-1} plus slice t); both are run at every
+time step on a batch of sequences (the rows of every factor array), sorted by length so
+that the active sequences at step t are a prefix of the batch.
+
+Forward (filtering):  alpha_t(I_t) = P(I_t | y_{1:t}) is the root belief of J_t with
+alpha_{t-1} entered as a factor on I_{t-1}; its normaliser c_t = P(y_t | y_{1:t-1}) and
+log P(y_{1:T}) = sum_t log c_t.
+Backward (smoothing): beta_t(I_t) is entered as a factor on I_t, J_t is calibrated, and
+beta_{t-1} is the Shafer-Shenoy message towards the alpha factor; clique beliefs then
+give every family's smoothed marginal (what EM needs).  Only the alphas are stored, so
+memory is O(T x |I|): clique potentials are recomputed on the way back.
+Viterbi: the same recursion in max-product, with a traceback that re-solves J_t with
+I_t clamped to the already decoded value.
+
+References
+----------
+.. [1] K. P. Murphy (2002). Dynamic Bayesian Networks: Representation, Inference and
+   Learning. PhD thesis, UC Berkeley, sec. 3.4 (the interface algorithm).
+.. [2] K. P. Murphy, M. A. Paskin (2001). Linear time inference in hierarchical HMMs.
+   NIPS 14.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ZeroProbabilityError
+from .junction_tree import JunctionTree
+from .network import indicator, layout_families, scaled_likelihood
+
+__all__ = ["InterfaceEngine", "EncodedBatch", "prev_name", "encode_batch", "marginal_of"]
+
+
+def prev_name(node: str) -> str:
+    """Name of a node's copy in the previous slice inside the 1.5-slice network."""
+    return f"{node}[t-1]"
+
+
+@dataclass
+class EncodedBatch:
+    """Sequences encoded once, sorted by decreasing length.
+
+    Attributes
+    ----------
+    lengths : ndarray (B,)
+        Lengths in sorted order.
+    order : ndarray (B,)
+        ``order[k]`` is the caller's index of the k-th sorted sequence.
+    codes : dict node -> ndarray (T, B) int
+        Discrete observations, -1 unobserved (and beyond a sequence's end).
+    values : dict node -> ndarray (T, B, dim) float
+        Continuous observations, NaN missing (and beyond the end).
+    """
+
+    lengths: np.ndarray
+    order: np.ndarray
+    codes: dict
+    values: dict
+
+    @property
+    def T(self) -> int:
+        return int(self.lengths[0]) if len(self.lengths) else 0
+
+    @property
+    def B(self) -> int:
+        return len(self.lengths)
+
+    def active(self, t: int) -> int:
+        """Number of sequences with a frame at time ``t`` (a prefix of the batch)."""
+        return int(np.searchsorted(-self.lengths, -t, side="left"))
+
+    def valid(self) -> np.ndarray:
+        """(T, B) mask of real frames."""
+        return np.arange(self.T)[:, None] < self.lengths[None, :]
+
+
+class _Slice:
+    """One compiled junction tree (slice 0, or the 1.5-slice network) and its layout."""
+
+    def __init__(self, dbn, first: bool, heuristic: str):
+        self.first = first
+        interface = dbn.interface
+        nodes, cards = [], {}
+        if not first:
+            for v in interface:
+                cards[prev_name(v)] = dbn.variables[v].card
+        for n in dbn.order:
+            var = dbn.variables[n]
+            if var.discrete:
+                cards[n] = var.card
+            if first:
+                pa = tuple(dbn.parents[n])
+            else:
+                pa = tuple(prev_name(p) for p in dbn.previous[n]) + tuple(dbn.parents[n])
+            nodes.append((n, pa, var.discrete))
+        I_prev = tuple(prev_name(v) for v in interface)
+        I_now = tuple(interface)
+        extra = [I_now] if first else [I_prev, I_now]
+        self.layout = layout_families(nodes, extra=extra)
+        n_scopes = len(self.layout.scopes)
+        self.beta_index = n_scopes - 1
+        self.alpha_index = None if first else n_scopes - 2
+        required = [I_now] if first else [I_prev, I_now]
+        self.tree = JunctionTree(
+            cards,
+            self.layout.scopes,
+            self.layout.batched,
+            cliques_required=required,
+            root=I_now,
+            heuristic=heuristic,
+        )
+        self.I_prev, self.I_now = I_prev, I_now
+
+
+class InterfaceEngine:
+    """Compiled inference for a :class:`~dbn.dynamic.DynamicBayesianNetwork`.
+
+    The junction trees depend only on the structure; parameters are read from the
+    network's CPDs at every call (``prepare``), so one engine serves all EM iterations.
+    """
+
+    def __init__(self, dbn, heuristic: str = "min_fill"):
+        self.dbn = dbn
+        self.interface = tuple(dbn.interface)
+        self.I_shape = tuple(dbn.variables[v].card for v in self.interface)
+        self.slice0 = _Slice(dbn, True, heuristic)
+        self.slice1 = _Slice(dbn, False, heuristic)
+        self.hidden = [n for n in dbn.order if dbn.variables[n].discrete]
+        self.continuous = [n for n in dbn.order if not dbn.variables[n].discrete]
+
+    # -------------------------------------------------------------- parameters
+    def tables(self) -> tuple[list, list]:
+        """CPD tables as factor arrays for slice 0 and for slices t >= 1."""
+        out = []
+        for sl in (self.slice0, self.slice1):
+            factors = [None] * len(sl.layout.scopes)
+            for node, k in sl.layout.table_of.items():
+                cpd = self.dbn.cpd_at(node, 0 if sl.first else 1)
+                factors[k] = cpd.table.reshape(cpd.parent_cards + (cpd.card,))
+            out.append(factors)
+        return out[0], out[1]
+
+    def likelihoods(self, batch: EncodedBatch) -> tuple[dict, np.ndarray]:
+        """Scaled likelihood factors of the continuous nodes for every frame.
+
+        Returns ({node: (T, B, *parent_cards)}, log scales (T, B)).
+        """
+        T, B = batch.T, batch.B
+        out = {}
+        log_scale = np.zeros((T, B))
+        valid = batch.valid()
+        for node in self.continuous:
+            vals = batch.values.get(node)
+            if vals is None:
+                continue
+            observed = valid & ~np.all(np.isnan(vals), axis=2)
+            cpd1 = self.dbn.cpd_at(node, 1)
+            lik = np.ones((T, B, *cpd1.parent_cards))
+            for first, cpd in ((True, self.dbn.cpd_at(node, 0)), (False, cpd1)):
+                mask = observed.copy()
+                if first:
+                    mask[1:] = False
+                else:
+                    mask[0] = False
+                if not mask.any():
+                    continue
+                if first and cpd.parent_cards != cpd1.parent_cards:
+                    lik0 = np.ones((B, *cpd.parent_cards))
+                    rows = np.flatnonzero(mask[0])
+                    l0, p0 = scaled_likelihood(cpd, vals[0, rows], cpd.parent_cards)
+                    lik0[rows] = l0
+                    log_scale[0, rows] += p0
+                    out[(node, 0)] = lik0
+                    continue
+                lv, peak = scaled_likelihood(cpd, vals[mask], cpd.parent_cards)
+                lik[mask] = lv
+                log_scale[mask] += peak
+            out[node] = lik
+        return out, log_scale
+
+    def evidence(self, batch: EncodedBatch) -> dict:
+        """Indicator factors (T, B, card) of discrete nodes observed in some frame."""
+        out = {}
+        for node in self.hidden:
+            codes = batch.codes.get(node)
+            if codes is None or not (codes >= 0).any():
+                continue
+            card = self.dbn.variables[node].card
+            out[node] = indicator(codes.reshape(-1), card).reshape(codes.shape + (card,))
+        return out
+
+    def _factors(self, sl: _Slice, tables, ev, lik, t: int, n: int, alpha=None, beta=None):
+        factors = list(tables)
+        for node, k in sl.layout.evidence_of.items():
+            if node in ev:
+                factors[k] = ev[node][t, :n]
+        for node, k in sl.layout.likelihood_of.items():
+            if sl.first and (node, 0) in lik:
+                factors[k] = lik[(node, 0)][:n]
+            elif node in lik:
+                factors[k] = lik[node][t, :n]
+        if sl.alpha_index is not None:
+            factors[sl.alpha_index] = alpha
+        factors[sl.beta_index] = beta
+        return factors
+
+    def _check(self, log_c: np.ndarray, t: int, batch: EncodedBatch) -> None:
+        bad = np.flatnonzero(~np.isfinite(log_c))
+        if bad.size:
+            k = int(bad[0])
+            seq = int(batch.order[k])
+            observed = [n for n, c in batch.codes.items() if c[t, k] >= 0]
+            observed += [n for n, v in batch.values.items() if not np.all(np.isnan(v[t, k]))]
+            raise ZeroProbabilityError(
+                f"sequence {seq}, frame {t}: the evidence has probability zero under the model "
+                f"(nodes observed in that frame: {sorted(observed)})",
+                node=sorted(observed)[0] if observed else None,
+                frame=t,
+                sequence=seq,
+            )
+
+    # -------------------------------------------------------------- forward
+    def forward(self, batch: EncodedBatch, beliefs: Sequence[str] = ()):
+        """Filtering.
+
+        Returns
+        -------
+        alpha : ndarray (T, B, *I_shape)
+            P(I_t | y_{1:t}) (zero beyond a sequence's end).
+        log_c : ndarray (T, B)
+            log P(y_t | y_{1:t-1}) (zero beyond the end).
+        filtered : dict node -> ndarray (T, B, card)
+            P(X_t | y_{1:t}) for the nodes in ``beliefs``.
+        """
+        T, B = batch.T, batch.B
+        tables0, tables1 = self.tables()
+        lik, lik_scale = self.likelihoods(batch)
+        ev = self.evidence(batch)
+        alpha = np.zeros((T, B, *self.I_shape))
+        log_c = np.zeros((T, B))
+        filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        out_of_interface = [v for v in beliefs if v not in self.interface]
+        for t in range(T):
+            n = batch.active(t)
+            sl = self.slice0 if t == 0 else self.slice1
+            factors = self._factors(
+                sl, tables0 if t == 0 else tables1, ev, lik, t, n, alpha[t - 1, :n] if t else None
+            )
+            cal = sl.tree.calibrate(factors, n, full=bool(out_of_interface))
+            log_c[t, :n] = cal.log_z + lik_scale[t, :n]
+            self._check(log_c[t, :n], t, batch)
+            alpha[t, :n] = cal.belief(self.interface)
+            for v in beliefs:
+                filtered[v][t, :n] = (
+                    marginal_of(alpha[t, :n], self.interface, v)
+                    if v in self.interface
+                    else cal.belief((v,))
+                )
+        return alpha, log_c, filtered
+
+    # -------------------------------------------------------------- backward
+    def smooth(self, batch: EncodedBatch, beliefs: Sequence[str] = (), stats: bool = False):
+        """Forward-backward.
+
+        Returns
+        -------
+        log_lik : ndarray (B,)
+            log P(y_{1:T}) per sequence (sorted order).
+        smoothed : dict node -> (T, B, card)
+            P(X_t | y_{1:T}) for ``beliefs``.
+        counts : dict
+            If ``stats``: expected family counts, ``{(node, 0 | 1): (P, card)}`` for
+            discrete nodes (slice 0 and slices t >= 1 summed over time and batch), and
+            ``{(node, 0 | 1): (N, P)}`` parent posteriors of continuous nodes for every
+            frame where they are observed (in the order of ``frame_index``).
+        """
+        T, B = batch.T, batch.B
+        alpha, log_c, _ = self.forward(batch)
+        tables0, tables1 = self.tables()
+        lik, _ = self.likelihoods(batch)
+        ev = self.evidence(batch)
+        smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        counts: dict = {}
+        parent_post: dict = {}
+        if stats:
+            for node in self.continuous:
+                if node in batch.values:
+                    cpd = self.dbn.cpd_at(node, 1)
+                    parent_post[node] = np.zeros((T, B, cpd.n_parent_configs))
+        beta = np.ones((B, *self.I_shape))
+        for t in range(T - 1, -1, -1):
+            n = batch.active(t)
+            sl = self.slice0 if t == 0 else self.slice1
+            factors = self._factors(
+                sl,
+                tables0 if t == 0 else tables1,
+                ev,
+                lik,
+                t,
+                n,
+                alpha[t - 1, :n] if t else None,
+                beta[:n],
+            )
+            cal = sl.tree.calibrate(factors, n, full=True)
+            for v in beliefs:
+                if v in self.interface:
+                    smoothed[v][t, :n] = marginal_of(alpha[t, :n] * beta[:n], self.interface, v)
+                else:
+                    smoothed[v][t, :n] = cal.belief((v,))
+            if stats:
+                part = 0 if t == 0 else 1
+                for node, fam in sl.layout.family.items():
+                    if self.dbn.variables[node].discrete:
+                        key = (node, self.dbn.stats_slice(node, part))
+                        c = cal.belief(fam).sum(axis=0).reshape(-1, self.dbn.variables[node].card)
+                        counts[key] = counts.get(key, 0.0) + c
+                    elif node in parent_post:
+                        parent_post[node][t, :n] = cal.belief(fam).reshape(n, -1)
+            if t:
+                beta_prev = cal.belief(sl.I_prev, exclude=(sl.alpha_index,))
+                beta = np.ones((B, *self.I_shape))
+                beta[:n] = beta_prev
+        log_lik = log_c.sum(axis=0)
+        if stats:
+            for node, post in parent_post.items():
+                counts[("posterior", node)] = post
+        return log_lik, smoothed, counts
+
+    # -------------------------------------------------------------- viterbi
+    def viterbi(self, batch: EncodedBatch):
+        """The most probable joint path of every hidden discrete node.
+
+        Returns ({node: (T, B) int}, log P(path, y) (B,)).
+        """
+        T, B = batch.T, batch.B
+        tables0, tables1 = self.tables()
+        lik, lik_scale = self.likelihoods(batch)
+        ev = self.evidence(batch)
+        delta = np.zeros((T, B, *self.I_shape))
+        log_m = np.zeros((T, B))
+        for t in range(T):
+            n = batch.active(t)
+            sl = self.slice0 if t == 0 else self.slice1
+            factors = self._factors(
+                sl, tables0 if t == 0 else tables1, ev, lik, t, n, delta[t - 1, :n] if t else None
+            )
+            table, log_scale = sl.tree.max_marginal(factors, n, self.interface)
+            log_m[t, :n] = log_scale + lik_scale[t, :n]
+            self._check(log_m[t, :n], t, batch)
+            delta[t, :n] = table
+        path = {v: np.full((T, B), -1, dtype=np.int64) for v in self.hidden}
+        current = np.zeros((B, len(self.interface)), dtype=np.int64)
+        ends = batch.lengths - 1
+        for t in range(T - 1, -1, -1):
+            n = batch.active(t)
+            ending = np.flatnonzero(ends[:n] == t)
+            if ending.size:
+                flat = delta[t, ending].reshape(ending.size, -1).argmax(axis=1)
+                current[ending] = np.stack(np.unravel_index(flat, self.I_shape), axis=1)
+            clamp = np.zeros((n, *self.I_shape))
+            clamp[(np.arange(n), *current[:n].T)] = 1.0
+            sl = self.slice0 if t == 0 else self.slice1
+            factors = self._factors(
+                sl,
+                tables0 if t == 0 else tables1,
+                ev,
+                lik,
+                t,
+                n,
+                delta[t - 1, :n] if t else None,
+                clamp,
+            )
+            assignment, _ = sl.tree.mpe(factors, n)
+            for v in self.hidden:
+                path[v][t, :n] = assignment[v]
+            if t:
+                current[:n] = np.stack([assignment[prev_name(v)] for v in self.interface], axis=1)
+        return path, log_m.sum(axis=0)
+
+
+def marginal_of(table: np.ndarray, interface: Sequence[str], node: str) -> np.ndarray:
+    """Normalised marginal of ``node`` from a (B, *I) table over the interface."""
+    axis = 1 + list(interface).index(node)
+    other = tuple(a for a in range(1, table.ndim) if a != axis)
+    m = table.sum(axis=other) if other else table
+    total = m.sum(axis=1, keepdims=True)
+    return m / np.where(total > 0, total, 1.0)
+
+
+def encode_batch(dbn, sequences: Sequence[Mapping]) -> EncodedBatch:
+    """Encode a list of sequences {node: array over T} (see DynamicBayesianNetwork)."""
+    from .errors import EvidenceError
+    from .variables import check_names, encode_column
+
+    lengths = []
+    encoded = []
+    for i, seq in enumerate(sequences):
+        if not isinstance(seq, Mapping):
+            raise EvidenceError(f"sequence {i}: must be a dict {{node: array over frames}}")
+        check_names(dbn.variables, list(seq), f"sequence {i}: ")
+        cols = {}
+        T = None
+        for node, vals in seq.items():
+            var = dbn.variables[node]
+            arr = encode_column(var, vals, 0, f"sequence {i}: ")
+            if T is not None and len(arr) != T:
+                raise EvidenceError(
+                    f"sequence {i}: '{node}' has {len(arr)} frames but other nodes have {T}"
+                )
+            T = len(arr)
+            cols[node] = arr
+        if not T:
+            raise EvidenceError(f"sequence {i}: has no frames (give at least one node's values)")
+        lengths.append(T)
+        encoded.append(cols)
+    if not encoded:
+        raise EvidenceError("the batch holds no sequence")
+    lengths = np.asarray(lengths, dtype=np.int64)
+    order = np.argsort(-lengths, kind="stable")
+    lengths_sorted = lengths[order]
+    T, B = int(lengths_sorted[0]), len(order)
+    codes, values = {}, {}
+    names = {k for cols in encoded for k in cols}
+    for node in names:
+        var = dbn.variables[node]
+        if var.discrete:
+            arr = np.full((T, B), -1, dtype=np.int64)
+        else:
+            arr = np.full((T, B, var.dim), np.nan)
+        for k, i in enumerate(order):
+            col = encoded[i].get(node)
+            if col is not None:
+                arr[: len(col), k] = col
+        (codes if var.discrete else values)[node] = arr
+    return EncodedBatch(lengths_sorted, order, codes, values)

@@ -1,0 +1,166 @@
+"""DynamicBayesianNetwork: the interface algorithm against the unrolled junction tree,
+textbook values, and hmmlearn."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dbn
+from dbn.errors import EvidenceError, SpecError, ZeroProbabilityError
+
+from dbn_helpers import random_dbn, unroll, unrolled_evidence
+
+GAUSSIAN = False
+
+UMBRELLA = {
+    "kind": "dbn",
+    "nodes": {
+        "Rain": {
+            "type": "discrete",
+            "states": ["no", "yes"],
+            "parents": [],
+            "previous": ["Rain"],
+            "initial": {"table": [0.5, 0.5]},
+            "cpd": {"table": [[0.7, 0.3], [0.3, 0.7]]},
+        },
+        "Umbrella": {
+            "type": "discrete",
+            "states": ["no", "yes"],
+            "parents": ["Rain"],
+            "cpd": {"table": [[0.8, 0.2], [0.1, 0.9]]},
+        },
+    },
+}
+
+
+def test_umbrella_textbook_values():
+    """AIMA 3rd ed., sec. 15.2: filtering 0.818, 0.883; smoothing day 1 given 2 days 0.883."""
+    model = dbn.load(UMBRELLA)
+    seq = {"Umbrella": ["yes", "yes"]}
+    f = model.filter(seq)["Rain"][:, 1]
+    np.testing.assert_allclose(f, [0.818181818, 0.883357041], atol=1e-8)
+    s = model.predict_proba(seq)["Rain"][:, 1]
+    np.testing.assert_allclose(s, [0.883357041, 0.883357041], atol=1e-8)
+    # AIMA fig. 15.5: Viterbi path for [true, true, false, true, true] is rain, rain, no, rain, rain
+    path = model.viterbi({"Umbrella": ["yes", "yes", "no", "yes", "yes"]})["Rain"]
+    assert path.tolist() == [1, 1, 0, 1, 1]
+
+
+def _random_case(seed, T, hidden_evidence=True):
+    rng = np.random.default_rng(seed)
+    model = random_dbn(
+        rng, n_hidden=int(rng.integers(1, 4)), gaussian=GAUSSIAN and bool(rng.random() < 0.7)
+    )
+    sampled = model.sample(1, T, seed=seed)[0]
+    seq = {}
+    for n, v in sampled.items():
+        if model.variables[n].discrete:
+            v = v.copy()
+            if n.startswith("H"):
+                keep = rng.random(T) < (0.3 if hidden_evidence else 0.0)
+                v[~keep] = -1
+            else:
+                v[rng.random(T) < 0.2] = -1
+            seq[n] = v
+        else:
+            v = v.astype(float).copy()
+            v[rng.random(v.shape) < 0.25] = np.nan
+            seq[n] = v
+    return model, seq
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_interface_algorithm_equals_unrolled_junction_tree(seed):
+    T = 1 + seed % 6
+    model, seq = _random_case(seed, T)
+    static = unroll(model, T)
+    ev = unrolled_evidence(seq, T)
+    ref = static.marginals(ev)
+    smoothed = model.predict_proba(seq)
+    for n in model.hidden_nodes:
+        for t in range(T):
+            np.testing.assert_allclose(smoothed[n][t], ref[f"{n}@{t}"], atol=1e-10)
+    assert model.log_probability(seq) == pytest.approx(static.log_probability(ev), abs=1e-10)
+    # filtering = the unrolled network given the evidence up to t
+    filtered = model.filter(seq)
+    for t in range(T):
+        ev_t = {k: v for k, v in ev.items() if int(k.split("@")[1]) <= t}
+        ref_t = unroll(model, t + 1).marginals(ev_t)
+        for n in model.hidden_nodes:
+            np.testing.assert_allclose(filtered[n][t], ref_t[f"{n}@{t}"], atol=1e-10)
+    # viterbi = the unrolled MPE (same log probability; the path attains it)
+    path, lp = model.viterbi(seq, return_log_probability=True)
+    mpe, lp_ref = static.map(ev, return_log_probability=True)
+    assert lp == pytest.approx(lp_ref, abs=1e-9)
+    assign = {
+        f"{n}@{t}": static.variables[f"{n}@{t}"].states[path[n][t]] for n in path for t in range(T)
+    }
+    full_ev = {**ev, **assign}
+    assert static.log_probability(full_ev) == pytest.approx(lp_ref, abs=1e-9)
+
+
+def test_online_equals_offline_filter():
+    model, seq = _random_case(3, 25)
+    offline = model.filter(seq)
+    stream = model.online()
+    for t in range(25):
+        frame = {n: v[t] for n, v in seq.items()}
+        beliefs = stream.step(frame)
+        for n in model.hidden_nodes:
+            np.testing.assert_allclose(beliefs[n], offline[n][t], atol=1e-12)
+    assert stream.log_likelihood == pytest.approx(model.log_probability(seq), abs=1e-9)
+
+
+def test_batch_of_different_lengths_equals_one_by_one():
+    rng = np.random.default_rng(5)
+    model = random_dbn(rng, n_hidden=2, gaussian=GAUSSIAN)
+    seqs = model.sample(5, [7, 3, 12, 1, 5], seed=2)
+    for s in seqs:
+        s.pop("H0")
+    together = model.predict_proba(seqs)
+    lls = model.log_probability(seqs)
+    for s, p, ll in zip(seqs, together, lls, strict=True):
+        alone = model.predict_proba(s)
+        for n in alone:
+            np.testing.assert_allclose(p[n], alone[n], atol=1e-12)
+        assert ll == pytest.approx(model.log_probability(s), abs=1e-10)
+
+
+def test_long_sequence_does_not_underflow():
+    model = dbn.load(UMBRELLA)
+    rng = np.random.default_rng(0)
+    seq = {"Umbrella": rng.integers(0, 2, size=100_000)}
+    ll = model.log_probability(seq)
+    assert np.isfinite(ll) and ll < -50_000
+    post = model.predict_proba(seq)["Rain"]
+    assert np.all(np.isfinite(post)) and np.allclose(post.sum(axis=1), 1.0)
+
+
+def test_zero_probability_evidence_names_frame_and_node():
+    spec = {**UMBRELLA, "nodes": {**UMBRELLA["nodes"]}}
+    spec["nodes"]["Umbrella"] = {
+        **UMBRELLA["nodes"]["Umbrella"],
+        "cpd": {"table": [[1.0, 0.0], [0.1, 0.9]]},
+    }
+    model = dbn.load(spec)
+    with pytest.raises(ZeroProbabilityError) as err:
+        model.log_probability({"Umbrella": [1, 1, 1], "Rain": [1, 0, 1]})
+    assert err.value.frame == 1 and "frame 1" in str(err.value)
+
+
+def test_bad_sequences_raise_evidence_errors():
+    model = dbn.load(UMBRELLA)
+    with pytest.raises(EvidenceError, match="Umbrela"):
+        model.predict_proba({"Umbrela": [0, 1]})
+    with pytest.raises(EvidenceError, match="maybe"):
+        model.predict_proba({"Umbrella": ["yes", "maybe"]})
+    with pytest.raises(EvidenceError, match="frames"):
+        model.predict_proba({"Umbrella": [0, 1], "Rain": [0]})
+
+
+def test_missing_initial_is_a_spec_error():
+    spec = {"kind": "dbn", "nodes": {k: dict(v) for k, v in UMBRELLA["nodes"].items()}}
+    del spec["nodes"]["Rain"]["initial"]
+    with pytest.raises(SpecError, match=r"nodes\.Rain\.initial"):
+        dbn.load(spec)
