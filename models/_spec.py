@@ -1,0 +1,718 @@
+"""Parsing and validation of ``kind: hhmm`` specs into plain parameter arrays.
+
+A parsed spec is an :class:`HHMMStructure`: the levels top to bottom, each with its
+sub-HMM parameters stacked over the states of the level above, and the observation
+nodes.  Grammars (allowed starts, successors and exits) are turned into tables here,
+with their structural zeros recorded in masks so that the compiler can keep them fixed.
+
+Notation (Murphy & Paskin 2001; DESIGN.md "models/"): levels d = 1..D top to bottom,
+code index ``l = d - 1``.  Level l's sub-HMM given parent state k (a state of level l-1;
+the top level has one virtual root parent, k = 0) has
+
+* ``initial[k]`` (N,): pi^d_k at slice 1;
+* ``restart[k]`` (N,): pi^d_k when the parent starts it anew at t > 1 (BNT keeps the
+  two apart: different parameter objects, learned from different counts);
+* ``trans[k]`` (N, N): A^d_k(i, j), the transition given that the level does not end;
+* ``end[k]`` (N,): A^d_k(i, end) = P(F^d_t = true | Q^d_t = i, k, F^{d+1}_t = true);
+  ``None`` for a top level without a finish flag (it never ends).
+
+States of level l that are not children of k have zero probability in ``initial[k]``,
+``restart[k]`` and every ``trans[k][i]``; their own rows are unreachable.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+import dbn
+
+__all__ = [
+    "Level",
+    "Observation",
+    "HHMMStructure",
+    "parse_spec",
+    "FLAG_STATES",
+    "finish_node",
+]
+
+#: the two states of a finish flag F^d_t; index 1 = true ("the level finished at t")
+FLAG_STATES = ("false", "true")
+
+_OBS_TYPES = ("discrete", "gaussian", "gmm")
+_LEVEL_KEYS = {
+    "name",
+    "states",
+    "models",
+    "start",
+    "initial",
+    "restart",
+    "transitions",
+    "end",
+    "grammar",
+    "finish",
+    "restart_after_child",
+    "zeros",
+    "description",
+}
+_MODEL_KEYS = {"children", "start", "initial", "restart", "transitions", "end", "grammar"}
+_GRAMMAR_KEYS = {"starts", "successors", "exits", "self_loops", "duration"}
+_OBS_KEYS = {
+    "type",
+    "states",
+    "columns",
+    "column",
+    "depends_on",
+    "components",
+    "covariance",
+    "cpd",
+    "prior",
+    "frozen",
+    "derive",
+    "lag",
+    "quaternion",
+    "standardize",
+    "standardise",
+    "scaler",
+    "weight",
+    "every",
+    "description",
+}
+
+
+def finish_node(level: str) -> str:
+    """Name of the finish flag node F^d of ``level`` in the compiled DBN."""
+    return f"F_{level}"
+
+
+@dataclass
+class Level:
+    """One level of the hierarchy with its sub-HMMs stacked over the parent states.
+
+    Attributes
+    ----------
+    name : str
+    states : tuple of str, length N
+    children : list of ndarray of int
+        ``children[k]``: sorted state indices that parent state k may call; one entry
+        (all states) for the top level.
+    initial, restart : ndarray, shape (K, N)
+        pi^d_k at slice 1 and after a restart (K parent states; K = 1 at the top).
+    trans : ndarray, shape (K, N, N)
+        A^d_k(i, j), rows of non-children arbitrary (unreachable).
+    end : ndarray, shape (K, N), or None
+        A^d_k(i, end); None for a top level that never finishes.
+    zero_initial, zero_restart, zero_trans, zero_end : ndarray of bool
+        Structural zeros (same shapes); with ``fixed_zeros`` they stay zero in EM.
+    restart_after_child : bool
+        Top level only: after every finished child Q^1 is drawn anew from ``restart``
+        (the paper's eq. 2 as printed), instead of from A^1.
+    fixed_zeros : bool
+        Structural zeros are fixed entries (default) rather than learnable.
+    """
+
+    name: str
+    states: tuple[str, ...]
+    children: list[np.ndarray]
+    initial: np.ndarray
+    restart: np.ndarray
+    trans: np.ndarray
+    end: np.ndarray | None
+    zero_initial: np.ndarray
+    zero_restart: np.ndarray
+    zero_trans: np.ndarray
+    zero_end: np.ndarray | None
+    restart_after_child: bool = False
+    fixed_zeros: bool = True
+    description: str | None = None
+
+    @property
+    def card(self) -> int:
+        return len(self.states)
+
+    @property
+    def n_parents(self) -> int:
+        return len(self.children)
+
+
+@dataclass
+class Observation:
+    """An observation node: its distribution, data columns and the levels it reads.
+
+    Attributes
+    ----------
+    name : str
+    type : {'discrete', 'gaussian', 'gmm'}
+    columns : tuple of str
+        Data columns (one for a discrete node; D for a continuous one, before
+        derivation).
+    depends_on : tuple of str
+        Level names (the node's parents), in table order.
+    node : dict
+        Remaining node keys passed to the compiled DBN (``states``, ``components``,
+        ``covariance``, ``cpd``, ``prior``, ``frozen``).
+    features : dict
+        Observation-layer options (``derive``, ``lag``, ``quaternion``,
+        ``standardize``, ``scaler``, ``weight``, ``every``) read by
+        :mod:`models.features`.
+    """
+
+    name: str
+    type: str
+    columns: tuple[str, ...]
+    depends_on: tuple[str, ...]
+    node: dict[str, Any] = field(default_factory=dict)
+    features: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class HHMMStructure:
+    """A validated ``kind: hhmm`` spec.
+
+    Attributes
+    ----------
+    levels : list of Level, top to bottom (D >= 2)
+    observations : list of Observation
+    top_finish : bool
+        Whether the top level has a finish flag F^1 (then ``levels[0].end`` is set).
+    name, description : str or None
+    extra : dict
+        Unknown top-level keys kept verbatim (``recognizer`` options and the like).
+    """
+
+    levels: list[Level]
+    observations: list[Observation]
+    top_finish: bool
+    name: str | None = None
+    description: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def depth(self) -> int:
+        return len(self.levels)
+
+    def level(self, name: str) -> Level:
+        for lv in self.levels:
+            if lv.name == name:
+                return lv
+        raise KeyError(name)
+
+    def level_index(self, name: str) -> int:
+        return [lv.name for lv in self.levels].index(name)
+
+
+# ---------------------------------------------------------------------- helpers
+class _Ctx:
+    """Raises SpecError with the YAML path and the spec's source file."""
+
+    def __init__(self, source: str | None):
+        self.source = source
+
+    def fail(self, path: str, message: str):
+        raise dbn.errors.SpecError(path, message, self.source)
+
+    def mapping(self, value, path: str) -> Mapping:
+        if not isinstance(value, Mapping):
+            self.fail(path, f"expected a mapping, got {type(value).__name__}")
+        return value
+
+    def names(self, value, path: str, allowed: Sequence[str] | None = None) -> list[str]:
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, Sequence):
+            self.fail(path, f"expected a list of names, got {type(value).__name__}")
+        out = []
+        for i, v in enumerate(value):
+            if not isinstance(v, str | int) or isinstance(v, bool):
+                self.fail(f"{path}[{i}]", f"expected a name, got {v!r}")
+            v = str(v)
+            if allowed is not None and v not in allowed:
+                self.fail(f"{path}[{i}]", f"unknown state {v!r} (expected one of {list(allowed)})")
+            out.append(v)
+        if len(set(out)) != len(out):
+            dup = next(v for v in out if out.count(v) > 1)
+            self.fail(path, f"{dup!r} is listed twice")
+        return out
+
+    def unknown_keys(self, value: Mapping, allowed: set[str], path: str) -> None:
+        extra = sorted(set(value) - allowed)
+        if extra:
+            self.fail(f"{path}.{extra[0]}", f"unknown key (expected one of {sorted(allowed)})")
+
+    def vector(self, value, labels: Sequence[str], path: str, what: str) -> np.ndarray:
+        """A probability vector over ``labels``: a list or a {label: p} mapping."""
+        n = len(labels)
+        if isinstance(value, Mapping):
+            vec = np.zeros(n)
+            for key, p in value.items():
+                if str(key) not in labels:
+                    self.fail(f"{path}.{key}", f"unknown state (expected one of {list(labels)})")
+                vec[list(labels).index(str(key))] = self.number(p, f"{path}.{key}")
+            return vec
+        try:
+            vec = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            self.fail(path, f"{what} must be numbers, got {value!r}")
+        if vec.shape != (n,):
+            self.fail(path, f"{what} has shape {vec.shape}, expected ({n},) over {list(labels)}")
+        if not np.all(np.isfinite(vec)) or np.any(vec < 0):
+            self.fail(path, f"{what} must be non-negative numbers, got {vec.tolist()}")
+        return vec
+
+    def number(self, value, path: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            self.fail(path, f"expected a number, got {value!r}")
+        if not np.isfinite(value) or value < 0:
+            self.fail(path, f"expected a non-negative number, got {value!r}")
+        return float(value)
+
+    def distribution(self, vec: np.ndarray, path: str, what: str, atol: float = 1e-6):
+        total = vec.sum()
+        if abs(total - 1.0) > atol:
+            self.fail(path, f"{what} must sum to 1 (got {total:.6g})")
+        return vec / total
+
+    def matrix(self, value, labels: Sequence[str], path: str) -> np.ndarray:
+        """A row-stochastic matrix over ``labels``: nested lists or {i: {j: p}}."""
+        n = len(labels)
+        if isinstance(value, Mapping):
+            mat = np.zeros((n, n))
+            for key, row in value.items():
+                if str(key) not in labels:
+                    self.fail(f"{path}.{key}", f"unknown state (expected one of {list(labels)})")
+                i = list(labels).index(str(key))
+                mat[i] = self.vector(row, labels, f"{path}.{key}", "a transition row")
+            missing = [labels[i] for i in range(n) if mat[i].sum() == 0]
+            if missing:
+                self.fail(path, f"no transition row for {missing[0]!r}")
+        else:
+            try:
+                mat = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                self.fail(path, f"transitions must be numbers, got {value!r}")
+            if mat.shape != (n, n):
+                self.fail(path, f"transitions have shape {mat.shape}, expected ({n}, {n})")
+            if not np.all(np.isfinite(mat)) or np.any(mat < 0):
+                self.fail(path, "transitions must be non-negative numbers")
+        for i in range(n):
+            mat[i] = self.distribution(mat[i], f"{path}[{i}]", f"transition row {labels[i]!r}")
+        return mat
+
+
+def _grammar_tables(
+    ctx: _Ctx, g: Mapping, children: list[str], path: str, self_loops_default: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Turn a grammar into (start, trans, end) and their structural-zero masks.
+
+    The grammar is an automaton with an explicit end column (BNT's
+    ``add_hhmm_end_state`` form): from state i, stay with probability
+    ``1 - 1/duration`` (if self loops are allowed), and share the leaving mass
+    ``1/duration`` uniformly between the allowed successors and, if i is an exit, the
+    end.  Then ``end = Afull(i, end)`` and ``A = Afull(i, :N) / (1 - end)``.
+    """
+    ctx.unknown_keys(g, _GRAMMAR_KEYS, path)
+    n = len(children)
+    starts = ctx.names(g.get("starts", children), f"{path}.starts", children)
+    exits = ctx.names(g.get("exits", children), f"{path}.exits", children)
+    self_loops = g.get("self_loops", self_loops_default)
+    if not isinstance(self_loops, bool):
+        ctx.fail(f"{path}.self_loops", f"expected true or false, got {self_loops!r}")
+    duration = g.get("duration", 10.0)
+    if isinstance(duration, Mapping):
+        dur = np.full(n, 10.0)
+        for key, v in duration.items():
+            if str(key) not in children:
+                ctx.fail(f"{path}.duration.{key}", f"unknown state (expected one of {children})")
+            dur[children.index(str(key))] = ctx.number(v, f"{path}.duration.{key}")
+    else:
+        dur = np.full(n, ctx.number(duration, f"{path}.duration"))
+    if np.any(dur < 1):
+        ctx.fail(f"{path}.duration", "mean durations are in frames and must be >= 1")
+    succ_spec = g.get("successors")
+    if succ_spec is None:
+        allowed = np.ones((n, n), dtype=bool)
+    else:
+        ctx.mapping(succ_spec, f"{path}.successors")
+        allowed = np.zeros((n, n), dtype=bool)
+        for key, nxt in succ_spec.items():
+            if str(key) not in children:
+                ctx.fail(f"{path}.successors.{key}", f"unknown state (expected one of {children})")
+            i = children.index(str(key))
+            for j in ctx.names(
+                nxt if nxt is not None else [], f"{path}.successors.{key}", children
+            ):
+                allowed[i, children.index(j)] = True
+    np.fill_diagonal(allowed, allowed.diagonal() | self_loops)
+    if not self_loops and succ_spec is None:
+        np.fill_diagonal(allowed, False)
+    start = np.array([c in starts for c in children], dtype=float)
+    start /= start.sum()
+    is_exit = np.array([c in exits for c in children])
+    full = np.zeros((n, n + 1))
+    for i in range(n):
+        others = allowed[i].copy()
+        stay = others[i]
+        others[i] = False
+        n_leave = int(others.sum()) + int(is_exit[i])
+        if n_leave == 0:
+            if not stay:
+                ctx.fail(
+                    f"{path}.successors",
+                    f"state {children[i]!r} has no successor, no self loop and is no exit",
+                )
+            full[i, i] = 1.0
+            continue
+        p_stay = 1.0 - 1.0 / dur[i] if stay else 0.0
+        full[i, i] = p_stay
+        full[i, :n][others] = (1.0 - p_stay) / n_leave
+        if is_exit[i]:
+            full[i, n] = (1.0 - p_stay) / n_leave
+    end = full[:, n]
+    trans = np.zeros((n, n))
+    for i in range(n):
+        if end[i] < 1.0:
+            trans[i] = full[i, :n] / (1.0 - end[i])
+        else:  # always ends: A's row is never used, keep it a valid self loop
+            trans[i, i] = 1.0
+    return start, trans, end, start == 0, trans == 0, end == 0
+
+
+def _sub_model(
+    ctx: _Ctx,
+    m: Mapping,
+    states: Sequence[str],
+    path: str,
+    has_end: bool,
+    self_loops_default: bool,
+) -> dict[str, Any]:
+    """Parse one sub-HMM (children, start, initial, restart, transitions, end/grammar)."""
+    ctx.unknown_keys(m, _MODEL_KEYS, path)
+    children = ctx.names(m.get("children", list(states)), f"{path}.children", states)
+    if not children:
+        ctx.fail(f"{path}.children", "a sub-model needs at least one child state")
+    given = [k for k in ("start", "transitions", "end") if k in m]
+    if "grammar" in m:
+        if given:
+            ctx.fail(f"{path}.{given[0]}", "give either a grammar or explicit tables, not both")
+        g = ctx.mapping(m["grammar"], f"{path}.grammar")
+        start, trans, end, zs, zt, ze = _grammar_tables(
+            ctx, g, children, f"{path}.grammar", self_loops_default
+        )
+        if not has_end:
+            if "exits" in g:
+                ctx.fail(f"{path}.grammar.exits", "this level has no finish flag (no exits)")
+            end, ze = None, None
+    elif given:
+        n = len(children)
+        if "start" not in m:
+            ctx.fail(path, "missing 'start' (or give a grammar)")
+        if "transitions" not in m:
+            ctx.fail(path, "missing 'transitions' (or give a grammar)")
+        start = ctx.distribution(
+            ctx.vector(m["start"], children, f"{path}.start", "start"), f"{path}.start", "start"
+        )
+        trans = ctx.matrix(m["transitions"], children, f"{path}.transitions")
+        if has_end:
+            if "end" not in m:
+                ctx.fail(path, "missing 'end' (end probability per child state)")
+            end = ctx.vector(m["end"], children, f"{path}.end", "end")
+            if np.any(end > 1):
+                ctx.fail(f"{path}.end", f"end probabilities must be <= 1, got {end.tolist()}")
+        elif "end" in m:
+            ctx.fail(f"{path}.end", "this level has no finish flag (set 'finish' on the top level)")
+        else:
+            end = None
+        zs, zt = start == 0, trans == 0
+        ze = None if end is None else end == 0
+        del n
+    else:  # children only: every start, transition and exit allowed
+        start, trans, end, zs, zt, ze = _grammar_tables(ctx, {}, children, path, self_loops_default)
+        if not has_end:
+            end, ze = None, None
+    out = {"children": children, "start": start, "trans": trans, "end": end}
+    out.update(zero_start=zs, zero_trans=zt, zero_end=ze)
+    for key in ("initial", "restart"):
+        if key in m:
+            vec = ctx.vector(m[key], children, f"{path}.{key}", key)
+            out[key] = ctx.distribution(vec, f"{path}.{key}", key)
+    return out
+
+
+def _scatter(sub: dict[str, Any], states: Sequence[str], fixed_zeros: bool):
+    """Place a sub-model over its children into arrays over all N states of the level."""
+    n = len(states)
+    idx = np.array([list(states).index(c) for c in sub["children"]], dtype=np.int64)
+    start = np.zeros(n)
+    start[idx] = sub["start"]
+    initial = np.zeros(n)
+    initial[idx] = sub.get("initial", sub["start"])
+    restart = np.zeros(n)
+    restart[idx] = sub.get("restart", sub["start"])
+    trans = np.zeros((n, n))
+    trans[np.ix_(idx, idx)] = sub["trans"]
+    outside = np.ones(n, dtype=bool)
+    outside[idx] = False
+    # rows of non-children are unreachable: give them the start distribution
+    trans[outside] = restart
+    zero_vec = np.ones(n, dtype=bool)
+    zero_vec[idx] = sub["zero_start"]
+    zero_trans = np.ones((n, n), dtype=bool)
+    zero_trans[np.ix_(idx, idx)] = sub["zero_trans"]
+    zero_trans[outside] = zero_vec
+    end = zero_end = None
+    if sub["end"] is not None:
+        end = np.zeros(n)
+        end[idx] = sub["end"]
+        zero_end = np.ones(n, dtype=bool)
+        zero_end[idx] = sub["zero_end"]
+    # an explicit "initial"/"restart" that differs from the start keeps the start's zeros
+    zi = zero_vec & (initial == 0)
+    zr = zero_vec & (restart == 0)
+    if not fixed_zeros:
+        zi, zr = initial == 0, restart == 0
+    return idx, initial, restart, trans, end, zi, zr, zero_trans, zero_end
+
+
+def _parse_level(
+    ctx: _Ctx, raw, path: str, parent: Level | None, is_bottom: bool, top_finish: bool
+) -> Level:
+    lv = ctx.mapping(raw, path)
+    ctx.unknown_keys(lv, _LEVEL_KEYS, path)
+    if "name" not in lv or not isinstance(lv["name"], str) or not lv["name"]:
+        ctx.fail(f"{path}.name", "every level needs a name (a non-empty string)")
+    name = lv["name"]
+    if "states" not in lv:
+        ctx.fail(f"{path}.states", "missing: the level's state names")
+    states = tuple(ctx.names(lv["states"], f"{path}.states"))
+    if not states:
+        ctx.fail(f"{path}.states", "a level needs at least one state")
+    zeros = lv.get("zeros", "fixed")
+    if zeros not in ("fixed", "learnable"):
+        ctx.fail(f"{path}.zeros", f"expected 'fixed' or 'learnable', got {zeros!r}")
+    fixed_zeros = zeros == "fixed"
+    self_loops_default = is_bottom
+    if parent is None:  # the top level: one sub-HMM of a virtual root
+        for key in ("models",):
+            if key in lv:
+                ctx.fail(f"{path}.{key}", "the top level has no parent: give its tables directly")
+        restart_after = lv.get("restart_after_child", False)
+        if not isinstance(restart_after, bool):
+            ctx.fail(
+                f"{path}.restart_after_child", f"expected true or false, got {restart_after!r}"
+            )
+        model = {
+            k: lv[k]
+            for k in ("start", "initial", "restart", "transitions", "end", "grammar")
+            if k in lv
+        }
+        if restart_after and "transitions" in model:
+            ctx.fail(
+                f"{path}.transitions",
+                "with restart_after_child the top level restarts from 'restart' after every "
+                "finished child: it has no transitions",
+            )
+        if restart_after and "successors" in model.get("grammar", {}):
+            ctx.fail(
+                f"{path}.grammar.successors",
+                "with restart_after_child the top level has no successors: it restarts",
+            )
+        if restart_after and "grammar" not in model:
+            # placeholder rows: the compiler ties every transition row to 'restart'
+            model.setdefault("start", [1.0 / len(states)] * len(states))
+            model["transitions"] = np.full((len(states), len(states)), 1.0 / len(states))
+        if top_finish and "end" not in model and "grammar" not in model and "transitions" in model:
+            ctx.fail(f"{path}.end", "the top level has a finish flag: give 'end' per state")
+        sub = _sub_model(ctx, model, states, path, top_finish, self_loops_default)
+        subs = [sub]
+    else:
+        restart_after = False
+        for key in (
+            "start",
+            "transitions",
+            "end",
+            "grammar",
+            "initial",
+            "restart",
+            "finish",
+            "restart_after_child",
+        ):
+            if key in lv:
+                ctx.fail(
+                    f"{path}.{key}",
+                    "only the top level takes this key; give sub-models per parent state in 'models'",
+                )
+        models = ctx.mapping(lv.get("models", {}), f"{path}.models")
+        for key in models:
+            if str(key) not in parent.states:
+                ctx.fail(
+                    f"{path}.models.{key}",
+                    f"not a state of the level above {parent.name!r} (expected one of "
+                    f"{list(parent.states)})",
+                )
+        missing = [k for k in parent.states if k not in models]
+        if missing:
+            ctx.fail(
+                f"{path}.models",
+                f"no sub-model for parent state {missing[0]!r} of level {parent.name!r}",
+            )
+        subs = [
+            _sub_model(
+                ctx,
+                ctx.mapping(models[k], f"{path}.models.{k}"),
+                states,
+                f"{path}.models.{k}",
+                True,
+                self_loops_default,
+            )
+            for k in parent.states
+        ]
+    parts = [_scatter(s, states, fixed_zeros) for s in subs]
+    used = set(np.concatenate([p[0] for p in parts]).tolist())
+    unused = [s for i, s in enumerate(states) if i not in used]
+    if unused:
+        ctx.fail(f"{path}.states", f"state {unused[0]!r} is a child of no parent state")
+    stack = lambda i: np.stack([p[i] for p in parts])  # noqa: E731
+    trans, zero_trans = stack(3), stack(7)
+    if restart_after:  # every finished child draws the top state anew from 'restart'
+        trans = np.repeat(stack(2)[:, None, :], len(states), axis=1)
+        zero_trans = np.repeat(stack(6)[:, None, :], len(states), axis=1)
+    return Level(
+        name=name,
+        states=states,
+        children=[p[0] for p in parts],
+        initial=stack(1),
+        restart=stack(2),
+        trans=trans,
+        end=None if parts[0][4] is None else stack(4),
+        zero_initial=stack(5),
+        zero_restart=stack(6),
+        zero_trans=zero_trans,
+        zero_end=None if parts[0][8] is None else stack(8),
+        restart_after_child=restart_after,
+        fixed_zeros=fixed_zeros,
+        description=lv.get("description"),
+    )
+
+
+def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]) -> Observation:
+    ob = ctx.mapping(raw, path)
+    ctx.unknown_keys(ob, _OBS_KEYS, path)
+    typ = ob.get("type")
+    if typ not in _OBS_TYPES:
+        ctx.fail(f"{path}.type", f"expected one of {list(_OBS_TYPES)}, got {typ!r}")
+    level_names = [lv.name for lv in levels]
+    depends = ctx.names(ob.get("depends_on", [levels[-1].name]), f"{path}.depends_on", level_names)
+    if not depends:
+        ctx.fail(f"{path}.depends_on", "an observation depends on at least one level")
+    if "columns" in ob and "column" in ob:
+        ctx.fail(f"{path}.column", "give 'column' or 'columns', not both")
+    cols = ob.get("columns", ob.get("column", [name]))
+    columns = ctx.names(cols, f"{path}.columns")
+    node: dict[str, Any] = {"type": typ}
+    if typ == "discrete":
+        if len(columns) != 1:
+            ctx.fail(f"{path}.columns", "a discrete observation reads exactly one column")
+        if "states" not in ob:
+            ctx.fail(f"{path}.states", "a discrete observation needs its state names")
+        node["states"] = ctx.names(ob["states"], f"{path}.states")
+    else:
+        if "states" in ob:
+            ctx.fail(f"{path}.states", f"a {typ} observation has no states")
+        for key in ("components", "covariance"):
+            if key in ob:
+                node[key] = ob[key]
+        if typ == "gmm":
+            comp = node.setdefault("components", 1)
+            if isinstance(comp, bool) or not isinstance(comp, int) or comp < 1:
+                ctx.fail(f"{path}.components", f"expected a positive integer, got {comp!r}")
+        cov = node.get("covariance", "full")
+        if cov not in ("full", "diag", "spherical", "tied"):
+            ctx.fail(f"{path}.covariance", f"expected full, diag, spherical or tied, got {cov!r}")
+    for key in ("cpd", "prior", "frozen"):
+        if key in ob:
+            node[key] = ob[key]
+    feats = {
+        k: ob[k] for k in ("derive", "lag", "quaternion", "scaler", "weight", "every") if k in ob
+    }
+    if "standardise" in ob or "standardize" in ob:
+        feats["standardize"] = ob.get("standardize", ob.get("standardise"))
+    if typ == "discrete" and ({"derive", "quaternion", "standardize"} & set(feats)):
+        ctx.fail(path, "derived features, quaternions and standardisation are for continuous nodes")
+    derive = feats.get("derive", "raw")
+    if derive not in ("raw", "velocity", "both"):
+        ctx.fail(f"{path}.derive", f"expected raw, velocity or both, got {derive!r}")
+    lag = feats.get("lag", 1)
+    if isinstance(lag, bool) or not isinstance(lag, int) or lag < 1:
+        ctx.fail(f"{path}.lag", f"expected a positive number of frames, got {lag!r}")
+    if "weight" in feats:
+        w = feats["weight"]
+        if isinstance(w, bool) or not isinstance(w, int | float) or not 0 < w:
+            ctx.fail(f"{path}.weight", f"expected a positive emission weight, got {w!r}")
+    if "every" in feats:
+        e = feats["every"]
+        if isinstance(e, bool) or not isinstance(e, int) or e < 1:
+            ctx.fail(f"{path}.every", f"expected a positive number of frames, got {e!r}")
+    if typ != "discrete":
+        node["dim"] = len(columns) * (2 if derive == "both" else 1)
+    return Observation(name, typ, tuple(columns), tuple(depends), node, feats)
+
+
+def parse_spec(spec: Mapping[str, Any], source: str | None = None) -> HHMMStructure:
+    """Validate a ``kind: hhmm`` spec and turn it into parameter arrays.
+
+    Parameters
+    ----------
+    spec : mapping
+        The spec, as read by ``yaml.safe_load`` (see docs/hhmm_spec.md).
+    source : str, optional
+        File the spec came from, quoted in errors.
+
+    Returns
+    -------
+    HHMMStructure
+
+    Raises
+    ------
+    dbn.errors.SpecError
+        With the YAML path of the first problem (``levels[1].models.POUR.grammar.exits[0]:
+        unknown state 'RELEASE'``).
+    """
+    ctx = _Ctx(source)
+    spec = ctx.mapping(spec, "")
+    if spec.get("kind", "hhmm") != "hhmm":
+        ctx.fail("kind", f"expected 'hhmm', got {spec.get('kind')!r}")
+    raw_levels = spec.get("levels")
+    if not isinstance(raw_levels, Sequence) or isinstance(raw_levels, str) or len(raw_levels) < 2:
+        ctx.fail("levels", "an HHMM needs a list of at least two levels, top to bottom")
+    top = ctx.mapping(raw_levels[0], "levels[0]")
+    finish = top.get("finish", False)
+    if not isinstance(finish, bool):
+        ctx.fail("levels[0].finish", f"expected true or false, got {finish!r}")
+    levels: list[Level] = []
+    for i, raw in enumerate(raw_levels):
+        parent = levels[-1] if levels else None
+        levels.append(
+            _parse_level(ctx, raw, f"levels[{i}]", parent, i == len(raw_levels) - 1, finish)
+        )
+    names = [lv.name for lv in levels]
+    for i, n in enumerate(names):
+        if names.index(n) != i:
+            ctx.fail(f"levels[{i}].name", f"level name {n!r} is used twice")
+    obs_raw = ctx.mapping(spec.get("observations", {}), "observations")
+    if not obs_raw:
+        ctx.fail("observations", "an HHMM needs at least one observation node")
+    observations = []
+    taken = set(names) | {finish_node(n) for n in names}
+    for key, raw in obs_raw.items():
+        key = str(key)
+        if key in taken:
+            ctx.fail(f"observations.{key}", "name already used by a level or a finish flag")
+        observations.append(_parse_observation(ctx, key, raw, f"observations.{key}", levels))
+    known = {"kind", "name", "description", "levels", "observations"}
+    extra = {k: v for k, v in spec.items() if k not in known}
+    return HHMMStructure(
+        levels, observations, finish, spec.get("name"), spec.get("description"), extra
+    )

@@ -1,0 +1,546 @@
+"""Hierarchical HMMs declared in YAML (``kind: hhmm``), compiled to a DBN.
+
+An HHMM (Fine, Singer & Tishby 1998) is solved here as Murphy & Paskin (2001) do: as a
+dynamic Bayesian network of per-level state nodes Q^d_t, finish flags F^d_t and
+observation nodes O_t (DESIGN.md, "models/: the HHMM plugin"), made of the engine's
+tabular CPDs with fixed copy rows and tied restart rows, and solved by the engine's
+generic interface algorithm.  No HHMM-specific inference code exists: this module
+translates specs, evidence and results.
+
+>>> import dbn, models
+>>> model = dbn.load("specs/hhmm_bnt_reference.yaml")      # doctest: +SKIP
+>>> model.predict_proba(seq)["Q1"].shape                    # doctest: +SKIP
+(12, 2)
+
+References
+----------
+K. Murphy and M. Paskin, "Linear time inference in hierarchical HMMs", NIPS 2001.
+S. Fine, Y. Singer and N. Tishby, "The hierarchical hidden Markov model", Machine
+Learning 32, 1998.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+import dbn
+import dbn.cpds
+
+from ._compile import compile_dbn, f_parents, q_parents, read_parameters
+from ._flat import FlatHMM, HiddenNode, build_flat_hmm
+from ._spec import FLAG_STATES, HHMMStructure, finish_node, parse_spec
+from .features import FeaturePipeline, ObservationFeatures, discrete_indices
+
+__all__ = ["HHMM", "FlatHMM", "from_spec", "load_spec", "MODEL_FORMAT"]
+
+#: the ``format`` field of a model file's header
+MODEL_FORMAT = "hhmm-manipulation-model"
+_MODEL_VERSION = 1
+
+
+def load_spec(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a YAML spec with ``yaml.safe_load``; errors name the file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise dbn.errors.SpecError("", f"cannot read spec ({exc.strerror})", str(path)) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise dbn.errors.SpecError("", f"not valid YAML: {exc}", str(path)) from None
+    if not isinstance(data, Mapping):
+        raise dbn.errors.SpecError("", "a spec is a YAML mapping", str(path))
+    return dict(data)
+
+
+def from_spec(spec: Mapping[str, Any] | str | os.PathLike, source: str | None = None) -> HHMM:
+    """Build an :class:`HHMM` from a ``kind: hhmm`` spec (a mapping or a YAML path).
+
+    This is the ``from_spec`` registered with :func:`dbn.register_kind`.
+    """
+    if not isinstance(spec, Mapping):
+        source = str(spec)
+        spec = load_spec(spec)
+    return HHMM(spec, source=source)
+
+
+def _is_batch(data: Any) -> bool:
+    return isinstance(data, Sequence) and not isinstance(data, str | Mapping)
+
+
+class HHMM:
+    """A hierarchical HMM compiled to a :class:`dbn` DynamicBayesianNetwork.
+
+    Parameters
+    ----------
+    spec : mapping
+        A ``kind: hhmm`` spec (docs/hhmm_spec.md).
+    source : str, optional
+        The file it came from, quoted in errors.
+
+    Attributes
+    ----------
+    levels : list of str
+        Level names, top to bottom; also the names of the Q nodes.
+    finish_flags : list of str
+        Names of the finish-flag nodes, ``F_<level>``, bottom first.
+    observations : list of str
+        Observation node names.
+    history_ : list of float
+        Total log-likelihood per EM iteration of the last :meth:`fit`.
+
+    Notes
+    -----
+    A sequence is a mapping over T frames, keyed by any of: a level name (labels as
+    state names with None for unlabelled frames, or ints with -1), a finish flag, an
+    observation node (its evidence array: (T, dim) floats with NaN missing, or (T,)
+    indices), or the observation nodes' data columns (then the spec's observation
+    layer applies: quaternion hemisphere, velocities, standardisation).
+    """
+
+    def __init__(self, spec: Mapping[str, Any], source: str | None = None):
+        self.source = source
+        self._raw_spec = copy.deepcopy(dict(spec))
+        self.structure: HHMMStructure = parse_spec(spec, source)
+        s = self.structure
+        self.levels = [lv.name for lv in s.levels]
+        self.finish_flags = [finish_node(n) for n in reversed(self.levels)]
+        if not s.top_finish:
+            self.finish_flags = self.finish_flags[:-1]
+        self.observations = [ob.name for ob in s.observations]
+        self.features = FeaturePipeline(
+            [
+                ObservationFeatures(
+                    ob.name,
+                    ob.columns,
+                    derive=ob.features.get("derive", "raw"),
+                    lag=ob.features.get("lag", 1),
+                    quaternion=ob.features.get("quaternion"),
+                    standardize=bool(ob.features.get("standardize", False)),
+                    scaler=ob.features.get("scaler"),
+                    every=ob.features.get("every", 1),
+                    states=ob.node.get("states") if ob.type == "discrete" else None,
+                )
+                for ob in s.observations
+            ]
+        )
+        self._dbn = None
+        self.history_: list[float] = []
+
+    # ------------------------------------------------------------------ structure
+    @property
+    def depth(self) -> int:
+        return self.structure.depth
+
+    def states(self, node: str) -> tuple[str, ...]:
+        """State names of a level, a finish flag or a discrete observation."""
+        if node in self.levels:
+            return self.structure.level(node).states
+        if node in self.finish_flags:
+            return FLAG_STATES
+        for ob in self.structure.observations:
+            if ob.name == node and ob.type == "discrete":
+                return tuple(ob.node["states"])
+        raise KeyError(node)
+
+    def to_dbn_spec(self) -> dict[str, Any]:
+        """The compiled ``kind: dbn`` spec (Q, F and observation nodes)."""
+        return compile_dbn(self.structure)
+
+    @property
+    def dbn(self):
+        """The compiled DynamicBayesianNetwork (built on first use)."""
+        if self._dbn is None:
+            self._dbn = dbn.load(self.to_dbn_spec())
+        return self._dbn
+
+    # ------------------------------------------------------------------ evidence
+    def evidence(self, seq: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        """The compiled DBN's evidence for one sequence (see the class Notes).
+
+        Raises
+        ------
+        dbn.errors.EvidenceError
+            Unknown labels (naming the level and frame) or missing columns.
+        """
+        if not isinstance(seq, Mapping):
+            raise dbn.errors.EvidenceError(
+                f"a sequence is a mapping of node or column names to arrays, got {type(seq).__name__}"
+            )
+        out: dict[str, np.ndarray] = {}
+        for name in self.levels + self.finish_flags:
+            if name in seq and seq[name] is not None:
+                out[name] = discrete_indices(seq[name], self.states(name), f"level '{name}'")
+        for name, value in self.features.transform(seq).items():
+            f = self.features.features[name]
+            if f.states is not None:
+                out[name] = discrete_indices(value, f.states, f"observation '{name}'")
+            else:
+                arr = np.asarray(value, dtype=float)
+                out[name] = arr.reshape(len(arr), -1)
+        if not out:
+            raise dbn.errors.EvidenceError(
+                "the sequence names none of the model's levels, observations or their columns "
+                f"(levels {self.levels}, observations {self.observations})"
+            )
+        lengths = {k: len(v) for k, v in out.items()}
+        if len(set(lengths.values())) > 1:
+            raise dbn.errors.EvidenceError(f"sequence entries have different lengths: {lengths}")
+        return out
+
+    def _batch(self, data) -> tuple[list[dict[str, np.ndarray]], bool]:
+        if _is_batch(data):
+            return [self.evidence(s) for s in data], True
+        return [self.evidence(data)], False
+
+    def _hidden_names(self) -> list[str]:
+        return self.levels + self.finish_flags
+
+    def _select(self, result: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {k: np.asarray(result[k]) for k in self._hidden_names() if k in result}
+
+    def _run(self, method: str, data, **kwargs):
+        batch, is_batch = self._batch(data)
+        res = getattr(self.dbn, method)(batch, **kwargs)
+        out = [self._select(r) for r in res]
+        return out if is_batch else out[0]
+
+    # ------------------------------------------------------------------ inference
+    def predict_proba(self, data):
+        """Smoothed marginals P(X_t | y_1:T) per level and flag, ``{name: (T, card)}``.
+
+        A batch (list of sequences) gives a list.  For flags, column 1 is P(true).
+        """
+        return self._run("predict_proba", data)
+
+    def filter(self, data):
+        """Filtered marginals P(X_t | y_1:t), ``{name: (T, card)}`` (list for a batch)."""
+        return self._run("filter", data)
+
+    def predict(self, data):
+        """Per-frame marginal MAP state indices, ``{name: (T,)}`` (the paper's protocol)."""
+        return self._run("predict", data)
+
+    def viterbi(self, data):
+        """The most probable joint path over every hidden node, ``{name: (T,)}``."""
+        return self._run("viterbi", data)
+
+    def log_probability(self, data) -> np.ndarray | float:
+        """log P(y_1:T) per sequence, shape (n,) (a float for one sequence)."""
+        batch, is_batch = self._batch(data)
+        ll = np.asarray(self.dbn.log_probability(batch), dtype=float)
+        return ll if is_batch else float(ll[0])
+
+    def decode(self, indices: Mapping[str, np.ndarray]) -> dict[str, list[str]]:
+        """State names of integer paths such as :meth:`predict`'s output."""
+        return {k: [self.states(k)[int(i)] for i in v] for k, v in indices.items()}
+
+    # ------------------------------------------------------------------ learning
+    def fit(
+        self,
+        data,
+        max_iter: int = 50,
+        tol: float = 1e-4,
+        seed: int | None = None,
+        n_jobs: int = 1,
+        executor=None,
+        progress: bool = False,
+        **kwargs,
+    ) -> HHMM:
+        """EM over a batch of sequences (semi-supervised: label any level in any frame).
+
+        Fits the observation layer's standardisation on ``data`` first (if the spec
+        asks for it and it is not fitted), then runs the engine's EM on the compiled
+        DBN: expected counts of the Q rows (transition, restart, slice-1 start) and F
+        rows (end) and of the observation CPDs, tied and fixed entries respected.
+
+        Returns
+        -------
+        self
+        """
+        seqs = list(data) if _is_batch(data) else [data]
+        if self.features.needs_fit:
+            self.features.fit(seqs)
+        batch = [self.evidence(s) for s in seqs]
+        self.dbn.fit(
+            batch,
+            max_iter=max_iter,
+            tol=tol,
+            seed=seed,
+            n_jobs=n_jobs,
+            executor=executor,
+            progress=progress,
+            **kwargs,
+        )
+        self.history_ = list(getattr(self.dbn, "history_", []))
+        self._read_back()
+        return self
+
+    def _read_back(self) -> None:
+        """Copy the learned CPDs into the structure (for to_spec and to_flat_hmm)."""
+        cpds, init = self.dbn.cpds, self.dbn.initial_cpds
+        tables = {n: np.asarray(cpds[n].table) for n in self._hidden_names()}
+        initial = {n: np.asarray(init[n].table) for n in self.levels}
+        read_parameters(self.structure, tables, initial)
+        for ob in self.structure.observations:
+            ob.node["cpd"] = _plain(cpds[ob.name].to_dict())
+
+    def sample(self, n: int, length: int, seed: int | None = None) -> list[dict[str, np.ndarray]]:
+        """Draw ``n`` sequences of ``length`` frames: ``{node: (T,) or (T, dim)}`` over
+        levels, flags and observation nodes (observations in feature space)."""
+        out = self.dbn.sample(n, length, seed=seed)
+        keep = set(self._hidden_names()) | set(self.observations)
+        return [{k: np.asarray(v) for k, v in s.items() if k in keep} for s in out]
+
+    def online(self) -> OnlineHHMM:
+        """A streaming recogniser: ``step(frame) -> {level: (card,)}`` filtered beliefs."""
+        return OnlineHHMM(self)
+
+    # ------------------------------------------------------------------ data
+    def to_spec(self) -> dict[str, Any]:
+        """The ``kind: hhmm`` spec with the current (learned) parameters.
+
+        Every sub-model is written with explicit ``initial`` (slice 1), ``restart``
+        and ``transitions`` / ``end`` tables over its children; the observation nodes
+        carry their learned ``cpd`` and fitted ``scaler``.
+        """
+        s = self.structure
+        levels = []
+        for l, lv in enumerate(s.levels):
+            entry: dict[str, Any] = {"name": lv.name, "states": list(lv.states)}
+            if lv.description:
+                entry["description"] = lv.description
+            if not lv.fixed_zeros:
+                entry["zeros"] = "learnable"
+            models = {}
+            for k in range(lv.n_parents):
+                idx = lv.children[k]
+                m: dict[str, Any] = {"children": [lv.states[i] for i in idx]}
+                m["initial"] = lv.initial[k, idx].tolist()
+                m["start"] = lv.restart[k, idx].tolist()
+                if not (l == 0 and lv.restart_after_child):
+                    m["transitions"] = lv.trans[k][np.ix_(idx, idx)].tolist()
+                if lv.end is not None:
+                    m["end"] = lv.end[k, idx].tolist()
+                models[k] = m
+            if l == 0:
+                top = models[0]
+                top.pop("children")
+                if not (s.top_finish or lv.restart_after_child):
+                    top["start"] = top.pop("initial")
+                entry.update(top)
+                if s.top_finish:
+                    entry["finish"] = True
+                if lv.restart_after_child:
+                    entry["restart_after_child"] = True
+            else:
+                parent = s.levels[l - 1]
+                entry["models"] = {parent.states[k]: m for k, m in models.items()}
+            levels.append(entry)
+        observations = {}
+        for ob in s.observations:
+            entry = {
+                "type": ob.type,
+                "columns": list(ob.columns),
+                "depends_on": list(ob.depends_on),
+            }
+            entry.update({k: v for k, v in ob.node.items() if k not in ("type", "dim")})
+            entry.update({k: v for k, v in ob.features.items() if k != "scaler"})
+            scaler = self.features.features[ob.name].scaler()
+            if scaler is not None:
+                entry["scaler"] = scaler
+            observations[ob.name] = _plain(entry)
+        out: dict[str, Any] = {"kind": "hhmm"}
+        if s.name:
+            out["name"] = s.name
+        if s.description:
+            out["description"] = s.description
+        out["levels"] = levels
+        out["observations"] = observations
+        out.update(copy.deepcopy(s.extra))
+        return _plain(out)
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write a model file: an ``.npz`` holding one JSON header (format, version,
+        the full spec); read back with :func:`dbn.load_model` or :meth:`load`.
+
+        Written to a temporary file then renamed, so a failure never leaves a partial
+        file over a good one.  No pickle: loading a stranger's file cannot run code.
+        """
+        path = Path(path)
+        header = {"format": MODEL_FORMAT, "version": _MODEL_VERSION, "kind": "hhmm"}
+        header["spec"] = self.to_spec()
+        fd, tmp = tempfile.mkstemp(dir=path.parent or ".", suffix=".npz")
+        os.close(fd)
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, header=np.array(json.dumps(header)))
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> HHMM:
+        """Read a model file written by :meth:`save`.
+
+        Raises
+        ------
+        dbn.errors.ModelFileError
+            Missing file, not a model file, or another version.
+        """
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                header = json.loads(str(data["header"]))
+        except (OSError, KeyError, ValueError) as exc:
+            raise dbn.errors.ModelFileError(f"{path}: not a readable model file ({exc})") from None
+        if header.get("format") != MODEL_FORMAT or header.get("kind") != "hhmm":
+            raise dbn.errors.ModelFileError(f"{path}: not an HHMM model file")
+        if header.get("version") != _MODEL_VERSION:
+            raise dbn.errors.ModelFileError(
+                f"{path}: model file version {header.get('version')}, this library reads "
+                f"{_MODEL_VERSION}"
+            )
+        return cls(header["spec"], source=str(path))
+
+    # ------------------------------------------------------------------ flat HMM
+    def _tables(self):
+        """(t >= 1 CPDs, slice-0 CPDs) of the compiled DBN: the engine's after fit,
+        else built from the compiled spec with the engine's own CPD classes."""
+        if self._dbn is not None:
+            return self._dbn.cpds, self._dbn.initial_cpds
+        spec = self.to_dbn_spec()["nodes"]
+        card = {n: len(v["states"]) for n, v in spec.items() if "states" in v}
+        cpds, init = {}, {}
+        for name, node in spec.items():
+            parents = list(node.get("previous", [])) + list(node.get("parents", []))
+            decl = {
+                k: v
+                for k, v in node.items()
+                if k not in ("cpd", "initial", "type", "parents", "previous")
+            }
+            if "cpd" not in node:
+                continue
+            kind = "tabular" if node["type"] == "discrete" else node["type"]
+            cls = dbn.cpds.cpd_class(kind)
+            cpds[name] = cls.from_dict(
+                node["cpd"], name, parents, [card[p] for p in parents], **decl
+            )
+            if "initial" in node:
+                same = list(node.get("parents", []))
+                init[name] = dbn.cpds.TabularCPD.from_dict(
+                    node["initial"], name, same, [card[p] for p in same], **decl
+                )
+        return cpds, init
+
+    def to_flat_hmm(self, finish_flags: bool = True, prune: bool = True) -> FlatHMM:
+        """The equivalent flat HMM over joint states (see :mod:`models._flat`).
+
+        Parameters
+        ----------
+        finish_flags : bool
+            Joint state (Q^1..Q^D, F^2..F^D [, F^1]): exactly equivalent for the
+            likelihood, all marginals and the joint Viterbi path.  False: states over
+            (Q^1..Q^D) with the flags summed into the transition, exact for the
+            likelihood and the Q marginals.
+        prune : bool
+            Drop joint states unreachable from the start (e.g. a child under a parent
+            that never calls it).
+
+        Returns
+        -------
+        FlatHMM
+            ``start`` (S,), ``transition`` (S, S) and ``log_emission(seq) -> (T, S)``
+            taking the same sequences as this model.
+        """
+        cpds, init = self._tables()
+        missing = [o for o in self.observations if o not in cpds]
+        if missing:
+            raise dbn.errors.ParameterError(
+                f"observation '{missing[0]}' has no parameters yet (fit the model first)"
+            )
+        s = self.structure
+        hidden = []
+        for l, lv in enumerate(s.levels):
+            prev, same = q_parents(s, l)
+            hidden.append(
+                HiddenNode(
+                    lv.name,
+                    lv.states,
+                    tuple(prev),
+                    tuple(same),
+                    np.asarray(cpds[lv.name].table),
+                    np.asarray(init[lv.name].table),
+                )
+            )
+        for l in reversed(range(s.depth)):
+            if l == 0 and not s.top_finish:
+                continue
+            name = finish_node(s.levels[l].name)
+            hidden.append(
+                HiddenNode(
+                    name, FLAG_STATES, (), tuple(f_parents(s, l)), np.asarray(cpds[name].table)
+                )
+            )
+
+        def loglik_of(ob_name):
+            cpd = cpds[ob_name]
+
+            def loglik(seq):
+                return np.asarray(cpd.log_likelihood(self.evidence(seq)[ob_name]))
+
+            return loglik
+
+        rows = [(ob.depends_on, loglik_of(ob.name)) for ob in s.observations]
+
+        def hidden_evidence(seq):
+            ev = self.evidence(seq)
+            return {k: v for k, v in ev.items() if k in self._hidden_names()}
+
+        return build_flat_hmm(hidden, self.finish_flags, rows, hidden_evidence, finish_flags, prune)
+
+    def __repr__(self) -> str:
+        shape = " > ".join(f"{lv.name}({lv.card})" for lv in self.structure.levels)
+        return f"HHMM({shape}; observations {self.observations})"
+
+
+class OnlineHHMM:
+    """Frame-by-frame recognition: causal features, then the engine's online filter."""
+
+    def __init__(self, model: HHMM):
+        self.model = model
+        self._features = model.features.online()
+        self._filter = model.dbn.online()
+
+    def step(self, frame: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        """Filtered beliefs ``{level or flag: (card,)}`` after one frame of data."""
+        ev: dict[str, Any] = {}
+        for name in self.model.levels + self.model.finish_flags:
+            if name in frame and frame[name] is not None:
+                ev[name] = int(discrete_indices([frame[name]], self.model.states(name), name)[0])
+        ev.update(self._features.step(frame))
+        beliefs = self._filter.step(ev)
+        return {k: np.asarray(beliefs[k]) for k in self.model._hidden_names() if k in beliefs}
+
+
+def _plain(obj):
+    """Convert numpy values inside nested containers into plain Python (YAML-safe)."""
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
