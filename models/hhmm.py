@@ -22,9 +22,7 @@ Learning 32, 1998.
 from __future__ import annotations
 
 import copy
-import json
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -40,11 +38,7 @@ from ._flat import FlatHMM, HiddenNode, build_flat_hmm
 from ._spec import FLAG_STATES, HHMMStructure, finish_node, parse_spec
 from .features import FeaturePipeline, ObservationFeatures, discrete_indices
 
-__all__ = ["HHMM", "FlatHMM", "from_spec", "load_spec", "MODEL_FORMAT"]
-
-#: the ``format`` field of a model file's header
-MODEL_FORMAT = "hhmm-manipulation-model"
-_MODEL_VERSION = 1
+__all__ = ["HHMM", "FlatHMM", "from_spec", "load_spec"]
 
 
 def load_spec(path: str | os.PathLike) -> dict[str, Any]:
@@ -107,6 +101,9 @@ class HHMM:
     indices), or the observation nodes' data columns (then the spec's observation
     layer applies: quaternion hemisphere, velocities, standardisation).
     """
+
+    #: the spec ``kind`` (model files record it)
+    kind = "hhmm"
 
     def __init__(self, spec: Mapping[str, Any], source: str | None = None):
         self.source = source
@@ -371,47 +368,27 @@ class HHMM:
         return _plain(out)
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write a model file: an ``.npz`` holding one JSON header (format, version,
-        the full spec); read back with :func:`dbn.load_model` or :meth:`load`.
+        """Write a safe model file (the engine's ``.npz`` + JSON header, no pickle)
+        holding :meth:`to_spec`; read it back with :func:`dbn.load_model`.
 
-        Written to a temporary file then renamed, so a failure never leaves a partial
-        file over a good one.  No pickle: loading a stranger's file cannot run code.
+        The engine writes to a temporary file and renames it, so a failure never
+        leaves a partial file over a good one.
         """
-        path = Path(path)
-        header = {"format": MODEL_FORMAT, "version": _MODEL_VERSION, "kind": "hhmm"}
-        header["spec"] = self.to_spec()
-        fd, tmp = tempfile.mkstemp(dir=path.parent or ".", suffix=".npz")
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, header=np.array(json.dumps(header)))
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        dbn.save_model(self, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> HHMM:
-        """Read a model file written by :meth:`save`.
+        """Read a model file written by :meth:`save` (via :func:`dbn.load_model`).
 
         Raises
         ------
         dbn.errors.ModelFileError
-            Missing file, not a model file, or another version.
+            Missing or corrupted file, another version, or not an HHMM.
         """
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                header = json.loads(str(data["header"]))
-        except (OSError, KeyError, ValueError) as exc:
-            raise dbn.errors.ModelFileError(f"{path}: not a readable model file ({exc})") from None
-        if header.get("format") != MODEL_FORMAT or header.get("kind") != "hhmm":
-            raise dbn.errors.ModelFileError(f"{path}: not an HHMM model file")
-        if header.get("version") != _MODEL_VERSION:
-            raise dbn.errors.ModelFileError(
-                f"{path}: model file version {header.get('version')}, this library reads "
-                f"{_MODEL_VERSION}"
-            )
-        return cls(header["spec"], source=str(path))
+        model = dbn.load_model(path)
+        if not isinstance(model, cls):
+            raise dbn.errors.ModelFileError(f"{path}: holds a {type(model).__name__}, not an HHMM")
+        return model
 
     # ------------------------------------------------------------------ flat HMM
     def _tables(self):
