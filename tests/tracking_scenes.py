@@ -1,0 +1,80 @@
+"""Small hand-made trajectories for the tracking tests and benchmarks (independent of
+the simulator in tracking/world.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tracking._geom import matrix_to_quat, quat_to_matrix, rot_x, rot_z
+from tracking.hand_model import finger_slice, rest_pose
+from tracking.scene import OBJECTS, Trajectory
+
+
+def minimum_jerk(T: int, start: int, stop: int) -> np.ndarray:
+    """0 before ``start``, 1 after ``stop``, a minimum-jerk ramp between; shape (T,)."""
+    s = np.clip((np.arange(T) - start) / max(stop - start, 1), 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s * s)
+
+
+def object_lift_tilt(object_class: str = "MUG", T: int = 60, xy=(0.30, 0.22)) -> Trajectory:
+    """The object stands, is lifted 12 cm, tilted 60 degrees about x and back, while
+    a hand hovers beside it (to its +x side, not between it and the camera)."""
+    rest = OBJECTS[object_class].rest_height
+    lift = minimum_jerk(T, T // 6, T // 2) * 0.12
+    tilt = (minimum_jerk(T, T // 2, 3 * T // 4) - minimum_jerk(T, 3 * T // 4, T - 1)) * np.radians(
+        60
+    )
+    # the mug's handle starts towards the camera (which looks from -y) and turns 40 degrees
+    spin = np.radians(-120) + minimum_jerk(T, 0, T - 1) * np.radians(40)
+    R = rot_z(spin) @ rot_x(tilt)
+    pose = np.zeros((T, 7))
+    pose[:, 0], pose[:, 1], pose[:, 2] = xy[0], xy[1], rest + lift
+    pose[:, 3:] = matrix_to_quat(R)
+    hand = np.tile(rest_pose(), (T, 1))
+    hand[:, 0] = xy[0] + 0.16 - 0.04 * minimum_jerk(T, 0, T // 3)
+    hand[:, 1] = xy[1] - 0.05
+    hand[:, 2] = 0.10 + lift
+    hand[:, 3:7] = matrix_to_quat(rot_z(np.radians(150)))
+    return Trajectory(hand, pose, object_class, "POUR", ["LIFT"] * T, meta={"scene": "lift_tilt"})
+
+
+def hand_motion(T: int = 24, object_class: str = "BOTTLE") -> Trajectory:
+    """A hand turning and translating over the table while it closes and spreads its
+    fingers; the object stands behind it and is partly occluded."""
+    s = minimum_jerk(T, 0, T - 1)
+    wave = np.sin(np.linspace(0, np.pi, T))
+    hand = np.tile(rest_pose(), (T, 1))
+    hand[:, 0] = 0.22 + 0.10 * s
+    hand[:, 1] = 0.16 + 0.03 * wave
+    hand[:, 2] = 0.14 - 0.03 * s
+    R = rot_z(np.radians(20 + 40 * s)) @ rot_x(np.radians(-25 * wave))
+    hand[:, 3:7] = matrix_to_quat(R)
+    for k, finger in enumerate(("index", "middle", "ring", "pinky")):
+        cols = finger_slice(finger)
+        flex = 0.15 + 0.9 * minimum_jerk(T, 2 + k, T - 4)
+        hand[:, cols.start] = flex
+        hand[:, cols.start + 1] = (0.25 - 0.15 * k) * wave
+        hand[:, cols.start + 2] = 0.2 + 0.8 * flex
+        hand[:, cols.start + 3] = 0.1 + 0.5 * flex
+    thumb = finger_slice("thumb")
+    hand[:, thumb.start] = 0.2 + 0.4 * s
+    pose = np.zeros((T, 7))
+    pose[:] = (0.34, 0.30, OBJECTS[object_class].rest_height, 1, 0, 0, 0)
+    return Trajectory(hand, pose, object_class, "SHIFT", ["APPRH"] * T, meta={"scene": "hand"})
+
+
+def pose_errors(estimate: np.ndarray, truth: np.ndarray, model=None):
+    """Per-frame position (m) and orientation (degrees) errors of (T, 7) poses.
+
+    With a :class:`tracking.objects.SurfaceModel`, orientations equal under its
+    symmetries count as equal, and for a rotationally symmetric object only the
+    z axes are compared."""
+    pos = np.linalg.norm(estimate[:, :3] - truth[:, :3], axis=1)
+    Re, Rt = quat_to_matrix(estimate[:, 3:]), quat_to_matrix(truth[:, 3:])
+    syms = np.eye(3)[None] if model is None else model.symmetries
+    cands = Re[:, None] @ syms[None]  # (T, K, 3, 3)
+    if model is not None and model.symmetric:
+        c = np.einsum("tki,ti->tk", cands[..., :, 2], Rt[:, :, 2])
+    else:
+        c = (np.trace(np.swapaxes(cands, -1, -2) @ Rt[:, None], axis1=-2, axis2=-1) - 1) / 2
+    return pos, np.degrees(np.arccos(np.clip(c.max(axis=1), -1, 1)))
