@@ -716,7 +716,7 @@ def m_step(
             f"EM for '{child}': no expected data for {where}{more}; "
             "kept the previous mean and covariance",
             DegenerateEMWarning,
-            stacklevel=3,
+            stacklevel=4,  # m_step <- _fit_gaussians <- maximize <- the caller
         )
     if floored:
         where = (
@@ -728,7 +728,7 @@ def m_step(
             f"EM for '{child}': singular or near-singular covariance ({where}); variances / "
             f"eigenvalues raised to cov_floor = {cov_floor:g}",
             DegenerateEMWarning,
-            stacklevel=3,
+            stacklevel=4,  # m_step <- _fit_gaussians <- maximize <- the caller
         )
     return Gaussians(means, cov, covariance)
 

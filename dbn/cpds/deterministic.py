@@ -45,6 +45,12 @@ class DeterministicCPD(TabularCPD):
         return {"function": self.function.tolist()}
 
     @classmethod
+    def initialize(cls, child, parents, parent_cards, rng, values=None, **node):
+        # a function table has nothing to learn, so nothing to start from: the spec
+        # must give it (the inherited tabular initialiser would build a random table)
+        raise ParameterError(f"deterministic CPD of '{child}' needs its 'function' in the spec")
+
+    @classmethod
     def from_dict(cls, data, child, parents=(), parent_cards=(), **node):
         if "function" not in data:
             raise ParameterError(f"cpd of '{child}' needs 'function'")

@@ -95,7 +95,10 @@ class TabularCPD(CPD):
                 f"table of '{child}': rows must sum to 1 (row {int(bad_rows[0])} sums to "
                 f"{sums[bad_rows[0]]:.6g}; {bad_rows.size} bad rows)"
             )
-        self.table = table / sums[:, None]
+        # rows normalised to round-off are kept bit for bit, so that a table read back
+        # from to_dict() is the same table (dividing again would move it by an ulp)
+        off = np.abs(sums - 1.0) > 1e-12
+        self.table = np.where(off[:, None], table / sums[:, None], table)
         self.table.flags.writeable = False
         self.fixed = self._parse_fixed(fixed)
         self.tie = self._parse_tie(tie)
