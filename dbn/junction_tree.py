@@ -27,10 +27,11 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import networkx as nx
 import numpy as np
+
+from ._contract import Contraction
 
 __all__ = [
     "EliminationCost",
@@ -214,6 +215,9 @@ class JunctionTree:
         self._factors_of = [
             [k for k, c in enumerate(self.assignment) if c == i] for i in range(len(self.cliques))
         ]
+        self._programs: dict = {}
+        self._belief_plans: dict = {}
+        self._homes: dict = {}
 
     # -------------------------------------------------------------- structure
     def size(self, i: int) -> int:
@@ -245,10 +249,16 @@ class JunctionTree:
         return tuple(v for v in self.cliques[i] if v in self.cliques[j])
 
     def _home(self, scope: Sequence[str]) -> int:
+        key = frozenset(scope)
+        if key in getattr(self, "_homes", {}):
+            return self._homes[key]
         fits = [i for i, c in enumerate(self.cliques) if set(scope) <= set(c)]
         if not fits:  # pragma: no cover - scopes are cliques of the graph
             raise ValueError(f"no clique contains the scope {scope}")
-        return min(fits, key=lambda i: (self.size(i), i != self.root))
+        home = min(fits, key=lambda i: (self.size(i), i != self.root))
+        if hasattr(self, "_homes"):
+            self._homes[key] = home
+        return home
 
     def clique_of(self, variables: Iterable[str]) -> int:
         """The smallest clique containing ``variables``."""
@@ -278,7 +288,7 @@ class JunctionTree:
 
     # -------------------------------------------------------------- sum-product
     def _operands(self, clique: int, factors, messages, skip_from=None, exclude=frozenset()):
-        """Interleaved einsum operands of clique ``clique``'s factors and incoming messages."""
+        """(array, scope, batched) of clique ``clique``'s factors and incoming messages."""
         ops = []
         for k in self._factors_of[clique]:
             if k in exclude or factors[k] is None:
@@ -289,47 +299,61 @@ class JunctionTree:
                 ops.append((messages[(n, clique)], self.separator(n, clique), True))
         return ops
 
-    def _contract(self, ops, target: tuple[str, ...], batch: int) -> np.ndarray:
-        """sum over everything but ``target`` of the product of ``ops``; shape (B, *target).
+    def _refs(self, clique: int, present, have_message, skip_from=None, exclude=frozenset()):
+        """Operand references of a clique: ('f', k) factors and ('m', (src, dst)) messages."""
+        refs = [("f", k) for k in self._factors_of[clique] if present[k] and k not in exclude]
+        refs += [
+            ("m", (n, clique))
+            for n in self.neighbors[clique]
+            if n != skip_from and (n, clique) in have_message
+        ]
+        return refs
 
-        Target variables that no operand mentions are constant: broadcast as ones.
-        """
-        present = {v for _, scope, _ in ops for v in scope}
-        if any(v not in present for v in target):
-            inner = tuple(v for v in target if v in present)
-            res = self._contract(ops, inner, batch)
-            shape = (batch,) + tuple(self.cards[v] if v in present else 1 for v in target)
-            full = (batch,) + tuple(self.cards[v] for v in target)
-            return np.broadcast_to(res.reshape(shape), full).copy()
-        if not ops:
-            return np.ones((batch,))
-        labels: dict[str, int] = {}
-        args: list = []
-        for arr, scope, is_batched in ops:
-            sub = [labels.setdefault(v, len(labels) + 1) for v in scope]
-            args += [arr, ([0] + sub) if is_batched else sub]
-        out = [0] + [labels[v] for v in target]
-        any_batched = any(b for _, _, b in ops)
-        if not any_batched:  # no batch axis anywhere: contract, then broadcast
-            out = out[1:]
-        if len(ops) > 1:
-            key = tuple((a.shape, tuple(s)) for a, s in zip(args[0::2], args[1::2], strict=True))
-            res = np.einsum(*args, out, optimize=_einsum_path(key + (tuple(out),)))
-        else:
-            res = np.einsum(*args, out)
-        if not any_batched:
-            res = np.broadcast_to(res, (batch,) + res.shape).copy()
-        return res
+    def _plan(self, refs, target) -> _Plan:
+        labels = {v: i + 1 for i, v in enumerate(self.cards)}
+        operands = []
+        for kind, r in refs:
+            if kind == "f":
+                sub = tuple(labels[v] for v in self.scopes[r])
+                operands.append(((0,) + sub) if self.batched[r] else sub)
+            else:
+                operands.append((0,) + tuple(labels[v] for v in self.separator(*r)))
+        out = (0,) + tuple(labels[v] for v in target)
+        cards = {labels[v]: c for v, c in self.cards.items()}
+        return _Plan(refs, Contraction(operands, out, cards) if operands else None, out, cards)
+
+    def _program(self, present: tuple, full: bool) -> list:
+        """The message schedule for a set of present factors: (key, plan, upward) steps
+        and the root plan, compiled once per pattern."""
+        key = (present, full)
+        prog = self._programs.get(key)
+        if prog is None:
+            have: set = set()
+            steps = []
+            for m in self.upward:
+                refs = self._refs(m.src, present, have, skip_from=m.dst)
+                steps.append(((m.src, m.dst), self._plan(refs, m.sep), True))
+                have.add((m.src, m.dst))
+            root = self._plan(self._refs(self.root, present, have), ())
+            if full:
+                for m in self.downward:
+                    refs = self._refs(m.src, present, have, skip_from=m.dst)
+                    steps.append(((m.src, m.dst), self._plan(refs, m.sep), False))
+                    have.add((m.src, m.dst))
+            prog = (steps, root)
+            self._programs[key] = prog
+        return prog
 
     def calibrate(
-        self, factors: Sequence[np.ndarray], batch: int, full: bool = True
+        self, factors: Sequence[np.ndarray | None], batch: int, full: bool = True
     ) -> Calibration:
         """Shafer-Shenoy propagation: the upward pass, and the downward pass if ``full``.
 
         Parameters
         ----------
-        factors : list of ndarray
-            One array per scope given at compilation: shape (*cards) or (B, *cards).
+        factors : list of ndarray or None
+            One array per scope given at compilation: shape (*cards) or (B, *cards);
+            None for a factor that is absent (all ones).
         batch : int
             B, the number of batch rows.
         full : bool
@@ -342,30 +366,30 @@ class JunctionTree:
             log Z per row and the messages, from which :meth:`Calibration.belief` reads
             any clique-contained marginal.
         """
+        present = tuple(f is not None for f in factors)
+        steps, root = self._program(present, full)
         messages: dict = {}
         log_z = np.zeros(batch)
-        for m in self.upward:
-            ops = self._operands(m.src, factors, messages, skip_from=m.dst)
-            msg = self._contract(ops, m.sep, batch)
-            msg, log_norm = _normalise(msg)
-            log_z += log_norm
-            messages[(m.src, m.dst)] = msg
-        root_ops = self._operands(self.root, factors, messages)
-        total = self._contract(root_ops, (), batch)
+        for key, plan, upward in steps:
+            msg, log_norm = _normalise(plan(factors, messages, batch))
+            if upward:
+                log_z += log_norm
+            messages[key] = msg
+        total = root(factors, messages, batch)
         with np.errstate(divide="ignore"):
             log_z += np.log(total)
-        if full:
-            for m in self.downward:
-                ops = self._operands(m.src, factors, messages, skip_from=m.dst)
-                msg, _ = _normalise(self._contract(ops, m.sep, batch))
-                messages[(m.src, m.dst)] = msg
         return Calibration(log_z, messages, list(factors), self)
 
     def _belief(self, cal: Calibration, variables, exclude) -> np.ndarray:
-        clique = self.clique_of(variables)
-        ops = self._operands(clique, cal.factors, cal.messages, exclude=exclude)
-        batch = len(cal.log_z)
-        return _normalise(self._contract(ops, tuple(variables), batch))[0]
+        present = tuple(f is not None for f in cal.factors)
+        key = (present, variables, exclude, frozenset(cal.messages))
+        plan = self._belief_plans.get(key)
+        if plan is None:
+            clique = self.clique_of(variables)
+            refs = self._refs(clique, present, cal.messages, exclude=exclude)
+            plan = self._plan(refs, variables)
+            self._belief_plans[key] = plan
+        return _normalise(plan(cal.factors, cal.messages, len(cal.log_z)))[0]
 
     # -------------------------------------------------------------- max-product
     def _max_upward(self, factors, batch):
@@ -382,7 +406,7 @@ class JunctionTree:
             sep = self.separator(i, p)
             axes = tuple(1 + k for k, v in enumerate(self.cliques[i]) if v not in sep)
             msg = table.max(axis=axes) if axes else table
-            msg, log_norm = _normalise(msg, np.max)
+            msg, log_norm = _normalise(msg, np.maximum.reduce)
             log_max += log_norm
             messages[(i, p)] = msg
         return tables, log_max
@@ -400,7 +424,7 @@ class JunctionTree:
         table = root.max(axis=axes) if axes else root
         kept = [v for v in scope if v in target]
         table = table.transpose([0, *(1 + kept.index(v) for v in target)])
-        table, log_norm = _normalise(table, np.max)
+        table, log_norm = _normalise(table, np.maximum.reduce)
         return table, log_max + log_norm
 
     def mpe(self, factors: Sequence[np.ndarray], batch: int):
@@ -446,6 +470,31 @@ class JunctionTree:
         return table
 
 
+class _Plan:
+    """One compiled contraction of a clique's operands onto a target (batch first)."""
+
+    def __init__(self, refs, contraction, out, cards):
+        self.refs = refs
+        self.contraction = contraction
+        self.shape = tuple(cards[l] for l in out[1:])
+        present = set()
+        if contraction is not None:
+            present = {l for o in contraction.operands for l in o}
+        self.missing = any(l not in present for l in out)
+        self.view = tuple(cards[l] if l in present else 1 for l in out[1:])
+        self.batch_present = 0 in present
+
+    def __call__(self, factors, messages, batch: int) -> np.ndarray:
+        if self.contraction is None:
+            return np.ones((batch, *self.shape))
+        arrays = [factors[r] if kind == "f" else messages[r] for kind, r in self.refs]
+        res = self.contraction(*arrays)
+        if self.missing:
+            lead = batch if self.batch_present else 1
+            res = np.broadcast_to(res.reshape((lead, *self.view)), (batch, *self.shape))
+        return res
+
+
 def _align(arr: np.ndarray, scope, target, batched: bool) -> np.ndarray:
     """View ``arr`` over ``scope`` broadcastable to (B, *target)."""
     order = [v for v in target if v in scope]
@@ -461,23 +510,13 @@ def _align(arr: np.ndarray, scope, target, batched: bool) -> np.ndarray:
     return arr.reshape(shape)
 
 
-def _normalise(msg: np.ndarray, reduce=np.sum) -> tuple[np.ndarray, np.ndarray]:
+def _normalise(msg: np.ndarray, reduce=np.add.reduce) -> tuple[np.ndarray, np.ndarray]:
     """Scale each batch row of ``msg`` to total (or max) 1; returns (scaled, log scale)."""
     if msg.ndim == 1:
-        total = msg.copy()
-        scaled = np.ones_like(msg)
-    else:
-        total = reduce(msg.reshape(len(msg), -1), axis=1)
-        safe = np.where(total > 0, total, 1.0)
-        scaled = msg / safe.reshape((-1,) + (1,) * (msg.ndim - 1))
+        with np.errstate(divide="ignore"):
+            return np.ones_like(msg), np.log(msg)
+    total = reduce(msg.reshape(len(msg), -1), axis=1)
+    safe = total + (total == 0)
+    scaled = msg / safe.reshape((-1,) + (1,) * (msg.ndim - 1))
     with np.errstate(divide="ignore"):
         return scaled, np.log(total)
-
-
-@lru_cache(maxsize=4096)
-def _einsum_path(key) -> list:
-    """A contraction order for an einsum signature, computed once per shape signature."""
-    args = []
-    for shape, sub in key[:-1]:
-        args += [np.empty(shape), list(sub)]
-    return np.einsum_path(*args, list(key[-1]), optimize="greedy")[0]
