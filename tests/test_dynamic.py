@@ -11,7 +11,7 @@ from dbn.errors import EvidenceError, SpecError, ZeroProbabilityError
 
 from dbn_helpers import random_dbn, unroll, unrolled_evidence
 
-GAUSSIAN = False
+GAUSSIAN = True
 
 UMBRELLA = {
     "kind": "dbn",
