@@ -74,17 +74,22 @@ class _Rows:
         self.fixed.append(np.broadcast_to(np.asarray(fixed, dtype=bool), (self.card,)))
         self.keys.append(key)
 
-    def cpd(self) -> dict[str, Any]:
+    def cpd(self, prior: float = 0.0) -> dict[str, Any]:
+        """The tabular cpd mapping; ``prior`` is a pseudo-count per learnable entry of
+        a parameter group, spread over the group's tied rows (their counts pool)."""
         table = np.array(self.table)
         fixed = np.array(self.fixed)
         groups: dict[Any, int] = {}
-        tie = [groups.setdefault(k, len(groups)) for k in self.keys]
+        tie = np.array([groups.setdefault(k, len(groups)) for k in self.keys])
         out: dict[str, Any] = {"table": table.tolist()}
         if fixed.any():
             whole = fixed.all(axis=1) | ~fixed.any(axis=1)
             out["fixed"] = (fixed[:, 0] if whole.all() else fixed).tolist()
         if len(groups) < len(tie):
-            out["tie"] = tie
+            out["tie"] = tie.tolist()
+        if prior > 0:
+            size = np.bincount(tie)[tie]
+            out["prior"] = np.where(fixed, 0.0, prior / size[:, None]).tolist()
         return out
 
 
@@ -111,7 +116,7 @@ def _q_cpd(s: HHMMStructure, l: int) -> dict[str, Any]:
             rows.add(lv.trans[k, i], True, ("unreachable", config))
         else:
             rows.add(lv.trans[k, i], zt[k, i], ("trans", k, i))
-    return rows.cpd()
+    return rows.cpd(lv.prior)
 
 
 def _q_initial(s: HHMMStructure, l: int) -> dict[str, Any]:
@@ -121,7 +126,7 @@ def _q_initial(s: HHMMStructure, l: int) -> dict[str, Any]:
     for config in itertools.product(*(range(c) for c in _cards(s, q_parents(s, l)[1]))):
         k = config[-1] if l > 0 else 0
         rows.add(lv.initial[k], zi[k], ("initial", k))
-    return rows.cpd()
+    return rows.cpd(lv.prior)
 
 
 def _f_cpd(s: HHMMStructure, l: int) -> dict[str, Any]:
@@ -141,7 +146,7 @@ def _f_cpd(s: HHMMStructure, l: int) -> dict[str, Any]:
         else:
             e = lv.end[k, i]
             rows.add([1.0 - e, e], [False, ze[k, i]], ("end", k, i))
-    return rows.cpd()
+    return rows.cpd(lv.prior)
 
 
 def compile_dbn(s: HHMMStructure) -> dict[str, Any]:

@@ -56,6 +56,7 @@ _LEVEL_KEYS = {
     "finish",
     "restart_after_child",
     "zeros",
+    "prior",
     "description",
 }
 _MODEL_KEYS = {"children", "start", "initial", "restart", "transitions", "end", "grammar"}
@@ -112,6 +113,10 @@ class Level:
         (the paper's eq. 2 as printed), instead of from A^1.
     fixed_zeros : bool
         Structural zeros are fixed entries (default) rather than learnable.
+    prior : float
+        Dirichlet pseudo-count per learnable entry of each sub-model row (start,
+        transition, end) added in the M-step, so that a move allowed by the grammar
+        but absent from the training data keeps a small probability.
     """
 
     name: str
@@ -127,6 +132,7 @@ class Level:
     zero_end: np.ndarray | None
     restart_after_child: bool = False
     fixed_zeros: bool = True
+    prior: float = 0.0
     description: str | None = None
 
     @property
@@ -493,6 +499,7 @@ def _parse_level(
     if zeros not in ("fixed", "learnable"):
         ctx.fail(f"{path}.zeros", f"expected 'fixed' or 'learnable', got {zeros!r}")
     fixed_zeros = zeros == "fixed"
+    prior = ctx.number(lv.get("prior", 0.0), f"{path}.prior")
     self_loops_default = is_bottom
     if parent is None:  # the top level: one sub-HMM of a virtual root
         for key in ("models",):
@@ -593,6 +600,7 @@ def _parse_level(
         zero_end=None if parts[0][8] is None else stack(8),
         restart_after_child=restart_after,
         fixed_zeros=fixed_zeros,
+        prior=prior,
         description=lv.get("description"),
     )
 

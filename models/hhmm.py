@@ -319,6 +319,8 @@ class HHMM:
                 entry["description"] = lv.description
             if not lv.fixed_zeros:
                 entry["zeros"] = "learnable"
+            if lv.prior:
+                entry["prior"] = lv.prior
             models = {}
             for k in range(lv.n_parents):
                 idx = lv.children[k]

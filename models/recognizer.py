@@ -1,0 +1,418 @@
+"""The paper's task / primitive recogniser on DATA_FORMAT datasets.
+
+Wraps an :class:`~models.hhmm.HHMM` (``specs/activity.yaml`` by default) with the data
+conventions of DATA_FORMAT.md and the evaluation protocol of the paper (sec. V):
+
+* training is semi-supervised: the primitive labels are observed and the top level
+  hidden (``top="unsupervised"``, the paper's setting), or both observed
+  (``top="supervised"``);
+* prediction per frame is the marginal MAP of each level (the paper's "maximum
+  likelihood estimator"), and also the Viterbi joint path; per sequence, the task
+  with the largest posterior mass over the frames;
+* evaluation gives Tables IV and V: row-normalised confusion matrices in percent,
+  with the frame-level accuracies of DATA_FORMAT.md ("The hierarchy the labels
+  imply": a frame's top-level truth is APPRH or RETRT where its primitive is one of
+  those, and the sequence's task otherwise; task accuracy over frames whose truth is
+  a task, primitive accuracy over all labelled frames);
+* the split trains on half the repetitions of every task and tests on the rest.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import dbn
+
+from .hhmm import HHMM, from_spec
+
+__all__ = [
+    "DEFAULT_SPEC",
+    "TASK_INDEPENDENT",
+    "Recognizer",
+    "Evaluation",
+    "as_columns",
+    "load_sequences",
+    "top_truth",
+    "confusion_matrix",
+    "split_by_repetition",
+    "repetition_of",
+    "sequence_task_of",
+]
+
+#: the paper's model
+DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "specs" / "activity.yaml"
+#: primitives that belong to no task: the top level shows them too
+TASK_INDEPENDENT = ("APPRH", "RETRT")
+
+
+def as_columns(seq: Any) -> dict[str, Any]:
+    """A sequence as ``{column: values}``: a :class:`tracking.io.Sequence` (anything
+    with ``features``, ``object``, ``task`` and ``primitive``) or a mapping already."""
+    if isinstance(seq, Mapping):
+        return dict(seq)
+    if hasattr(seq, "features") and hasattr(seq, "primitive"):
+        out: dict[str, Any] = dict(seq.features)
+        out["object"] = list(seq.object)
+        out["task"] = list(seq.task)
+        out["primitive"] = list(seq.primitive)
+        out["name"] = getattr(seq, "name", None)
+        return out
+    raise dbn.errors.EvidenceError(
+        f"a sequence is a mapping of columns or a tracking.io.Sequence, got {type(seq).__name__}"
+    )
+
+
+def load_sequences(data: Any) -> list[dict[str, Any]]:
+    """Sequences as column mappings from a dataset folder, a file or a list."""
+    if isinstance(data, str | os.PathLike):
+        from tracking.io import read_dataset, read_sequence  # tracking imports nothing of dbn
+
+        path = Path(data)
+        seqs = read_dataset(path) if path.is_dir() else [read_sequence(path)]
+        return [as_columns(s) for s in seqs]
+    if isinstance(data, Mapping) or hasattr(data, "features"):
+        return [as_columns(data)]
+    return [as_columns(s) for s in data]
+
+
+def _labels(values: Any, T: int) -> list[str | None]:
+    if values is None:
+        return [None] * T
+    out = []
+    for v in list(values):
+        if v is None or v == "" or (isinstance(v, float) and np.isnan(v)):
+            out.append(None)
+        else:
+            out.append(str(v))
+    return out
+
+
+def top_truth(primitive: Sequence[str | None], task: Sequence[str | None] | str | None):
+    """Top-level truth per frame: APPRH / RETRT where the primitive is one of those,
+    the sequence's task elsewhere, None where unlabelled."""
+    T = len(primitive)
+    tasks = [task] * T if task is None or isinstance(task, str) else list(task)
+    seq_task = next((t for t in tasks if t), None)
+    out = []
+    for p, t in zip(primitive, tasks, strict=True):
+        if p in TASK_INDEPENDENT:
+            out.append(p)
+        elif p is None:
+            out.append(None)
+        else:
+            out.append(t or seq_task)
+    return out
+
+
+def sequence_task_of(seq: Mapping[str, Any]) -> str | None:
+    """The sequence's task label (the first non-empty ``task`` cell)."""
+    return next(
+        (
+            t
+            for t in _labels(seq.get("task"), 0 if seq.get("task") is None else len(seq["task"]))
+            if t
+        ),
+        None,
+    )
+
+
+def repetition_of(name: str | None) -> int | None:
+    """Repetition number of a sequence named like ``pour_03`` (None if unnamed)."""
+    if not name:
+        return None
+    m = re.search(r"(\d+)$", Path(str(name)).stem)
+    return int(m.group(1)) if m else None
+
+
+def split_by_repetition(
+    sequences: Sequence[Mapping[str, Any]], train_fraction: float = 0.5
+) -> tuple[list, list]:
+    """Train on the first half of the repetitions of every task, test on the rest.
+
+    Repetitions are ordered by the number at the end of the sequence's name
+    (``pour_01`` ...), else by their order in the list.
+    """
+    by_task: dict[str, list] = {}
+    for i, s in enumerate(sequences):
+        rep = repetition_of(s.get("name"))
+        by_task.setdefault(sequence_task_of(s) or "", []).append((rep if rep is not None else i, i))
+    train, test = [], []
+    for items in by_task.values():
+        items.sort()
+        n_train = max(1, int(round(len(items) * train_fraction))) if len(items) > 1 else 1
+        for k, (_, i) in enumerate(items):
+            (train if k < n_train else test).append(sequences[i])
+    return train, test
+
+
+def confusion_matrix(
+    truth: Iterable[str | None], predicted: Iterable[str | None], labels: Sequence[str]
+) -> np.ndarray:
+    """Counts C[i, j] of frames with truth ``labels[i]`` predicted ``labels[j]``
+    (frames whose truth is not in ``labels`` are skipped)."""
+    index = {lab: i for i, lab in enumerate(labels)}
+    C = np.zeros((len(labels), len(labels)), dtype=np.int64)
+    for t, p in zip(truth, predicted, strict=True):
+        if t in index and p in index:
+            C[index[t], index[p]] += 1
+        elif t in index:  # predicted outside the label set: counts as an error only
+            C[index[t], index[t]] += 0
+    return C
+
+
+def _percent(C: np.ndarray) -> np.ndarray:
+    rows = C.sum(axis=1, keepdims=True)
+    return np.where(rows > 0, 100.0 * C / np.where(rows > 0, rows, 1), 0.0)
+
+
+@dataclass
+class Evaluation:
+    """Tables IV and V of the paper on a test set.
+
+    Attributes
+    ----------
+    task_labels, primitive_labels : list of str
+        Row/column order of the matrices.
+    task_counts, primitive_counts : ndarray of int
+        Confusion counts (truth rows, prediction columns).
+    task_accuracy, primitive_accuracy : float
+        Frame-level accuracies in [0, 1] (DATA_FORMAT.md definitions).
+    sequence_accuracy : float
+        Fraction of sequences whose predicted task is right.
+    viterbi_task_accuracy, viterbi_primitive_accuracy : float
+        The same frame accuracies for the Viterbi joint path.
+    per_sequence : list of dict
+        Name, true and predicted task of each test sequence.
+    """
+
+    task_labels: list[str]
+    primitive_labels: list[str]
+    task_counts: np.ndarray
+    primitive_counts: np.ndarray
+    task_accuracy: float
+    primitive_accuracy: float
+    sequence_accuracy: float
+    viterbi_task_accuracy: float
+    viterbi_primitive_accuracy: float
+    per_sequence: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def task_confusion(self) -> np.ndarray:
+        """Table IV: row-normalised percentages."""
+        return _percent(self.task_counts)
+
+    @property
+    def primitive_confusion(self) -> np.ndarray:
+        """Table V: row-normalised percentages."""
+        return _percent(self.primitive_counts)
+
+    def summary(self) -> dict[str, Any]:
+        """Plain data for ``summary.json``."""
+        return {
+            "task_accuracy": self.task_accuracy,
+            "primitive_accuracy": self.primitive_accuracy,
+            "sequence_accuracy": self.sequence_accuracy,
+            "viterbi_task_accuracy": self.viterbi_task_accuracy,
+            "viterbi_primitive_accuracy": self.viterbi_primitive_accuracy,
+            "task_labels": self.task_labels,
+            "primitive_labels": self.primitive_labels,
+            "task_confusion": self.task_confusion.round(2).tolist(),
+            "primitive_confusion": self.primitive_confusion.round(2).tolist(),
+            "per_sequence": self.per_sequence,
+        }
+
+    def format_table(self, which: str = "task") -> str:
+        """A confusion matrix as text, as the paper prints it."""
+        labels = self.task_labels if which == "task" else self.primitive_labels
+        M = self.task_confusion if which == "task" else self.primitive_confusion
+        width = max(7, max(len(x) for x in labels) + 1)
+        lines = [" " * width + "".join(f"{x:>{width}}" for x in labels)]
+        for lab, row in zip(labels, M, strict=True):
+            lines.append(f"{lab:<{width}}" + "".join(f"{v:>{width}.2f}" for v in row))
+        return "\n".join(lines)
+
+
+def _accuracy(C: np.ndarray, n_frames: int) -> float:
+    return float(np.trace(C) / n_frames) if n_frames else float("nan")
+
+
+class Recognizer:
+    """Learn tasks over primitives and recognise both in new sequences.
+
+    Parameters
+    ----------
+    spec : path, mapping or HHMM
+        A ``kind: hhmm`` spec with a top level named ``task`` and a bottom level named
+        ``primitive`` (level names are configurable below); default the paper's
+        ``specs/activity.yaml``.
+    top : {'unsupervised', 'supervised'}
+        Whether the top-level truth is given to EM (default: hidden, as the paper).
+    top_level, bottom_level : str, optional
+        Level names (default: the spec's first and last levels).
+
+    Attributes
+    ----------
+    model : HHMM
+    fit_time_ : float
+        Seconds spent in the last :meth:`fit`.
+    """
+
+    def __init__(
+        self,
+        spec: str | os.PathLike | Mapping[str, Any] | HHMM = DEFAULT_SPEC,
+        top: str = "unsupervised",
+        top_level: str | None = None,
+        bottom_level: str | None = None,
+    ):
+        if top not in ("unsupervised", "supervised"):
+            raise dbn.errors.ParameterError(
+                f"top: expected 'unsupervised' or 'supervised', got {top!r}"
+            )
+        self.model = spec if isinstance(spec, HHMM) else from_spec(spec)
+        self.top = top
+        self.top_level = top_level or self.model.levels[0]
+        self.bottom_level = bottom_level or self.model.levels[-1]
+        for name in (self.top_level, self.bottom_level):
+            if name not in self.model.levels:
+                raise dbn.errors.ParameterError(
+                    f"level {name!r} is not in the spec {self.model.levels}"
+                )
+        self.fit_time_: float | None = None
+
+    # ------------------------------------------------------------------ evidence
+    def _frames(self, seq: Mapping[str, Any]) -> int:
+        for f in self.model.features.features.values():
+            for c in f.columns:
+                if c in seq:
+                    return len(seq[c])
+        raise dbn.errors.EvidenceError("the sequence has none of the model's feature columns")
+
+    def _evidence(self, seq: Mapping[str, Any], labels: bool) -> dict[str, Any]:
+        T = self._frames(seq)
+        ev = {k: v for k, v in seq.items() if k not in ("task", "primitive", "name")}
+        if labels:
+            prim = _labels(seq.get("primitive"), T)
+            ev[self.bottom_level] = prim
+            if self.top == "supervised":
+                ev[self.top_level] = top_truth(prim, _labels(seq.get("task"), T))
+        return ev
+
+    # ------------------------------------------------------------------ learning
+    def fit(
+        self, data: Any, max_iter: int = 30, tol: float = 1e-4, seed: int | None = 0, **kwargs
+    ) -> Recognizer:
+        """EM on labelled sequences (a dataset folder, a file or a list).
+
+        Primitive labels are observed where present; the task level is observed too
+        with ``top='supervised'``.  Standardisation is fitted on these sequences.
+        """
+        seqs = load_sequences(data)
+        if not seqs:
+            raise dbn.errors.EvidenceError("no training sequences")
+        start = time.perf_counter()
+        self.model.fit(
+            [self._evidence(s, True) for s in seqs], max_iter=max_iter, tol=tol, seed=seed, **kwargs
+        )
+        self.fit_time_ = time.perf_counter() - start
+        return self
+
+    # ------------------------------------------------------------------ prediction
+    def predict_proba(self, data: Any) -> list[dict[str, np.ndarray]]:
+        """Smoothed posteriors per level: ``[{level: (T, card)}]`` per sequence."""
+        seqs = load_sequences(data)
+        return self.model.predict_proba([self._evidence(s, False) for s in seqs])
+
+    def predict(self, data: Any) -> list[dict[str, Any]]:
+        """Per sequence: per-frame ``task`` and ``primitive`` (marginal MAP),
+        ``task_viterbi`` and ``primitive_viterbi`` (the joint path), ``sequence_task``
+        and the posteriors ``proba``."""
+        seqs = load_sequences(data)
+        ev = [self._evidence(s, False) for s in seqs]
+        proba = self.model.predict_proba(ev)
+        paths = self.model.viterbi(ev)
+        top_states = self.model.states(self.top_level)
+        bottom_states = self.model.states(self.bottom_level)
+        tasks = [i for i, s in enumerate(top_states) if s not in TASK_INDEPENDENT]
+        out = []
+        for p, v in zip(proba, paths, strict=True):
+            pt, pb = p[self.top_level], p[self.bottom_level]
+            mass = pt[:, tasks].sum(axis=0)
+            out.append(
+                {
+                    "task": [top_states[i] for i in pt.argmax(axis=1)],
+                    "primitive": [bottom_states[i] for i in pb.argmax(axis=1)],
+                    "task_viterbi": [top_states[i] for i in v[self.top_level]],
+                    "primitive_viterbi": [bottom_states[i] for i in v[self.bottom_level]],
+                    "sequence_task": top_states[tasks[int(mass.argmax())]] if tasks else None,
+                    "proba": {self.top_level: pt, self.bottom_level: pb},
+                }
+            )
+        return out
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, data: Any, predictions: list[dict[str, Any]] | None = None) -> Evaluation:
+        """Tables IV and V on labelled sequences (see the module docstring)."""
+        seqs = load_sequences(data)
+        preds = predictions if predictions is not None else self.predict(seqs)
+        return evaluate_predictions(
+            seqs,
+            preds,
+            [s for s in self.model.states(self.top_level) if s not in TASK_INDEPENDENT],
+            list(self.model.states(self.bottom_level)),
+        )
+
+
+def evaluate_predictions(
+    seqs: Sequence[Mapping[str, Any]],
+    preds: Sequence[Mapping[str, Any]],
+    task_labels: Sequence[str],
+    primitive_labels: Sequence[str],
+) -> Evaluation:
+    """Confusion matrices and accuracies from per-frame predictions.
+
+    ``preds[i]`` holds ``task`` and ``primitive`` lists (and optionally their
+    ``*_viterbi`` versions and ``sequence_task``); missing entries are skipped.
+    """
+    task_labels, primitive_labels = list(task_labels), list(primitive_labels)
+    Ct = np.zeros((len(task_labels),) * 2, dtype=np.int64)
+    Cp = np.zeros((len(primitive_labels),) * 2, dtype=np.int64)
+    Cvt, Cvp = Ct.copy(), Cp.copy()
+    n_task = n_prim = 0
+    right = 0
+    per_sequence = []
+    for s, p in zip(seqs, preds, strict=True):
+        T = len(s["primitive"]) if s.get("primitive") is not None else len(p["primitive"])
+        prim = _labels(s.get("primitive"), T)
+        top = top_truth(prim, _labels(s.get("task"), T))
+        n_task += sum(t in task_labels for t in top)
+        n_prim += sum(x is not None for x in prim)
+        if "task" in p:
+            Ct += confusion_matrix(top, p["task"], task_labels)
+            Cp += confusion_matrix(prim, p["primitive"], primitive_labels)
+        if "task_viterbi" in p:
+            Cvt += confusion_matrix(top, p["task_viterbi"], task_labels)
+            Cvp += confusion_matrix(prim, p["primitive_viterbi"], primitive_labels)
+        truth = sequence_task_of(s)
+        guess = p.get("sequence_task")
+        right += int(truth is not None and guess == truth)
+        per_sequence.append({"name": s.get("name"), "task": truth, "predicted": guess})
+    return Evaluation(
+        task_labels,
+        primitive_labels,
+        Ct,
+        Cp,
+        _accuracy(Ct, n_task),
+        _accuracy(Cp, n_prim),
+        right / len(seqs) if seqs else float("nan"),
+        _accuracy(Cvt, n_task),
+        _accuracy(Cvp, n_prim),
+        per_sequence,
+    )
