@@ -440,7 +440,7 @@ class BayesianNetwork:
         ]
         complete = all(
             k in cols and np.all(cols[k] >= 0) for k in self.variables if self.variables[k].discrete
-        )
+        ) and not any(c.has_latent for c in self.cpds.values())
         if complete:
             max_iter = min(max_iter, 1)  # the likelihood surface is concave per CPD: one M-step
         monitor = run_em(self, chunks, max_iter, tol, n_jobs, executor, progress, "EM")
@@ -476,6 +476,13 @@ class BayesianNetwork:
         for cols in chunks:
             n = len(next(iter(cols.values())))
             factors, log_scale = self._factors(cols, n)
+            if self.tree is None:  # only parentless continuous nodes: no discrete variable
+                total += float(log_scale.sum())
+                for node in cols:
+                    stats[node] = self.cpds[node].accumulate(
+                        stats[node], np.ones((n, 1)), cols[node]
+                    )
+                continue
             cal = self.tree.calibrate(factors, n, full=True)
             log_z = cal.log_z + log_scale
             if not np.all(np.isfinite(log_z)):

@@ -81,6 +81,9 @@ class CPD(ABC):
     type_name: ClassVar[str] = ""
     #: True if the child is a discrete variable (tabular, deterministic).
     discrete: ClassVar[bool] = False
+    #: True if the CPD sums out a hidden variable of its own (a mixture component), so
+    #: that even fully observed data need EM iterations rather than one closed-form pass.
+    has_latent: ClassVar[bool] = False
 
     def __init__(
         self,

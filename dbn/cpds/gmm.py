@@ -103,6 +103,7 @@ class GMMCPD(gm.GaussianFamilyCPD):
     """
 
     type_name = "gmm"
+    has_latent = True
     _ARRAYS = ("weights", "mean", "cov")
     PRIOR_KEYS = GMM_PRIOR_KEYS
 
@@ -172,7 +173,7 @@ class GMMCPD(gm.GaussianFamilyCPD):
         """q_n(p) w_pm N(x_n,o | p, m) / sum_m' w_pm' N(x_n,o | p, m') on the observed
         components o of each row (Bishop PRML eq. 9.23), shape (N, P * M)."""
         joint, total = self._log_joint(x)
-        return (q[:, :, None] * np.exp(joint - total[:, :, None])).reshape(len(x), -1)
+        return (q[:, :, None] * np.exp(joint - total[:, :, None])).reshape(len(x), self._g.n)
 
     def maximize(self, stats, prior=None) -> GMMCPD:
         """Weights from the expected counts (plus ``weight_prior``), and each component's
