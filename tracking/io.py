@@ -244,9 +244,9 @@ def _check_finite(values: np.ndarray, column: str, where: _Where, raw=None) -> n
     bad = np.isinf(values)
     if bad.any():
         i = int(np.argmax(bad))
-        shown = raw[i] if raw is not None else values[i]
+        shown = repr(raw[i]) if raw is not None else str(float(values[i]))
         raise where.error(
-            f"{shown!r} is infinite (a lost value must be an empty cell or nan)", column, i
+            f"{shown} is infinite (a lost value must be an empty cell or nan)", column, i
         )
     return values
 

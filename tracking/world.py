@@ -410,6 +410,8 @@ class _Shape:
     yaw : object yaw relative to the palm's azimuth around it; None = any (symmetric).
     turn : azimuth of the palm around the object, relative to the person's right.
     grip : object-frame (x, y) of the point the hand holds (top grasps).
+    closure : how the fingers close ("wrap", "top" spread over a lid, "hook"); default
+        "top" for top grasps, "hook" for hooks, else "wrap".
     """
 
     kind: str
@@ -419,6 +421,7 @@ class _Shape:
     yaw: float | None = None
     turn: float = 0.0
     grip: tuple[float, float] = (0.0, 0.0)
+    closure: str | None = None
 
 
 _SHAPES: dict[tuple[str, str], _Shape] = {
@@ -432,7 +435,10 @@ _SHAPES: dict[tuple[str, str], _Shape] = {
     ("BOX", "GRTOP"): _Shape("top", 0.0, 0.020, 0.050, yaw=0.0),
     ("BOX", "GRMID"): _Shape("side", 0.0, 0.068, 0.050, yaw=-np.pi / 2),
     # the head is at the hammer's +x: it points to the person's left, the grip right
-    ("HAMMER", "GRTUE"): _Shape("top", 0.0, 0.020, 0.014, yaw=np.pi, grip=(-0.09, 0.0)),
+    # from above, but wrapping the handle in a power grasp
+    ("HAMMER", "GRTUE"): _Shape(
+        "top", 0.0, 0.020, 0.014, yaw=np.pi, grip=(-0.09, 0.0), closure="wrap"
+    ),
     # the palm behind the neck, the nozzle (+x) pointing away from the person
     ("SPRAY_BOTTLE", "GRMID"): _Shape(
         "side", 0.035, 0.055, 0.035, yaw=0.75 * np.pi, turn=-np.pi / 4
@@ -515,7 +521,7 @@ class _Performer:
         back = _rotate(quat, np.array([0.0, 0.0, 1.0]))  # out of the back of the hand
         self.grasp_pose = (pos, quat)
         self.pregrasp = (pos + back * u(0.04, 0.06) + _UP * u(0.01, 0.03), quat)
-        self.closure = _closure(shape.kind, shape.radius) + rng.normal(0, 0.04, 20)
+        self.closure = _closure(shape.closure or shape.kind, shape.radius) + rng.normal(0, 0.04, 20)
         self.home = obj_p[:2].copy()
         self.params.update(object_yaw=float(yaw), grasp_kind=shape.kind)
 
