@@ -273,6 +273,15 @@ def test_wholly_missing_rows_give_zero(case):
     assert np.all(ll[1] != 0.0) or case.discrete
 
 
+def test_an_empty_batch_is_fine(case):
+    cpd = case.make()
+    values = np.zeros(0, dtype=int) if case.discrete else np.zeros((0, case.node["dim"]))
+    assert cpd.log_likelihood(values).shape == (0, case.n_configs)
+    s = cpd.accumulate(cpd.init_stats(), np.zeros((0, case.n_configs)), values)
+    for key, zero in cpd.init_stats().items():
+        np.testing.assert_array_equal(s[key], zero)
+
+
 def test_factor_matches_log_likelihood(case):
     cpd = case.make()
     _, values = _draw(case, cpd, np.random.default_rng(2), 25, missing=0.2)

@@ -43,20 +43,16 @@ from .base import CPD, DegenerateEMWarning
 
 __all__ = [
     "COVARIANCE_TYPES",
+    "EMPTY_WEIGHT",
     "GAUSSIAN_PRIOR_KEYS",
     "GaussianFamilyCPD",
     "Gaussians",
-    "as_values",
-    "check_covariance_type",
+    "covariance_from_matrix",
     "data_spread",
+    "group_patterns",
     "kmeans_pp",
-    "labeler",
     "m_step",
     "parse_gaussians",
-    "parse_prior",
-    "row_weights",
-    "squeeze_configs",
-    "zero_stats",
 ]
 
 COVARIANCE_TYPES = ("full", "diag", "spherical", "tied")
@@ -64,11 +60,13 @@ COVARIANCE_TYPES = ("full", "diag", "spherical", "tied")
 LOG_2PI = float(np.log(2.0 * np.pi))
 #: Expected counts at or below this are "no data" (the M-step keeps previous parameters).
 EMPTY_WEIGHT = 1e-10
-#: Elements per temporary block in the (rows x Gaussians x dims) products: ~2 MB keeps
-#: a block in cache, which measured faster than one big product.
+#: Elements (8 MB) per temporary block of the (rows x Gaussians x dims) products: a few
+#: thousand rows per BLAS call measured faster than one huge product or many small ones.
 _BLOCK = 1 << 20
-#: Missingness patterns whose marginals are cached per Gaussians object.
-_CACHE_SIZE = 512
+#: Bytes of pattern marginals cached per Gaussians object.  One EM step reads every
+#: pattern twice (likelihood, then moments), so the budget should hold all patterns of
+#: a batch: ~75 kB each for 57 Gaussians in 12 dimensions.
+_CACHE_BYTES = 64 << 20
 
 Labeler = Callable[[int], str]
 
@@ -348,7 +346,9 @@ def row_weights(family_marginal, n_rows: int, n_configs: int, weight, child: str
             raise EvidenceError(f"weight for '{child}' has shape {w.shape}, expected ({n_rows},)")
         q = q * (w[:, None] if w.ndim else w)
     if not np.all(np.isfinite(q)) or np.any(q < 0):
-        raise EvidenceError(f"family marginal for '{child}' must be finite and non-negative")
+        raise EvidenceError(
+            f"family marginal and weights for '{child}' must be finite and non-negative"
+        )
     return q
 
 
@@ -374,14 +374,14 @@ def squeeze_configs(arr: np.ndarray, n_configs: int) -> list:
 # ---------------------------------------------------------------------- the Gaussians
 @dataclass(frozen=True)
 class _Marginal:
-    """One missingness pattern's marginal and conditional, batched over K' Gaussians.
+    """One missingness pattern's marginal and conditional, batched over the Gaussians.
 
-    K' = K, or 1 for a tied covariance.  With o the observed and m the missing indices:
-    ``linv`` = inverse of chol(Sigma_oo), (K', |o|, |o|); ``logdet`` = log|Sigma_oo|, (K',);
-    ``reg`` = Sigma_mo Sigma_oo^-1, (K', |m|, |o|); ``ccov`` = Sigma_mm - reg Sigma_om,
-    (K', |m|, |m|) (Bishop PRML eq. 2.81-2.82).  ``whiten`` (|o| + 1, K |o|) maps a row
-    [x_o - c_o, 1] (c the centre of the means) to L_k^-1 (x_o - mu_k,o) for all k in one
-    product; ``const`` (K,) = -(log|Sigma_oo| + |o| log 2 pi) / 2.
+    With o the observed and m the missing indices, and K' = K (or 1 for a tied
+    covariance): ``reg`` = Sigma_mo Sigma_oo^-1, (K', |m|, |o|), and ``ccov`` =
+    Sigma_mm - reg Sigma_om, (K', |m|, |m|), the regression and covariance of x_m given
+    x_o (Bishop PRML eq. 2.81-2.82); ``whiten`` (|o| + 1, K |o|) maps a row
+    [x_o - c_o, 1] (c the centre of the means) to L_k^-1 (x_o - mu_k,o) for every k in
+    one product, L_k = chol(Sigma_k,oo); ``const`` (K,) = -(log|Sigma_oo| + |o| log 2 pi) / 2.
     """
 
     observed: np.ndarray
@@ -390,6 +390,24 @@ class _Marginal:
     ccov: np.ndarray
     whiten: np.ndarray
     const: np.ndarray
+
+
+class _ByteBoundedCache:
+    """A dict that empties itself when its values would exceed ``limit`` bytes (simpler
+    than LRU, and as good for EM, which sweeps the same patterns on every call)."""
+
+    def __init__(self, limit: int):
+        self.limit, self.used, self.data = limit, 0, {}
+
+    def get(self, key):
+        return self.data.get(key)
+
+    def put(self, key, value, nbytes: int) -> None:
+        if self.used + nbytes > self.limit:
+            self.data.clear()
+            self.used = 0
+        self.data[key] = value
+        self.used += nbytes
 
 
 @dataclass(frozen=True, eq=False)
@@ -407,7 +425,9 @@ class Gaussians:
     means: np.ndarray
     cov: np.ndarray
     covariance: str
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    _cache: _ByteBoundedCache = field(
+        default_factory=lambda: _ByteBoundedCache(_CACHE_BYTES), repr=False
+    )
 
     def __post_init__(self):
         for name in ("means", "cov"):
@@ -466,9 +486,7 @@ class Gaussians:
         whiten = np.vstack([linv.transpose(2, 0, 1).reshape(k, K * k), -shift.reshape(1, -1)])
         const = -0.5 * (np.broadcast_to(logdet, (K,)) + k * LOG_2PI)
         out = _Marginal(o, m, reg, ccov, whiten, const)
-        if len(self._cache) >= _CACHE_SIZE:
-            self._cache.clear()
-        self._cache[key] = out
+        self._cache.put(key, out, sum(a.nbytes for a in (reg, ccov, whiten)))
         return out
 
     # ------------------------------------------------------------------ densities
@@ -568,31 +586,46 @@ class Gaussians:
         return r.sum(axis=0), sum_x, sum_xx
 
     def _moments_full(self, x, observed, resp):
+        # Per pattern, the filled-in row is affine in the observed part:
+        # xhat_k = G_k x_o + c_k, with G_k = [I; reg_k] (rows o; rows m) and
+        # c_k = [0; mu_k,m - reg_k mu_k,o].  So the pattern's weighted moments follow
+        # from those of x_o alone (one GEMM over the rows), never a (K, rows, D) array.
         K, D = self.means.shape
         sum_w, sum_x, sum_xx = np.zeros(K), np.zeros((K, D)), np.zeros((K, D, D))
         for pattern, rows in group_patterns(observed):
             if not pattern.any():
                 continue
-            xg = x if rows is None else x[rows]
-            rg = resp if rows is None else resp[rows]
-            w = rg.sum(axis=0)
-            sum_w += w
             mg = self._marginal(pattern)
             o, m = mg.observed, mg.missing
-            for s in _blocks(len(xg), K * D):
-                xs, rs = xg[s], rg[s]
-                if m.size == 0:
-                    sum_x += rs.T @ xs
-                    sum_xx += (rs.T[:, :, None] * xs).transpose(0, 2, 1) @ xs
-                    continue
-                xhat = np.empty((K, len(xs), D))
-                xhat[:, :, o] = xs[:, o]
-                diff = xs[None, :, o] - self.means[:, None, o]
-                xhat[:, :, m] = self.means[:, None, m] + diff @ np.swapaxes(mg.reg, 1, 2)
-                sum_x += np.einsum("nk,knd->kd", rs, xhat)
-                sum_xx += (xhat * rs.T[:, :, None]).transpose(0, 2, 1) @ xhat
-            if m.size:
-                sum_xx[:, m[:, None], m] += w[:, None, None] * mg.ccov
+            k = o.size
+            xg = x if rows is None else x[rows]
+            rg = resp if rows is None else resp[rows]
+            w, s1, s2 = rg.sum(axis=0), np.zeros((K, k)), np.zeros((K, k * k))
+            for blk in _blocks(len(xg), k * k):
+                xo, r = xg[blk][:, o], rg[blk]
+                s1 += r.T @ xo
+                s2 += r.T @ (xo[:, :, None] * xo[:, None, :]).reshape(len(xo), k * k)
+            s2 = s2.reshape(K, k, k)
+            sum_w += w
+            if m.size == 0:
+                sum_x += s1
+                sum_xx += s2
+                continue
+            G = np.zeros((mg.reg.shape[0], D, k))
+            G[:, o, :] = np.eye(k)
+            G[:, m, :] = mg.reg
+            G = np.broadcast_to(G, (K, D, k))
+            c = np.zeros((K, D))
+            c[:, m] = self.means[:, m] - np.einsum(
+                "kij,kj->ki", np.broadcast_to(mg.reg, (K, m.size, k)), self.means[:, o]
+            )
+            gs1 = np.einsum("kdi,ki->kd", G, s1)
+            cross = gs1[:, :, None] * c[:, None, :]
+            sum_x += gs1 + w[:, None] * c
+            sum_xx += G @ s2 @ np.swapaxes(G, 1, 2) + cross + np.swapaxes(cross, 1, 2)
+            sum_xx += w[:, None, None] * c[:, :, None] * c[:, None, :]
+            # the conditional covariance of the missing block (Little & Rubin 11.2.1)
+            sum_xx[:, m[:, None], m] += w[:, None, None] * mg.ccov
         return sum_w, sum_x, sum_xx
 
     # ------------------------------------------------------------------ sampling
@@ -827,12 +860,12 @@ def covariance_from_matrix(cov: np.ndarray, covariance: str, prefix: tuple[int, 
 
 
 def node_dim(child: str, node: Mapping[str, Any], x: np.ndarray | None) -> int:
-    """The node's declared ``dim`` (or the data's), checked against the data."""
+    """The node's declared ``dim``, else the data's (N, D) or 1 for (N,) values."""
     dim = node.get("dim")
     if dim is None:
         if x is None:
             raise ParameterError(f"node '{child}' needs 'dim'")
-        return int(np.asarray(x).reshape(len(x), -1).shape[1])
+        return int(x.shape[1]) if x.ndim == 2 else 1
     try:
         dim = int(dim)
     except (TypeError, ValueError):
