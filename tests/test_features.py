@@ -1,0 +1,111 @@
+"""Tests of models.features: the observation layer (quaternions, velocities, scaling)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dbn
+from models.features import (
+    FeaturePipeline,
+    ObservationFeatures,
+    backward_difference,
+    discrete_indices,
+    quaternion_hemisphere,
+)
+
+
+def _random_rotation_path(rng, T=50):
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = np.linspace(0, 1.8 * np.pi, T)  # more than 180 degrees: w changes sign
+    return np.column_stack([np.cos(angle / 2), np.outer(np.sin(angle / 2), axis)])
+
+
+def test_quaternion_hemisphere_continuous_and_first_frame_positive():
+    rng = np.random.default_rng(0)
+    q = _random_rotation_path(rng)
+    flips = rng.random(len(q)) < 0.5
+    noisy = np.where(flips[:, None], -q, q)
+    noisy[0] = -noisy[0] if noisy[0, 0] > 0 else noisy[0]  # start on the wrong side
+    noisy[10:13] = np.nan  # a tracking gap
+    out = quaternion_hemisphere(noisy)
+    valid = ~np.isnan(out).any(axis=1)
+    v = out[valid]
+    assert v[0, 0] >= 0
+    assert np.all(np.einsum("ij,ij->i", v[1:], v[:-1]) > 0)
+    # the same rotations: each row is +-1 times the input
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", v, q[valid])), 1.0, atol=1e-12)
+    assert np.isnan(out[10:13]).all()
+
+
+def test_backward_difference_propagates_nan():
+    x = np.arange(10.0)[:, None] * np.array([[1.0, 2.0]])
+    x[5, 0] = np.nan
+    v = backward_difference(x, 2)
+    assert np.isnan(v[:2]).all()
+    np.testing.assert_allclose(v[2:5, 1], 2.0)
+    assert np.isnan(v[5, 0]) and np.isnan(v[7, 0]) and not np.isnan(v[6, 0])
+    np.testing.assert_allclose(v[6, 0], 1.0)
+
+
+def test_standardisation_fitted_on_training_data_only():
+    rng = np.random.default_rng(1)
+    train = [{"a": rng.normal(5, 2, 200), "b": rng.normal(-1, 0.5, 200)} for _ in range(3)]
+    f = ObservationFeatures("o", ["a", "b"], derive="both", lag=1, standardize=True).fit(train)
+    z = np.concatenate([f.transform(s) for s in train])
+    np.testing.assert_allclose(np.nanmean(z, axis=0), 0, atol=1e-12)
+    np.testing.assert_allclose(np.nanstd(z, axis=0), 1, atol=1e-12)
+    assert z.shape[1] == 4 and f.dim == 4
+    test = {"a": np.full(5, 5.0), "b": np.full(5, -1.0)}
+    assert np.abs(f.transform(test)[:, :2]).max() < 0.1
+    with pytest.raises(dbn.errors.EvidenceError, match="not fitted"):
+        ObservationFeatures("o", ["a"], standardize=True).transform(test)
+
+
+def test_every_and_discrete_columns():
+    f = ObservationFeatures("obj", ["object"], states=["MUG", "BOX"], every=3)
+    out = f.transform({"object": ["MUG", "BOX", None, "BOX", "", "MUG", "BOX"]})
+    assert out.tolist() == [0, -1, -1, 1, -1, -1, 1]
+    assert discrete_indices([0, 1, -1], ["a", "b"], "x").tolist() == [0, 1, -1]
+    with pytest.raises(dbn.errors.EvidenceError, match="frame 1: unknown state 'CUP'"):
+        discrete_indices(["MUG", "CUP"], ["MUG"], "column 'object'")
+
+
+def test_missing_column_is_an_evidence_error():
+    f = ObservationFeatures("hand", ["hand_x", "hand_y"])
+    with pytest.raises(dbn.errors.EvidenceError, match="hand_y"):
+        f.transform({"hand_x": np.zeros(3)})
+
+
+def test_online_features_equal_offline():
+    rng = np.random.default_rng(2)
+    T = 40
+    q = _random_rotation_path(rng, T)
+    q[rng.random(T) < 0.3] *= -1
+    seq = {
+        "hand_x": rng.normal(size=T),
+        "hand_y": rng.normal(size=T),
+        "object_qw": q[:, 0],
+        "object_qx": q[:, 1],
+        "object_qy": q[:, 2],
+        "object_qz": q[:, 3],
+        "object": ["MUG"] * T,
+    }
+    seq["hand_x"][7] = np.nan
+    pipe = FeaturePipeline(
+        [
+            ObservationFeatures("h", ["hand_x", "hand_y"], derive="both", lag=3, standardize=True),
+            ObservationFeatures(
+                "q", ["object_qw", "object_qx", "object_qy", "object_qz"], derive="velocity", lag=2
+            ),
+            ObservationFeatures("c", ["object"], states=["MUG", "BOX"], every=4),
+        ]
+    ).fit([seq])
+    assert pipe.features["q"].quaternion  # inferred from the column names
+    offline = pipe.transform(seq)
+    online = pipe.online()
+    rows = [online.step({k: v[t] for k, v in seq.items()}) for t in range(T)]
+    for name in ("h", "q"):
+        np.testing.assert_allclose(np.array([r[name] for r in rows]), offline[name], atol=1e-12)
+    assert [r["c"] for r in rows] == offline["c"].tolist()

@@ -1,0 +1,262 @@
+"""Tests of models.recognizer: labels, splits, Tables IV/V, and learning on small data.
+
+Small synthetic sequences generated here (a two-task world with 1-D Gaussian
+features) test the learning loop quickly; the simulator (tracking.world) gives one
+end-to-end run of the paper's protocol on specs/activity.yaml.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dbn
+from models.recognizer import (
+    DEFAULT_SPEC,
+    Recognizer,
+    confusion_matrix,
+    evaluate_predictions,
+    split_by_repetition,
+    top_truth,
+)
+
+# ---------------------------------------------------------------------- a tiny world
+TINY = {
+    "kind": "hhmm",
+    "levels": [
+        {
+            "name": "task",
+            "states": ["APPRH", "A", "B", "RETRT"],
+            "grammar": {
+                "starts": ["APPRH"],
+                "successors": {"APPRH": ["A", "B"], "A": ["RETRT"], "B": ["RETRT"], "RETRT": []},
+            },
+            "prior": 1.0,
+        },
+        {
+            "name": "primitive",
+            "states": ["APPRH", "p1", "p2", "p3", "RETRT"],
+            "prior": 1.0,
+            "models": {
+                "APPRH": {"children": ["APPRH"], "grammar": {"duration": 8}},
+                "A": {
+                    "children": ["p1", "p2"],
+                    "grammar": {
+                        "starts": ["p1"],
+                        "successors": {"p1": ["p2"]},
+                        "exits": ["p2"],
+                        "duration": 8,
+                    },
+                },
+                "B": {
+                    "children": ["p1", "p3"],
+                    "grammar": {
+                        "starts": ["p1"],
+                        "successors": {"p1": ["p3"]},
+                        "exits": ["p3"],
+                        "duration": 8,
+                    },
+                },
+                "RETRT": {"children": ["RETRT"], "grammar": {"exits": [], "duration": 8}},
+            },
+        },
+    ],
+    "observations": {
+        "x": {
+            "type": "gaussian",
+            "columns": ["x0", "x1"],
+            "covariance": "diag",
+            "derive": "raw",
+            "standardize": True,
+            "prior": {"cov_prior_weight": 0.01},
+        },
+        "thing": {
+            "type": "discrete",
+            "states": ["cup", "box"],
+            "column": "object",
+            "depends_on": ["task"],
+            "prior": 1.0,
+        },
+    },
+}
+MEANS = {"APPRH": (0, 0), "p1": (2, 0), "p2": (2, 2), "p3": (2, -2), "RETRT": (0, 1)}
+
+
+def tiny_sequence(task: str, rep: int, rng) -> dict:
+    plan = ["APPRH", "p1", "p2" if task == "A" else "p3", "RETRT"]
+    prim = [p for p in plan for _ in range(int(rng.integers(6, 12)))]
+    x = np.array([MEANS[p] for p in prim], dtype=float) + rng.normal(0, 0.5, (len(prim), 2))
+    x[rng.random(len(prim)) < 0.05, 1] = np.nan
+    obj = "cup" if task == "A" else "box"
+    return {
+        "name": f"{task.lower()}_{rep:02d}",
+        "x0": x[:, 0],
+        "x1": x[:, 1],
+        "object": [obj] * len(prim),
+        "task": [task] * len(prim),
+        "primitive": prim,
+    }
+
+
+@pytest.fixture(scope="module")
+def tiny_data():
+    rng = np.random.default_rng(0)
+    return [tiny_sequence(t, r, rng) for t in ("A", "B") for r in range(1, 7)]
+
+
+# ---------------------------------------------------------------------- protocol helpers
+def test_top_truth_follows_data_format():
+    prim = ["APPRH", "GRMID", None, "LIFT", "RETRT"]
+    assert top_truth(prim, "POUR") == ["APPRH", "POUR", None, "POUR", "RETRT"]
+    assert top_truth(prim, [None, "POUR", None, None, None]) == [
+        "APPRH",
+        "POUR",
+        None,
+        "POUR",
+        "RETRT",
+    ]
+
+
+def test_split_by_repetition_halves_every_task(tiny_data):
+    train, test = split_by_repetition(tiny_data)
+    assert sorted(s["name"] for s in train) == [f"{t}_{r:02d}" for t in "ab" for r in (1, 2, 3)]
+    assert len(test) == 6
+
+
+def test_confusion_and_accuracy_definitions():
+    seqs = [
+        {"task": ["POUR"] * 4, "primitive": ["APPRH", "LIFT", "TILT", "RETRT"], "name": "pour_01"},
+        {"task": ["DRINK"] * 3, "primitive": ["APPRH", "LIFT", "LIFT"], "name": "drink_01"},
+    ]
+    preds = [
+        {
+            "task": ["APPRH", "POUR", "DRINK", "RETRT"],
+            "primitive": ["APPRH", "LIFT", "LIFT", "RETRT"],
+            "sequence_task": "POUR",
+        },
+        {
+            "task": ["POUR", "DRINK", "DRINK"],
+            "primitive": ["APPRH", "TILT", "LIFT"],
+            "sequence_task": "DRINK",
+        },
+    ]
+    ev = evaluate_predictions(seqs, preds, ["POUR", "DRINK"], ["APPRH", "LIFT", "TILT", "RETRT"])
+    # task frames: pour 2 (1 right), drink 2 (2 right); APPRH/RETRT frames do not count
+    assert ev.task_accuracy == pytest.approx(3 / 4)
+    assert ev.primitive_accuracy == pytest.approx(5 / 7)
+    assert ev.sequence_accuracy == 1.0
+    np.testing.assert_allclose(ev.task_confusion, [[50, 50], [0, 100]])
+    assert ev.summary()["task_labels"] == ["POUR", "DRINK"]
+    assert "POUR" in ev.format_table("task")
+    C = confusion_matrix(["a", "b", "x"], ["a", "a", "a"], ["a", "b"])
+    assert C.tolist() == [[1, 0], [1, 0]]
+
+
+def test_bad_top_option():
+    with pytest.raises(dbn.errors.ParameterError, match="top"):
+        Recognizer(TINY, top="half")
+
+
+# ---------------------------------------------------------------------- learning
+@pytest.mark.parametrize("top", ["unsupervised", "supervised"])
+def test_tiny_world_is_learned(tiny_data, top):
+    train, test = split_by_repetition(tiny_data)
+    rec = Recognizer(TINY, top=top).fit(train, max_iter=15)
+    h = np.asarray(rec.model.history_)
+    assert np.all(np.diff(h) > -1e-8 * np.abs(h[1:]))
+    ev = rec.evaluate(test)
+    assert ev.primitive_accuracy > 0.9
+    assert ev.task_accuracy > 0.9
+    assert ev.sequence_accuracy == 1.0
+    pred = rec.predict(test[:1])[0]
+    T = len(test[0]["primitive"])
+    assert len(pred["task"]) == len(pred["primitive_viterbi"]) == T
+    assert pred["proba"]["task"].shape == (T, 4)
+    np.testing.assert_allclose(pred["proba"]["primitive"].sum(axis=1), 1.0)
+
+
+def test_learned_recognizer_survives_save_and_load(tiny_data, tmp_path):
+    train, test = split_by_repetition(tiny_data)
+    rec = Recognizer(TINY).fit(train, max_iter=5)
+    rec.model.save(tmp_path / "m.npz")
+    back = Recognizer(dbn.load_model(tmp_path / "m.npz"))
+    a = rec.predict_proba(test[:2])
+    b = back.predict_proba(test[:2])
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(x["task"], y["task"], atol=1e-9)
+
+
+def test_online_beliefs_equal_filtering(tiny_data):
+    train, test = split_by_repetition(tiny_data)
+    rec = Recognizer(TINY).fit(train, max_iter=5)
+    seq = {k: v for k, v in test[0].items() if k in ("x0", "x1", "object")}
+    filtered = rec.model.filter(seq)
+    stream = rec.model.online()
+    T = len(seq["x0"])
+    steps = [stream.step({k: v[t] for k, v in seq.items()}) for t in range(T)]
+    np.testing.assert_allclose(np.array([s["task"] for s in steps]), filtered["task"], atol=1e-9)
+
+
+# ---------------------------------------------------------------------- the paper's spec
+def _grammar_accepts(model, tasks_prims: list[tuple[str, str]]) -> bool:
+    """True if the spec's tables give a (task, primitive) label run positive probability:
+    each top segment starts its sub-model, moves along allowed transitions and ends at
+    an exit; the top moves along allowed transitions (slice-1 starts at the front)."""
+    top, bottom = model.structure.levels
+    segs = []
+    for t, p in tasks_prims:
+        if not segs or segs[-1][0] != t:
+            segs.append((t, [p]))
+        elif segs[-1][1][-1] != p:
+            segs[-1][1].append(p)
+    ti = {s: i for i, s in enumerate(top.states)}
+    bi = {s: i for i, s in enumerate(bottom.states)}
+    if top.initial[0, ti[segs[0][0]]] == 0:
+        return False
+    for n, (task, prims) in enumerate(segs):
+        k = ti[task]
+        start = bottom.initial[k] if n == 0 else bottom.restart[k]
+        if start[bi[prims[0]]] == 0:
+            return False
+        for a, b in zip(prims, prims[1:], strict=False):
+            if bottom.trans[k, bi[a], bi[b]] == 0:
+                return False
+        if n + 1 < len(segs):
+            if bottom.end[k, bi[prims[-1]]] == 0 or top.trans[0, k, ti[segs[n + 1][0]]] == 0:
+                return False
+    return True
+
+
+def test_activity_spec_accepts_every_simulated_task():
+    world = pytest.importorskip("tracking.world")
+    from models.hhmm import from_spec
+
+    model = from_spec(DEFAULT_SPEC)
+    assert model.levels == ["task", "primitive"]
+    assert len(model.states("task")) == 10 and len(model.states("primitive")) == 19
+    for task in world.GRAMMARS:
+        for prims in world.task_sequences(task):
+            labels = list(zip(top_truth(list(prims), task), prims, strict=True))
+            assert _grammar_accepts(model, labels), (task, prims)
+    # and rejects a POUR that skips the tilt
+    bad = [("APPRH", "APPRH"), ("POUR", "GRMID"), ("POUR", "LIFT"), ("POUR", "UNTLT")]
+    assert not _grammar_accepts(model, bad)
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::dbn.cpds.DegenerateEMWarning")
+def test_paper_protocol_on_the_simulator(tmp_path):
+    """8 tasks x 2 repetitions: train on the first, test on the second."""
+    world = pytest.importorskip("tracking.world")
+    world.simulate_dataset(tmp_path / "data", reps=2, seed=3)
+    rec = Recognizer()
+    from models.recognizer import load_sequences
+
+    seqs = load_sequences(tmp_path / "data")
+    train, test = split_by_repetition(seqs)
+    rec.fit(train, max_iter=5)
+    ev = rec.evaluate(test)
+    assert ev.primitive_accuracy > 0.4
+    assert ev.task_accuracy > 0.3
+    assert ev.task_confusion.shape == (8, 8)
+    assert ev.primitive_confusion.shape == (19, 19)
