@@ -393,6 +393,13 @@ def test_grasps_differ_in_posture_and_place():
     assert top[index_yaw] > 2 * abs(wrap[index_yaw])  # spread over the top
 
 
+def test_hand_stays_within_the_hand_model_joint_limits(dataset):
+    from tracking.hand_model import LOWER, UPPER
+
+    for traj in dataset:
+        assert np.all(traj.hand[:, 7:] >= LOWER[7:]) and np.all(traj.hand[:, 7:] <= UPPER[7:])
+
+
 def test_fingers_flex_during_the_grasp_and_open_on_release(dataset):
     for traj in dataset:
         name, a, b = segment(traj, traj.meta["grasp"])

@@ -30,7 +30,7 @@ import tempfile
 import warnings
 import zipfile
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -77,9 +77,11 @@ class DataFormatError(ValueError):
     file : str or None
     column : str or None
     row : int or None
-        1-based data row (CSV) or 0-based array index (NPZ, reported as ``index``).
+        1-based data row of a CSV file.
     line : int or None
         Line of the CSV file (the header is line 1).
+    index : int or None
+        0-based array index (NPZ archives and in-memory tables).
     """
 
     def __init__(
@@ -139,7 +141,6 @@ class Sequence:
     primitive: list[str | None]
     fps: float = DEFAULT_FPS
     path: Path | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def length(self) -> int:

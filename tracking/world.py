@@ -55,9 +55,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import lfilter
 
 from ._geom import matrix_to_quat, quat_multiply, quat_to_matrix, sign_continuous
+from .hand_model import LOWER, UPPER
 from .io import DEFAULT_FPS, write_dataset
 from .scene import (
     FINGER_COLUMNS,
@@ -475,6 +475,11 @@ class _Performer:
     def _u(self, lo, hi, size=None):
         return self.rng.uniform(lo, hi, size)
 
+    def _jitter(self, posture: np.ndarray, sd: float = 0.03) -> np.ndarray:
+        """A posture varied between repetitions, kept within the hand model's joint
+        limits (segments interpolate between postures, so they stay within too)."""
+        return np.clip(posture + self.rng.normal(0, sd, posture.shape), LOWER[7:], UPPER[7:])
+
     def _frames(self, seconds: float) -> int:
         # durations vary by about 12% between repetitions (log-normal)
         return max(4, round(seconds * self.fps * self.rng.lognormal(0.0, 0.12)))
@@ -499,7 +504,7 @@ class _Performer:
         # side grasps put the palm on the person's right of the object, thumb up; the
         # turned-over hand of APTWH (thumb down, forearm still from the person) can
         # only hold it from the left
-        twisted = self.task == "DSHWSH"
+        twisted = "APTWH" in GRAMMARS[self.task]
         side = -np.pi / 2 if twisted else np.pi / 2
         palm_az = self.alpha + side + shape.turn + rng.normal(0, 0.15)
         yaw = u(-np.pi, np.pi) if shape.yaw is None else palm_az + shape.yaw + rng.normal(0, 0.1)
@@ -521,11 +526,11 @@ class _Performer:
         back = _rotate(quat, np.array([0.0, 0.0, 1.0]))  # out of the back of the hand
         self.grasp_pose = (pos, quat)
         self.pregrasp = (pos + back * u(0.04, 0.06) + _UP * u(0.01, 0.03), quat)
-        self.closure = _closure(shape.closure or shape.kind, shape.radius) + rng.normal(0, 0.04, 20)
+        self.closure = self._jitter(_closure(shape.closure or shape.kind, shape.radius), 0.04)
         self.home = obj_p[:2].copy()
         self.params.update(object_yaw=float(yaw), grasp_kind=shape.kind)
 
-        hand = np.concatenate([self.rest, rest_q, _REST + rng.normal(0, 0.03, 20)])
+        hand = np.concatenate([self.rest, rest_q, self._jitter(_REST)])
         self.hp, self.hq, self.fg = hand[:3], hand[3:7], hand[7:]
         self.op, self.oq = obj_p, obj_q
 
@@ -606,7 +611,7 @@ class _Performer:
         pos, quat = self.pregrasp
         extra = 0.3 if label == "APTWH" else 0.0  # turning the hand over takes time
         n = self._move_frames(np.linalg.norm(pos - self.hp), extra)
-        fingers = _PRESHAPE + self.rng.normal(0, 0.03, 20)
+        fingers = self._jitter(_PRESHAPE)
         self._free(label, n, pos, quat, fingers, arc=self._u(0.03, 0.08), finger_start=0.1)
 
     def grasp_object(self, label):
@@ -685,7 +690,7 @@ class _Performer:
         delta = np.zeros(20)
         i = 4 * _F["index"]
         delta[[i, i + 2, i + 3]] = self._u(0.30, 0.45), self._u(0.35, 0.55), self._u(0.2, 0.3)
-        fingers = self.fg + np.outer(press, delta)
+        fingers = np.clip(self.fg + np.outer(press, delta), LOWER[7:], UPPER[7:])
         recoil = np.outer(press, -0.003 * self._axes()[0])
         self._held(label, n, wobble=recoil, fingers=fingers)
 
@@ -702,7 +707,7 @@ class _Performer:
         self.grip = None
         pos = self.hp + self._axes()[2] * self._u(0.03, 0.05) + _UP * self._u(0.0, 0.02)
         n = self._frames(_SECONDS[label])
-        self._free(label, n, pos, self.hq, _OPEN + self.rng.normal(0, 0.03, 20))
+        self._free(label, n, pos, self.hq, self._jitter(_OPEN))
 
     def retreat(self, label):
         pos = self.rest + self.rng.normal(0, 0.015, 3)
@@ -718,7 +723,7 @@ class _Performer:
             n,
             pos,
             quat,
-            _REST + self.rng.normal(0, 0.03, 20),
+            self._jitter(_REST),
             arc=self._u(0.02, 0.06),
             op=op,
             oq=oq,
@@ -905,6 +910,8 @@ class SensorModel:
 
 def _ar1(rng: np.random.Generator, shape: tuple[int, int], a: float) -> np.ndarray:
     """Stationary AR(1) noise of unit variance along axis 0, shape (T, D)."""
+    from scipy.signal import lfilter  # imported here: scipy.signal is slow to import
+
     white = rng.standard_normal(shape)
     start = a * rng.standard_normal(shape[1])  # the state before frame 0: stationary
     return lfilter([np.sqrt(1.0 - a * a)], [1.0, -a], white, axis=0, zi=start[None])[0]
