@@ -80,6 +80,7 @@ _OBS_KEYS = {
     "scaler",
     "weight",
     "every",
+    "relative_to",
     "description",
 }
 
@@ -643,7 +644,9 @@ def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]
         if key in ob:
             node[key] = ob[key]
     feats = {
-        k: ob[k] for k in ("derive", "lag", "quaternion", "scaler", "weight", "every") if k in ob
+        k: ob[k]
+        for k in ("derive", "lag", "quaternion", "scaler", "weight", "every", "relative_to")
+        if k in ob
     }
     if "standardise" in ob or "standardize" in ob:
         feats["standardize"] = ob.get("standardize", ob.get("standardise"))
@@ -656,9 +659,9 @@ def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]
     if isinstance(lag, bool) or not isinstance(lag, int) or lag < 1:
         ctx.fail(f"{path}.lag", f"expected a positive number of frames, got {lag!r}")
     if "weight" in feats:
-        w = feats["weight"]
-        if isinstance(w, bool) or not isinstance(w, int | float) or not 0 < w:
-            ctx.fail(f"{path}.weight", f"expected a positive emission weight, got {w!r}")
+        # tempering needs the engine to scale a node's log-likelihood (see the report
+        # in docs/hhmm_spec.md); refuse rather than silently ignore it
+        ctx.fail(f"{path}.weight", "emission weights are not supported by the engine yet")
     if "every" in feats:
         e = feats["every"]
         if isinstance(e, bool) or not isinstance(e, int) or e < 1:

@@ -12,6 +12,8 @@ What an HHMM spec's observation node may ask of its columns (docs/hhmm_spec.md):
   their velocity.  The velocity is the backward difference ``(x_t - x_{t-L}) / L`` per
   frame; it is NaN where either end is missing or t < L (propagated, never invented),
   and causal, for the same reason as above.
+* ``relative_to: [columns]``: subtract other columns first (the hand relative to the
+  object: the paper's features describe the *interaction* of hand and object).
 * ``standardize: true``: per-dimension centring and scaling fitted on the training
   data (NaN ignored), stored in the spec as ``scaler: {mean, scale}``.
 * ``every: N``: enter the node's evidence only every N-th frame (others missing), so
@@ -129,6 +131,8 @@ class ObservationFeatures:
         ``{mean: (dim,), scale: (dim,)}`` already fitted.
     every : int
         Keep the evidence of every ``every``-th frame only.
+    relative_to : sequence of str, optional
+        Columns subtracted from ``columns`` (same count) before anything else.
     states : sequence of str, optional
         For a discrete node: its states (then no transform applies).
     """
@@ -144,9 +148,16 @@ class ObservationFeatures:
         scaler: Mapping[str, Any] | None = None,
         every: int = 1,
         states: Sequence[str] | None = None,
+        relative_to: Sequence[str] | None = None,
     ):
         self.name = name
         self.columns = tuple(columns)
+        self.relative_to = tuple(relative_to) if relative_to else None
+        if self.relative_to is not None and len(self.relative_to) != len(self.columns):
+            raise dbn.errors.ParameterError(
+                f"observation '{name}': relative_to names {len(self.relative_to)} columns, "
+                f"it needs {len(self.columns)} (one per column)"
+            )
         self.derive = derive
         self.lag = int(lag)
         if quaternion is None:
@@ -168,16 +179,22 @@ class ObservationFeatures:
         return len(self.columns) * (2 if self.derive == "both" else 1)
 
     def _stack(self, seq: Mapping[str, Any]) -> np.ndarray:
-        missing = [c for c in self.columns if c not in seq]
+        x = self._stack_columns(seq, self.columns)
+        if self.relative_to is not None:
+            x = x - self._stack_columns(seq, self.relative_to)
+        return x
+
+    def _stack_columns(self, seq: Mapping[str, Any], columns: Sequence[str]) -> np.ndarray:
+        missing = [c for c in columns if c not in seq]
         if missing:
             raise dbn.errors.EvidenceError(
                 f"observation '{self.name}' needs column '{missing[0]}' (or the node itself)"
             )
         try:
-            cols = [np.asarray(seq[c], dtype=float).reshape(-1) for c in self.columns]
+            cols = [np.asarray(seq[c], dtype=float).reshape(-1) for c in columns]
         except (TypeError, ValueError) as exc:
             raise dbn.errors.EvidenceError(
-                f"observation '{self.name}': columns {list(self.columns)} must be numbers ({exc})"
+                f"observation '{self.name}': columns {list(columns)} must be numbers ({exc})"
             ) from None
         lengths = {len(c) for c in cols}
         if len(lengths) != 1:
@@ -310,7 +327,9 @@ class OnlineFeatures:
                 v = discrete_indices([frame[f.columns[0]]], f.states, f"column '{f.columns[0]}'")[0]
                 out[name] = v if self.t % f.every == 0 else -1
                 continue
-            x = np.array([float(frame[c]) if frame[c] is not None else np.nan for c in f.columns])
+            x = _frame_values(frame, f.columns)
+            if f.relative_to is not None:
+                x = x - _frame_values(frame, f.relative_to)
             if f.quaternion and not np.isnan(x).any():
                 last = self._last_q[name]
                 if last is None:
@@ -332,3 +351,7 @@ class OnlineFeatures:
             out[name] = feat
         self.t += 1
         return out
+
+
+def _frame_values(frame: Mapping[str, Any], columns: Sequence[str]) -> np.ndarray:
+    return np.array([np.nan if frame[c] is None else float(frame[c]) for c in columns])

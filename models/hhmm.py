@@ -126,6 +126,7 @@ class HHMM:
                     standardize=bool(ob.features.get("standardize", False)),
                     scaler=ob.features.get("scaler"),
                     every=ob.features.get("every", 1),
+                    relative_to=ob.features.get("relative_to"),
                     states=ob.node.get("states") if ob.type == "discrete" else None,
                 )
                 for ob in s.observations

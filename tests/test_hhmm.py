@@ -672,3 +672,34 @@ def test_sample_then_refit_recovers_parameters():
     np.testing.assert_allclose(B, B0, atol=0.03)
     h = np.asarray(model.history_)
     assert np.all(np.diff(h) > -1e-8 * np.abs(h[1:]))
+
+
+# ---------------------------------------------------------------------- 3 levels
+@needs_engine
+def test_three_level_example_compiles_samples_and_learns():
+    spec = yaml.safe_load((ROOT / "specs" / "three_level_example.yaml").read_text())
+    rng = np.random.default_rng(7)
+    spec["observations"]["hand"]["cpd"] = {
+        "mean": rng.normal(0, 3, (7, 6)).tolist(),
+        "cov": np.ones((7, 6)).tolist(),
+    }
+    truth = from_spec(spec)
+    assert truth.finish_flags == ["F_primitive", "F_task", "F_activity"]
+    data = truth.sample(20, 80, seed=3)
+    assert set(data[0]) == {"activity", "task", "primitive", *truth.finish_flags, "hand"}
+    seqs = [{"hand": s["hand"], "primitive": s["primitive"]} for s in data]
+    flat = truth.to_flat_hmm()
+    for seq, ll in zip(seqs[:3], truth.log_probability(seqs[:3]), strict=True):
+        assert ll == pytest.approx(
+            forward_backward(flat.start, flat.transition, flat.log_emission(seq))[0], abs=1e-9
+        )
+    model = from_spec(yaml.safe_load((ROOT / "specs" / "three_level_example.yaml").read_text()))
+    model.fit(seqs, max_iter=15, seed=0)
+    h = np.asarray(model.history_)
+    assert np.all(np.diff(h) > -1e-8 * np.abs(h[1:]))
+    # supervised primitives: the fitted emission means are the sample means per primitive
+    prim = np.concatenate([s["primitive"] for s in data])
+    hand = np.concatenate([s["hand"] for s in data])
+    mean = np.array(model.structure.observations[0].node["cpd"]["mean"])
+    for j in np.unique(prim):
+        np.testing.assert_allclose(mean[j], hand[prim == j].mean(axis=0), atol=1e-6)
