@@ -930,6 +930,9 @@ def test_empty_gmm_component_keeps_its_parameters():
     np.testing.assert_array_equal(fitted.cov[0, 1], np.eye(2))
     assert fitted.weights[0, 1] == 0.0
     assert np.all(np.isfinite(fitted.log_likelihood(x)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a component of weight 0 is reported once, not every step
+        fitted.maximize(fitted.accumulate(fitted.init_stats(), np.ones((200, 1)), x))
 
 
 @pytest.mark.parametrize("cov", COVARIANCES)

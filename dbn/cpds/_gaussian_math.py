@@ -680,6 +680,7 @@ def m_step(
     cov_floor: float,
     child: str,
     label: Labeler,
+    known_empty: np.ndarray | None = None,
 ) -> Gaussians:
     """Weighted maximum-likelihood Gaussians from expected statistics, regularised.
 
@@ -699,6 +700,9 @@ def m_step(
     sum_w : ndarray (K,)
     sum_x : ndarray (K, D)
     sum_xx : ndarray (K, D, D) or (K, D)
+    known_empty : ndarray of bool (K,), optional
+        Gaussians that cannot receive data (a mixture weight of exactly 0): kept like
+        any empty one but not reported again on every iteration.
     """
     K, D = previous.means.shape
     sum_w = np.asarray(sum_w, dtype=float).reshape(K)
@@ -741,7 +745,7 @@ def m_step(
         floored = [int(k) for k in np.flatnonzero(low & ok)]
         cov = np.where(ok if covariance == "spherical" else ok[:, None], var, previous.cov)
 
-    empty = np.flatnonzero(~ok)
+    empty = np.flatnonzero(~ok & ~(False if known_empty is None else known_empty))
     if empty.size:
         where = "; ".join(label(k) or "the only Gaussian" for k in empty[:5])
         more = f" and {empty.size - 5} more" if empty.size > 5 else ""
@@ -1012,8 +1016,13 @@ class GaussianFamilyCPD(CPD):
             p["cov_floor"],
             self.child,
             self._label,
+            self._unreachable(),
         )
         return p, g
+
+    def _unreachable(self) -> np.ndarray | None:
+        """Gaussians that can get no data (K,) bool, or None (see :func:`m_step`)."""
+        return None
 
     # ------------------------------------------------------------------ data
     def to_dict(self) -> dict[str, Any]:

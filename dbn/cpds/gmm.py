@@ -175,6 +175,10 @@ class GMMCPD(gm.GaussianFamilyCPD):
         joint, total = self._log_joint(x)
         return (q[:, :, None] * np.exp(joint - total[:, :, None])).reshape(len(x), self._g.n)
 
+    def _unreachable(self) -> np.ndarray:
+        # a component of weight exactly 0 has zero responsibility for ever
+        return (self.weights == 0).reshape(-1)
+
     def maximize(self, stats, prior=None) -> GMMCPD:
         """Weights from the expected counts (plus ``weight_prior``), and each component's
         weighted ML mean and covariance, regularised (see the class).
