@@ -16,7 +16,7 @@ def minimum_jerk(T: int, start: int, stop: int) -> np.ndarray:
     return s**3 * (10 - 15 * s + 6 * s * s)
 
 
-def object_lift_tilt(object_class: str = "MUG", T: int = 60, xy=(0.30, 0.22)) -> Trajectory:
+def object_lift_tilt(object_class: str = "MUG", T: int = 60, xy=(0.40, 0.22)) -> Trajectory:
     """The object stands, is lifted 12 cm, tilted 60 degrees about x and back, while
     a hand hovers beside it (to its +x side, not between it and the camera)."""
     rest = OBJECTS[object_class].rest_height
@@ -44,8 +44,8 @@ def hand_motion(T: int = 24, object_class: str = "BOTTLE") -> Trajectory:
     s = minimum_jerk(T, 0, T - 1)
     wave = np.sin(np.linspace(0, np.pi, T))
     hand = np.tile(rest_pose(), (T, 1))
-    hand[:, 0] = 0.22 + 0.10 * s
-    hand[:, 1] = 0.16 + 0.03 * wave
+    hand[:, 0] = 0.40 + 0.10 * s
+    hand[:, 1] = 0.08 + 0.03 * wave
     hand[:, 2] = 0.14 - 0.03 * s
     R = rot_z(np.radians(20 + 40 * s)) @ rot_x(np.radians(-25 * wave))
     hand[:, 3:7] = matrix_to_quat(R)
@@ -59,7 +59,7 @@ def hand_motion(T: int = 24, object_class: str = "BOTTLE") -> Trajectory:
     thumb = finger_slice("thumb")
     hand[:, thumb.start] = 0.2 + 0.4 * s
     pose = np.zeros((T, 7))
-    pose[:] = (0.34, 0.30, OBJECTS[object_class].rest_height, 1, 0, 0, 0)
+    pose[:] = (0.46, 0.0, OBJECTS[object_class].rest_height, 1, 0, 0, 0)
     return Trajectory(hand, pose, object_class, "SHIFT", ["APPRH"] * T, meta={"scene": "hand"})
 
 

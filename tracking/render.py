@@ -83,14 +83,16 @@ class RenderedFrame:
 
 
 def default_camera(
-    target: tuple[float, float, float] = (0.22, 0.10, 0.05),
-    distance: float = 0.85,
-    elevation_deg: float = 55.0,
-    azimuth_deg: float = -90.0,
+    target: tuple[float, float, float] = (0.40, 0.10, 0.12),
+    distance: float = 1.05,
+    elevation_deg: float = 62.0,
+    azimuth_deg: float = 90.0,
 ) -> CameraPose:
     """A camera above the table looking down at ``target`` (table frame).
 
-    ``azimuth_deg = -90`` puts it on the table's -y side, facing +y.
+    The default sits across the table from the person of :mod:`tracking.world` (who
+    works from small y towards +y), on the table's +y side facing -y, and sees both
+    the chessboard at the origin and the work area (x 0.25 to 0.75 m).
     """
     el, az = np.radians(elevation_deg), np.radians(azimuth_deg)
     t = np.asarray(target, float)

@@ -1,0 +1,153 @@
+"""Hand model kinematics, the tile renderer and objective, and the hand tracker with a
+deliberately mismatched (6% larger) hand model."""
+
+import numpy as np
+import pytest
+
+from tests.tracking_scenes import hand_motion
+from tracking._geom import quat_to_matrix
+from tracking.calibration import TableFrame
+from tracking.camera import KINECT_QVGA
+from tracking.hand_model import (
+    REPORTED_COLUMNS,
+    HandGeometry,
+    finger_slice,
+    joint_error,
+    rest_pose,
+)
+from tracking.hand_tracker import HandTracker, observe_hand, render_tiles, tile_objective
+from tracking.render import Renderer, default_camera
+from tracking.segmentation import blue_mask, depth_gate, largest_blobs, skin_mask
+
+POSE = default_camera(target=(0.45, 0.08, 0.12), distance=0.6)
+TABLE = TableFrame(POSE)
+
+
+def _observations(traj, seed=0):
+    r = Renderer(KINECT_QVGA, POSE)
+    rng = np.random.default_rng(seed)
+    out = []
+    for t in range(len(traj)):
+        f = r.render(traj.hand[t], traj.object_class, traj.object_pose[t], rng)
+        depth = f.depth * 0.001
+        gate = depth_gate(depth, KINECT_QVGA, TABLE)
+        skin = largest_blobs(skin_mask(f.color) & gate)
+        out.append(observe_hand(depth, skin, blue_mask(f.color) & gate, KINECT_QVGA, TABLE))
+    return out
+
+
+def test_kinematics_conventions():
+    g = HandGeometry()
+    p = rest_pose((0.0, 0.0, 0.0))
+    p[7:] = 0.0
+    j = g.joints(p)
+    # identity palm: straight fingers point along +x, the index is on the thumb side (+y)
+    idx, pinky = 3, 0
+    assert np.all(np.diff(j[idx, :, 0]) > 0) and np.allclose(j[idx, :, 2], 0.0, atol=1e-9)
+    assert j[idx, 0, 1] > j[pinky, 0, 1]
+    # positive pitch flexes towards the palm (-z); positive yaw spreads towards the thumb
+    q = p.copy()
+    q[finger_slice("index").start] = 0.5
+    assert g.joints(q)[idx, 3, 2] < -0.01
+    q = p.copy()
+    q[finger_slice("index").start + 1] = 0.3
+    assert g.joints(q)[idx, 3, 1] > j[idx, 3, 1] + 0.01
+    # the palm quaternion rotates everything rigidly
+    q = p.copy()
+    q[3:7] = (np.cos(0.4), 0.0, 0.0, np.sin(0.4))
+    assert np.allclose(g.joints(q), j @ quat_to_matrix(q[3:7]).T)
+    # scaling scales
+    assert np.allclose(HandGeometry(scale=1.06).joints(p), 1.06 * j)
+
+
+def test_sphere_model_batches():
+    g = HandGeometry()
+    params = np.tile(rest_pose(), (5, 1))
+    params[:, 0] += np.arange(5) * 0.01
+    c, r = g.spheres(params)
+    assert c.shape == (5, len(r), 3) and np.all(r > 0.005)
+    assert np.allclose(c[3] - c[0], [0.03, 0.0, 0.0])
+
+
+def test_tile_renderer_against_ray_casting():
+    """A lone finger-sized sphere's splatted depth matches the analytic front surface
+    (the splat measures the lateral offset at the centre's depth: about r^2 / z off at
+    the rim)."""
+    from tracking.camera import Intrinsics
+
+    intr = Intrinsics(400.0, 400.0, 31.5, 31.5, 64, 64)
+    c = np.array([[[0.0, 0.0, 0.5]]])
+    tiles = render_tiles(c, np.array([0.012]), intr, (0, 0, 64, 64), 64)[0]
+    v, u = np.mgrid[0:64, 0:64]
+    x, y = (u - 31.5) / 400.0, (v - 31.5) / 400.0
+    # exact ray-sphere depth vs the splat's orthographic approximation: < 1 mm here
+    a, b, cc = x * x + y * y + 1, 0.5, 0.25 - 0.012**2
+    disc = b * b - a * cc
+    exact = np.where(disc >= 0, (b - np.sqrt(np.maximum(disc, 0))) / a, np.inf)
+    both = np.isfinite(exact) & np.isfinite(tiles)
+    assert both.sum() > 0.9 * np.isfinite(exact).sum()
+    assert np.max(np.abs(tiles[both] - exact[both])) < 0.0015
+    assert np.abs(tiles[31, 31] - exact[31, 31]) < 1e-4
+
+
+def test_objective_prefers_truth():
+    traj = hand_motion(3)
+    obs = _observations(traj)[1]
+    g = HandGeometry(scale=1.06)
+    from tracking.hand_tracker import _tile_window
+
+    window = _tile_window(obs, traj.hand[1], g)
+    hyp = np.tile(traj.hand[1], (4, 1))
+    hyp[1, 0] += 0.02
+    hyp[2, finger_slice("index").start] += 0.6
+    hyp[3, 3:7] = (0.9, 0.3, 0.2, 0.1)
+    e = tile_objective(hyp, obs, g, window)
+    assert np.argmin(e) == 0 and np.all(e[1:] > e[0] + 0.01)
+
+
+@pytest.fixture(scope="module")
+def motion():
+    traj = hand_motion(24)
+    return traj, _observations(traj)
+
+
+@pytest.mark.parametrize("method", ["lm"])
+def test_tracks_with_mismatched_model(motion, method):
+    traj, obs = motion
+    trk = HandTracker(HandGeometry(scale=1.06), method=method)
+    trk.reset(traj.hand[0])  # FORTH's protocol: the first frame's pose is known
+    est = np.array([traj.hand[0]] + [trk.update(o).params for o in obs[1:]])
+    palm = np.linalg.norm(est[:, :3] - traj.hand[:, :3], axis=1)
+    angles = np.degrees(np.abs(est[:, REPORTED_COLUMNS] - traj.hand[:, REPORTED_COLUMNS]))
+    assert np.median(palm) <= 0.010
+    assert np.median(angles) <= 10.0
+    assert np.mean(joint_error(est, traj.hand)) <= 0.010
+
+
+def test_initialises_without_known_pose(motion):
+    traj, obs = motion
+    trk = HandTracker(HandGeometry(scale=1.06))
+    # the forearm comes from the palm's -x side
+    arm = quat_to_matrix(traj.hand[0, 3:7])[:, 0]
+    e = trk.update(obs[0], arm_direction=arm)
+    assert not e.lost
+    assert np.linalg.norm(e.params[:3] - traj.hand[0, :3]) < 0.02
+
+
+def test_pso_budget_runs(motion):
+    traj, obs = motion
+    trk = HandTracker(HandGeometry(scale=1.06), method="pso", particles=16, generations=4)
+    trk.reset(traj.hand[0])
+    e = trk.update(obs[1])
+    assert np.linalg.norm(e.params[:3] - traj.hand[1, :3]) < 0.02
+
+
+def test_lost_without_skin(motion):
+    _, obs = motion
+    o = obs[0]
+    empty = type(o)(o.points[:5], o.depth, o.skin & False, o.occluder, o.intr, o.table)
+    trk = HandTracker()
+    e = trk.update(empty)
+    assert e.lost and np.isnan(e.params).all()
+    with pytest.raises(ValueError, match="method"):
+        HandTracker(method="gradient")

@@ -1,0 +1,539 @@
+"""Model-based hand tracking from depth: palm pose and finger joints per frame.
+
+Two fits of the 27-parameter hand (:mod:`tracking.hand_model`) to one frame, both
+started from the previous frame's solution (FORTH's tracking-by-synthesis, Oikonomidis
+et al., BMVC 2011):
+
+- ``"lm"`` (default, ~10-30 ms a frame): Levenberg-Marquardt on 26 local
+  coordinates (palm translation, a body-frame rotation vector, 20 angles) over
+  (a) the distance of every observed hand point to the sphere model's surface (the
+  ICP-like data term of sphere-mesh trackers, Tkach et al. 2016) and (b) a
+  silhouette term pulling sphere centres that project outside the allowed region
+  (skin, the object as occluder, missing depth) back inside it, through the distance
+  transform of that region.  The sphere centres' Jacobian comes from batched finite
+  differences of the vectorised forward kinematics (27 hypotheses per evaluation).
+- ``"pso"``: FORTH's particle swarm over the rendered-tile objective
+  (:func:`tile_objective`: clamped depth discrepancy over the union of observed and
+  rendered hand pixels plus the silhouette disagreement, with the object as an
+  occluder), seeded around the previous solution; ``"lm+pso"`` runs the swarm after
+  the local fit, which rescues frames where the local fit is caught in a wrong basin.
+
+Budgets (LM iterations, particles x generations, tile size) are arguments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ._geom import matrix_to_quat, quat_multiply
+from .calibration import TableFrame
+from .camera import Intrinsics, backproject
+from .hand_model import N_PARAMS, UPPER, HandGeometry, clamp_params, rest_pose
+
+__all__ = [
+    "HandObservation",
+    "HandEstimate",
+    "HandTracker",
+    "observe_hand",
+    "render_tiles",
+    "tile_objective",
+    "initial_guesses",
+]
+
+_N_DOF = N_PARAMS - 1  # 26: the quaternion's 4 numbers are 3 degrees of freedom
+
+
+@dataclass(frozen=True)
+class HandObservation:
+    """What one frame shows of the hand.
+
+    Attributes
+    ----------
+    points : ndarray, shape (N, 3)
+        Observed hand-surface points (skin pixels with depth), table frame, subsampled.
+    depth : ndarray, shape (H, W)
+        The frame's depth in metres (0 = no reading).
+    skin : ndarray of bool, shape (H, W)
+        The hand's pixels.
+    occluder : ndarray of bool, shape (H, W)
+        Pixels of things that may hide the hand (the object).
+    intr : Intrinsics
+    table : TableFrame
+    """
+
+    points: np.ndarray
+    depth: np.ndarray
+    skin: np.ndarray
+    occluder: np.ndarray
+    intr: Intrinsics
+    table: TableFrame
+
+
+def observe_hand(
+    depth: np.ndarray,
+    skin: np.ndarray,
+    occluder: np.ndarray,
+    intr: Intrinsics,
+    table: TableFrame,
+    max_points: int = 500,
+    rng: np.random.Generator | None = None,
+) -> HandObservation:
+    """Bundle a frame's hand evidence; back-projects and subsamples the skin pixels.
+
+    Parameters
+    ----------
+    depth : ndarray, shape (H, W), metres
+    skin, occluder : ndarray of bool, shape (H, W)
+    intr : Intrinsics
+    table : TableFrame
+    max_points : int
+    rng : numpy Generator, optional
+
+    Returns
+    -------
+    HandObservation
+    """
+    pts, _ = backproject(depth, intr, skin)
+    if len(pts) > max_points:
+        rng = rng if rng is not None else np.random.default_rng(0)
+        pts = pts[rng.choice(len(pts), max_points, replace=False)]
+    return HandObservation(table.to_table(pts), depth, skin, occluder, intr, table)
+
+
+@dataclass(frozen=True)
+class HandEstimate:
+    """One frame's hand fit.
+
+    Attributes
+    ----------
+    params : ndarray, shape (27,)
+        NaN when lost.
+    lost : bool
+    cost : float
+        Final LM cost (mean squared residual, m^2) or tile objective (PSO).
+    n_points : int
+    """
+
+    params: np.ndarray
+    lost: bool
+    cost: float
+    n_points: int
+
+
+# ---------------------------------------------------------------- local coordinates
+def _retract(params: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Apply local steps ``delta`` (..., 26) to ``params`` (..., 27).
+
+    Translation adds; the rotation vector turns the palm in its own frame
+    (``q * exp(omega)``); angles add, then are clipped to the joint limits.
+    """
+    out = np.array(np.broadcast_to(params, delta.shape[:-1] + (N_PARAMS,)))
+    out[..., :3] += delta[..., :3]
+    w = delta[..., 3:6]
+    angle = np.linalg.norm(w, axis=-1, keepdims=True)
+    half = angle / 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        axis = np.where(angle > 1e-12, w / angle, 0.0)
+    dq = np.concatenate([np.cos(half), np.sin(half) * axis], axis=-1)
+    out[..., 3:7] = quat_multiply(out[..., 3:7], dq)
+    out[..., 7:] += delta[..., 6:]
+    return clamp_params(out)
+
+
+_FD_STEP = np.r_[np.full(3, 1e-4), np.full(3, 1e-3), np.full(20, 1e-3)]
+
+
+def _sphere_jacobian(geometry: HandGeometry, params: np.ndarray):
+    """Sphere centres (S, 3) and their Jacobian (S, 3, 26) by forward differences.
+
+    Angles at an upper joint limit are differenced downwards, so that the clip in
+    :func:`_retract` does not zero their column.
+    """
+    step = _FD_STEP.copy()
+    at_top = params[7:] + step[6:] > UPPER[7:]
+    step[6:][at_top] *= -1
+    deltas = np.vstack([np.zeros(_N_DOF), np.diag(step)])
+    centres, radii = geometry.spheres(_retract(params, deltas))
+    J = (centres[1:] - centres[0]) / step[:, None, None]  # (26, S, 3)
+    return centres[0], radii, np.transpose(J, (1, 2, 0))
+
+
+# ---------------------------------------------------------------- tile rendering
+def render_tiles(
+    centres: np.ndarray,
+    radii: np.ndarray,
+    intr: Intrinsics,
+    window: tuple[int, int, int, int],
+    size: int = 64,
+) -> np.ndarray:
+    """Depth tiles of many sphere-model hypotheses (a z-buffer of sphere splats).
+
+    Parameters
+    ----------
+    centres : ndarray, shape (N, S, 3)
+        Sphere centres in the camera frame, one row per hypothesis.
+    radii : ndarray, shape (S,)
+    intr : Intrinsics
+        Of the full image.
+    window : (u0, v0, u1, v1)
+        The image region the tiles cover (pixels, exclusive ends).
+    size : int
+        Tiles are ``size`` x ``size``.
+
+    Returns
+    -------
+    ndarray, shape (N, size, size)
+        Depth in metres, inf where no sphere is seen.
+    """
+    n, s, _ = centres.shape
+    u0, v0, u1, v1 = window
+    sx, sy = size / (u1 - u0), size / (v1 - v0)
+    fx, fy = intr.fx * sx, intr.fy * sy
+    cx, cy = (intr.cx - u0 + 0.5) * sx - 0.5, (intr.cy - v0 + 0.5) * sy - 0.5
+    z = np.maximum(centres[..., 2], 1e-3)
+    uc = fx * centres[..., 0] / z + cx
+    vc = fy * centres[..., 1] / z + cy
+    rpx = np.max(radii[None] * fx / z)
+    k = int(np.ceil(rpx)) + 1
+    off = np.arange(-k, k + 1)
+    du, dv = np.meshgrid(off, off)
+    du, dv = du.ravel(), dv.ravel()  # (K,)
+    pu = np.rint(uc)[..., None] + du  # (N, S, K) pixel columns
+    pv = np.rint(vc)[..., None] + dv
+    # lateral distance from the centre, in metres at the sphere's depth
+    ru = (pu - uc[..., None]) * z[..., None] / fx
+    rv = (pv - vc[..., None]) * z[..., None] / fy
+    rho2 = ru * ru + rv * rv
+    r2 = (radii * radii)[None, :, None]
+    hit = (rho2 < r2) & (pu >= 0) & (pu < size) & (pv >= 0) & (pv < size)
+    depth = z[..., None] - np.sqrt(np.maximum(r2 - rho2, 0.0))
+    tiles = np.full(n * size * size, np.inf)
+    hyp = np.broadcast_to(np.arange(n)[:, None, None], hit.shape)
+    flat = (hyp * size + pv.astype(np.int64)) * size + pu.astype(np.int64)
+    np.minimum.at(tiles, flat[hit], depth[hit])
+    return tiles.reshape(n, size, size)
+
+
+def _tile_window(obs: HandObservation, params: np.ndarray, geometry: HandGeometry):
+    """A square image window around the projected hand, with a 25% margin."""
+    centres, radii = geometry.spheres(params[None])
+    cam = obs.table.to_camera(centres[0])
+    uv = cam[:, :2] / cam[:, 2:] * [obs.intr.fx, obs.intr.fy] + [obs.intr.cx, obs.intr.cy]
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    centre, half = (lo + hi) / 2, max((hi - lo).max() * 0.625, 8.0)
+    u0, v0 = np.floor(centre - half).astype(int)
+    side = int(np.ceil(2 * half))
+    return (int(u0), int(v0), int(u0) + side, int(v0) + side)
+
+
+def _crop(image: np.ndarray, window, size: int, fill) -> np.ndarray:
+    """Nearest-neighbour crop-and-resample of ``image`` to a ``size`` tile (padding
+    with ``fill`` outside the image)."""
+    u0, v0, u1, v1 = window
+    h, w = image.shape
+    us = (u0 + (np.arange(size) + 0.5) * (u1 - u0) / size).astype(int)
+    vs = (v0 + (np.arange(size) + 0.5) * (v1 - v0) / size).astype(int)
+    inside = (us[None, :] >= 0) & (us[None, :] < w) & (vs[:, None] >= 0) & (vs[:, None] < h)
+    out = image[np.clip(vs, 0, h - 1)[:, None], np.clip(us, 0, w - 1)[None, :]]
+    return np.where(inside, out, fill)
+
+
+def tile_objective(
+    hypotheses: np.ndarray,
+    obs: HandObservation,
+    geometry: HandGeometry,
+    window: tuple[int, int, int, int],
+    size: int = 64,
+    clamp: float = 0.04,
+    silhouette_weight: float = 1.0,
+) -> np.ndarray:
+    """FORTH's objective for many hypotheses at once (lower is better).
+
+    ``E = sum_{skin or rendered} min(|d_obs - d_ren|, clamp) / (clamp * |skin or rendered|)
+    + silhouette_weight * |skin xor rendered| / |skin or rendered|``, where a rendered
+    pixel behind the observed object (the occluder) counts as hidden.
+
+    Parameters
+    ----------
+    hypotheses : ndarray, shape (N, 27)
+    obs : HandObservation
+    geometry : HandGeometry
+    window : (u0, v0, u1, v1)
+    size : int
+    clamp : float
+        Metres.
+    silhouette_weight : float
+
+    Returns
+    -------
+    ndarray, shape (N,)
+
+    References
+    ----------
+    Oikonomidis, Kyriazis, Argyros, "Efficient model-based 3D tracking of hand
+    articulations using Kinect", BMVC 2011, eq. (2).
+    """
+    centres, radii = geometry.spheres(hypotheses)
+    cam = obs.table.to_camera(centres)
+    rendered = render_tiles(cam, radii, obs.intr, window, size)
+    d_obs = _crop(obs.depth, window, size, 0.0)
+    skin = _crop(obs.skin, window, size, False)
+    occ = _crop(obs.occluder, window, size, False) & (d_obs > 0)
+    seen = np.isfinite(rendered) & ~(occ & (d_obs < rendered))
+    union = skin | seen
+    valid = union & (d_obs > 0)
+    diff = np.minimum(np.abs(np.where(valid, d_obs - np.where(seen, rendered, d_obs), 0)), clamp)
+    # observed skin not explained by the model: full clamp penalty
+    diff = np.where(skin & ~seen, clamp, diff)
+    n_union = np.maximum(union.sum(axis=(1, 2)), 1)
+    depth_term = diff.sum(axis=(1, 2)) / (clamp * n_union)
+    sil = (skin ^ seen).sum(axis=(1, 2)) / n_union
+    return depth_term + silhouette_weight * sil
+
+
+# ---------------------------------------------------------------- initialisation
+def initial_guesses(obs: HandObservation, arm_direction: np.ndarray | None = None) -> np.ndarray:
+    """Candidate hand poses from the observed points alone (first frame, after loss).
+
+    The palm goes to the points' centroid pushed 1 cm away from the camera; the
+    fingers' direction is the points' principal axis (oriented away from the arm when
+    ``arm_direction`` (3,), the unit vector from the forearm towards the hand, is
+    known, both ways otherwise); the palm normal is the least-variance axis, both ways.
+
+    Returns
+    -------
+    ndarray, shape (K, 27)
+    """
+    pts = obs.points
+    m = pts.mean(axis=0)
+    cam = obs.table.pose.center
+    away = (m - cam) / np.linalg.norm(m - cam)
+    _, _, vt = np.linalg.svd(pts - m, full_matrices=False)
+    x_axes = [vt[0], -vt[0]]
+    if arm_direction is not None:
+        x_axes = [vt[0] if vt[0] @ arm_direction > 0 else -vt[0]]
+    out = []
+    for x in x_axes:
+        for z in (vt[2], -vt[2]):
+            zz = z - (z @ x) * x
+            zz /= np.linalg.norm(zz)
+            R = np.stack([x, np.cross(zz, x), zz], axis=1)
+            q = matrix_to_quat(R)
+            # the palm centre sits ~3 cm behind the points' centroid (towards the wrist)
+            out.append(rest_pose(m + away * 0.01 - x * 0.03, q))
+    return np.array(out)
+
+
+# ---------------------------------------------------------------- the tracker
+class HandTracker:
+    """Frame-to-frame fit of the 27-parameter hand.
+
+    Parameters
+    ----------
+    geometry : HandGeometry
+        The model fitted (need not match the observed hand exactly).
+    method : {"lm", "pso", "lm+pso"}
+    iterations : int
+        LM iterations per frame.
+    particles, generations : int
+        PSO budget per frame.
+    tile : int
+        PSO tile size in pixels.
+    min_points : int
+        Fewer observed hand points and the hand is lost.
+    seed : int
+    """
+
+    def __init__(
+        self,
+        geometry: HandGeometry | None = None,
+        method: str = "lm",
+        iterations: int = 12,
+        particles: int = 32,
+        generations: int = 16,
+        tile: int = 64,
+        min_points: int = 40,
+        seed: int = 0,
+    ):
+        if method not in ("lm", "pso", "lm+pso"):
+            raise ValueError(f"method must be 'lm', 'pso' or 'lm+pso', got {method!r}")
+        self.geometry = geometry or HandGeometry()
+        self.method = method
+        self.iterations = iterations
+        self.particles = particles
+        self.generations = generations
+        self.tile = tile
+        self.min_points = min_points
+        self.rng = np.random.default_rng(seed)
+        self.params: np.ndarray | None = None
+        self._prev: np.ndarray | None = None
+        # weights: silhouette residuals vs point distances, prior on angles (per point)
+        self.silhouette_weight = 0.5
+        self.angle_prior = 3e-4  # per rad^2, against ~1e-3 per point per rad^2 of data
+        self.huber = 0.006
+
+    def reset(self, params: np.ndarray | None = None) -> None:
+        """Forget the track; with ``params`` (27,) start from that known pose."""
+        self.params = None if params is None else clamp_params(np.array(params, float))
+        self._prev = None
+
+    # ------------------------------------------------------------ LM pieces
+    def _allowed(self, obs: HandObservation):
+        """Distance (pixels) to the region where the hand may be seen, and its gradient."""
+        allowed = obs.skin | obs.occluder | (obs.depth <= 0)
+        dist = cv2.distanceTransform((~allowed).astype(np.uint8), cv2.DIST_L2, 3)
+        gy, gx = np.gradient(dist)
+        return dist, gx, gy
+
+    def _residuals(self, params, obs, sil, with_jacobian: bool):
+        """Stacked weighted residuals (and Jacobian, (M, 26)) of the LM cost."""
+        geometry = self.geometry
+        if with_jacobian:
+            c, radii, Jc = _sphere_jacobian(geometry, params)
+        else:
+            cs, radii = geometry.spheres(params[None])
+            c = cs[0]
+        pts = obs.points
+        diff = pts[:, None, :] - c[None]  # (N, S, 3)
+        dist = np.linalg.norm(diff, axis=2)
+        surf = dist - radii[None]
+        k = np.argmin(surf, axis=1)
+        rows = np.arange(len(pts))
+        r_d = surf[rows, k]
+        # Huber weights on point distances; far points (not this hand) are dropped
+        w_d = np.where(np.abs(r_d) < 0.03, np.minimum(1.0, self.huber / np.abs(r_d + 1e-12)), 0.0)
+        sw = np.sqrt(w_d)
+        res = [sw * r_d]
+        # silhouette: sphere centres outside the allowed region, in metres
+        dist_img, gx, gy = sil
+        R = obs.table.pose.R
+        cam = c @ R.T + obs.table.pose.t
+        intr = obs.intr
+        u = intr.fx * cam[:, 0] / cam[:, 2] + intr.cx
+        v = intr.fy * cam[:, 1] / cam[:, 2] + intr.cy
+        ui = np.clip(np.rint(u).astype(int), 0, intr.width - 1)
+        vi = np.clip(np.rint(v).astype(int), 0, intr.height - 1)
+        scale = cam[:, 2] / intr.fx  # metres per pixel at the sphere
+        ws = self.silhouette_weight * np.sqrt(len(pts) / len(c))
+        r_s = ws * dist_img[vi, ui] * scale
+        res.append(r_s)
+        r = np.concatenate(res)
+        if not with_jacobian:
+            return r, None
+        unit = diff[rows, k] / np.maximum(dist[rows, k], 1e-9)[:, None]
+        J_d = -np.einsum("ni,nid->nd", unit, Jc[k]) * sw[:, None]
+        # d(u, v)/d(camera point), times metres-per-pixel: f/z * z/f = 1
+        du = np.stack([np.ones_like(u), np.zeros_like(u), -cam[:, 0] / cam[:, 2]], 1)
+        dv = np.stack([np.zeros_like(v), np.ones_like(v), -cam[:, 1] / cam[:, 2]], 1)
+        g = gx[vi, ui][:, None] * du + gy[vi, ui][:, None] * dv  # (S, 3) camera frame
+        g_table = g @ R
+        active = (dist_img[vi, ui] > 0)[:, None]
+        J_s = ws * np.einsum("si,sid->sd", g_table, Jc) * active
+        return r, np.vstack([J_d, J_s])
+
+    def _lm(self, params: np.ndarray, obs: HandObservation, iterations: int):
+        sil = self._allowed(obs)
+        prior_centre = params.copy()
+        n = len(obs.points)
+        prior = np.zeros(_N_DOF)
+        prior[6:] = self.angle_prior
+        mu = 1e-3
+        r, J = self._residuals(params, obs, sil, True)
+        cost = r @ r + self._prior_cost(params, prior_centre, prior)
+        for _ in range(iterations):
+            H = J.T @ J
+            g = J.T @ r
+            dang = params[7:] - prior_centre[7:]
+            g[6:] += prior[6:] * dang
+            H[np.diag_indices(_N_DOF)] += prior + mu * (np.diag(H) + 1e-9)
+            step = -np.linalg.solve(H, g)
+            cand = _retract(params, step)
+            r2, _ = self._residuals(cand, obs, sil, False)
+            cost2 = r2 @ r2 + self._prior_cost(cand, prior_centre, prior)
+            if cost2 < cost:
+                params, cost, mu = cand, cost2, max(mu / 3, 1e-6)
+                r, J = self._residuals(params, obs, sil, True)
+            else:
+                mu *= 5
+                if mu > 1e3:
+                    break
+        return params, cost / max(n, 1)
+
+    @staticmethod
+    def _prior_cost(params, centre, prior):
+        d = params[7:] - centre[7:]
+        return float(prior[6:] @ (d * d))
+
+    # ------------------------------------------------------------ PSO
+    def _pso(self, params: np.ndarray, obs: HandObservation):
+        window = _tile_window(obs, params, self.geometry)
+        n, rng = self.particles, self.rng
+        spread = np.r_[np.full(3, 0.01), np.full(3, 0.1), np.full(20, 0.1)]
+        x = rng.normal(0, 1, (n, _N_DOF)) * spread
+        x[0] = 0.0  # the seed itself
+        v = np.zeros_like(x)
+
+        def f(xs):
+            return tile_objective(_retract(params, xs), obs, self.geometry, window, self.tile)
+
+        fx = f(x)
+        best_x, best_f = x.copy(), fx.copy()
+        g = int(np.argmin(fx))
+        # constriction-factor PSO (Clerc & Kennedy 2002), as FORTH uses
+        chi, c1, c2 = 0.7298, 2.05, 2.05
+        for _ in range(self.generations):
+            r1, r2 = rng.random(x.shape), rng.random(x.shape)
+            v = chi * (v + c1 * r1 * (best_x - x) + c2 * r2 * (best_x[g] - x))
+            x = x + v
+            fx = f(x)
+            better = fx < best_f
+            best_x[better], best_f[better] = x[better], fx[better]
+            g = int(np.argmin(best_f))
+        return _retract(params, best_x[g]), float(best_f[g])
+
+    # ------------------------------------------------------------ per frame
+    def _predict(self) -> np.ndarray:
+        """Constant velocity for the palm position; the rest as last frame."""
+        p = self.params.copy()
+        if self._prev is not None:
+            p[:3] += self.params[:3] - self._prev[:3]
+        return p
+
+    def update(self, obs: HandObservation, arm_direction: np.ndarray | None = None) -> HandEstimate:
+        """Fit one frame.
+
+        Parameters
+        ----------
+        obs : HandObservation
+        arm_direction : ndarray, shape (3,), optional
+            Unit vector from the forearm towards the hand (table frame), used only to
+            initialise.
+
+        Returns
+        -------
+        HandEstimate
+        """
+        n = len(obs.points)
+        if n < self.min_points:
+            self.reset()
+            return HandEstimate(np.full(N_PARAMS, np.nan), True, np.inf, n)
+        if self.params is None:
+            best = None
+            for guess in initial_guesses(obs, arm_direction):
+                p, cost = self._lm(guess, obs, 3 * self.iterations)
+                if best is None or cost < best[1]:
+                    best = (p, cost)
+            params, cost = best
+        else:
+            seed = self._predict()
+            params, cost = seed, np.inf
+            if self.method in ("lm", "lm+pso"):
+                params, cost = self._lm(seed, obs, self.iterations)
+            if self.method in ("pso", "lm+pso"):
+                params, cost = self._pso(params, obs)
+        self._prev = self.params
+        self.params = params
+        return HandEstimate(params.copy(), False, float(cost), n)
