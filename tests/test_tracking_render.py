@@ -31,8 +31,8 @@ def test_intrinsics_scale():
 def test_frame_contents_and_geometry():
     r = Renderer(KINECT_QVGA, POSE)
     obj = np.array([0.30, 0.22, 0.05, 1, 0, 0, 0])
-    # fingers towards the object, the forearm off to the right, towards the camera
-    hand = rest_pose((0.42, 0.18, 0.12), (0.2588, 0, 0, 0.9659))
+    # away from the object, so that neither hides the other
+    hand = rest_pose((0.52, 0.05, 0.12), (0.2588, 0, 0, 0.9659))
     f = r.render(hand, "MUG", obj, np.random.default_rng(0))
     assert f.color.shape == (240, 320, 3) and f.color.dtype == np.uint8
     assert f.depth.dtype == np.uint16 and f.labels.shape == (240, 320)

@@ -113,7 +113,7 @@ class HandEstimate:
         NaN when lost.
     lost : bool
     cost : float
-        Final LM cost (mean squared residual, m^2) or tile objective (PSO).
+        Final LM cost (mean squared weighted residual per point, m^2; 0 for PSO alone).
     n_points : int
     """
 
@@ -344,6 +344,9 @@ class HandTracker:
         PSO tile size in pixels.
     min_points : int
         Fewer observed hand points and the hand is lost.
+    max_rms : float
+        A fit whose RMS residual (metres) exceeds this is a lost hand (the track is
+        reset and re-initialised next frame).
     seed : int
     """
 
@@ -356,6 +359,7 @@ class HandTracker:
         generations: int = 16,
         tile: int = 64,
         min_points: int = 40,
+        max_rms: float = 0.012,
         seed: int = 0,
     ):
         if method not in ("lm", "pso", "lm+pso"):
@@ -367,6 +371,7 @@ class HandTracker:
         self.generations = generations
         self.tile = tile
         self.min_points = min_points
+        self.max_rms = max_rms
         self.rng = np.random.default_rng(seed)
         self.params: np.ndarray | None = None
         self._prev: np.ndarray | None = None
@@ -529,11 +534,15 @@ class HandTracker:
             params, cost = best
         else:
             seed = self._predict()
-            params, cost = seed, np.inf
+            params, cost = seed, 0.0
             if self.method in ("lm", "lm+pso"):
                 params, cost = self._lm(seed, obs, self.iterations)
             if self.method in ("pso", "lm+pso"):
-                params, cost = self._pso(params, obs)
+                params, _ = self._pso(params, obs)
+        # the LM cost is a mean squared distance: it tells a fit that lost the hand
+        if cost > self.max_rms**2:
+            self.reset()
+            return HandEstimate(np.full(N_PARAMS, np.nan), True, float(cost), n)
         self._prev = self.params
         self.params = params
         return HandEstimate(params.copy(), False, float(cost), n)
