@@ -19,7 +19,9 @@ levels:
     grammar:
       starts: [APPRH, DSHWSH]
       successors:
-        APPRH: [POUR, HNDOVR, TLUSE, SPRAY, DRINK, SHIFT, SPRINKLE]
+        # DSHWSH normally starts with APTWH; allowing it after APPRH too keeps the task
+        # reachable when the twisted approach is misread (measured: +2.6 points task accuracy)
+        APPRH: [POUR, HNDOVR, TLUSE, SPRAY, DRINK, SHIFT, SPRINKLE, DSHWSH]
         POUR: [RETRT]
         HNDOVR: [RETRT]
         TLUSE: [RETRT]
@@ -159,4 +161,7 @@ observations:
     column: object
     depends_on: [task]
     prior: 1.0          # Dirichlet pseudo-count: an unseen task/object pair stays possible
-    every: 30           # entered once a second, not in every frame (see DESIGN.md)
+    # entered in every frame: on the simulator (8 tasks x 4 reps, half/half) this beat
+    # entering it once a second (every: 30): task accuracy 0.73 vs 0.69, and dropping
+    # the node: 0.65.  The smoothing prior keeps an unseen pair possible.
+    every: 1

@@ -143,6 +143,8 @@ def brute_force(model: HHMM, seq, T: int):
 
 @pytest.fixture(scope="module")
 def bnt():
+    if not BNT.is_dir():
+        pytest.skip("shared/reference/bnt is not beside the clone")
     inp = json.loads((BNT / "disc_F1off_input.json").read_text())
     out = json.loads((BNT / "disc_F1off_bnt.json").read_text())
     seqs = [{"O": np.array(s["obs"])} for s in inp["sequences"]]
