@@ -53,6 +53,7 @@ __all__ = [
     "load_frame",
     "HAND_BUDGETS",
     "track_recording",
+    "FrameTracker",
     "features_from_poses",
     "write_features_csv",
 ]
@@ -338,30 +339,76 @@ def track_recording(
             )
         hand_budget = HAND_BUDGETS[hand_budget]
     table = _calibrate(rec, calibration_frames)
-    cam = table.pose.center
-    objects = ObjectTracker(surface_model(rec.object_class))
-    hands = HandTracker(HandGeometry(scale=hand_scale, side=rec.hand), **hand_budget)
+    tracker = FrameTracker(
+        rec.intr, table, rec.object_class, rec.hand, hand_budget, hand_scale, track_hand
+    )
     T = len(rec)
     hand = np.full((T, 27), np.nan)
     obj = np.full((T, 7), np.nan)
-    rng = np.random.default_rng(0)
     for t in range(T):
-        rgb, depth = load_frame(rec, t)
-        gate = depth_gate(depth, rec.intr, table)
-        blue = open_close(blue_mask(rgb), 1, 0) & gate
-        pts, _ = backproject(depth, rec.intr, largest_blobs(blue, 1, 15))
-        obj[t] = objects.update(table.to_table(pts), cam).pose
-        if track_hand:
-            skin = largest_blobs(open_close(skin_mask(rgb), 0, 1) & gate, 1, 30)
-            occluder = cv2.dilate(blue.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-            obs = observe_hand(depth, skin, occluder, rec.intr, table, rng=rng)
-            arm = None
-            if hands.params is None:
-                arm = _arm_direction(depth, gate & ~blue, skin, rec.intr, table)
-            hand[t] = hands.update(obs, arm).params
+        hand[t], obj[t] = tracker.step(*load_frame(rec, t))
         if progress is not None:
             progress(t + 1, T)
     return features_from_poses(hand, obj, rec.object_class)
+
+
+class FrameTracker:
+    """Object + hand tracking of one camera's frames, once the table is known.
+
+    Parameters
+    ----------
+    intr : Intrinsics
+    table : TableFrame
+    object_class : str
+    hand_side : {"right", "left"}
+    hand_budget : dict
+        Keyword arguments of :class:`HandTracker`.
+    hand_scale : float
+    track_hand : bool
+    """
+
+    def __init__(
+        self,
+        intr: Intrinsics,
+        table: TableFrame,
+        object_class: str,
+        hand_side: str = "right",
+        hand_budget: dict | None = None,
+        hand_scale: float = 1.0,
+        track_hand: bool = True,
+    ):
+        self.intr, self.table = intr, table
+        self.objects = ObjectTracker(surface_model(object_class))
+        self.hands = HandTracker(
+            HandGeometry(scale=hand_scale, side=hand_side), **(hand_budget or {})
+        )
+        self.track_hand = track_hand
+        self.rng = np.random.default_rng(0)
+
+    def step(self, rgb: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Track one frame: RGB (H, W, 3) uint8 and depth (H, W) metres.
+
+        Returns
+        -------
+        hand : ndarray, shape (27,)
+        object_pose : ndarray, shape (7,)
+            Table frame; NaN where lost.
+        """
+        intr, table = self.intr, self.table
+        gate = depth_gate(depth, intr, table)
+        blue = open_close(blue_mask(rgb), 1, 0) & gate
+        pts, _ = backproject(depth, intr, largest_blobs(blue, 1, 15))
+        obj = self.objects.update(table.to_table(pts), table.pose.center).pose
+        hand = np.full(27, np.nan)
+        if self.track_hand:
+            skin = largest_blobs(open_close(skin_mask(rgb), 0, 1) & gate, 1, 30)
+            occluder = cv2.dilate(blue.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+            obs = observe_hand(depth, skin, occluder, intr, table, rng=self.rng)
+            arm = None
+            if self.hands.params is None:
+                arm = _arm_direction(depth, gate & ~blue, skin, intr, table)
+            hand = self.hands.update(obs, arm).params
+        return hand, obj
 
 
 def features_from_poses(hand: np.ndarray, obj: np.ndarray, object_class: str) -> dict:
