@@ -185,6 +185,13 @@ class InterfaceEngine:
             out[node] = lik
         return out, log_scale
 
+    def inputs(self, batch: EncodedBatch) -> tuple:
+        """Everything a pass needs that does not change over time steps: the CPD tables
+        of both slices, the continuous likelihoods and the discrete evidence factors."""
+        tables0, tables1 = self.tables()
+        lik, lik_scale = self.likelihoods(batch)
+        return tables0, tables1, lik, lik_scale, self.evidence(batch)
+
     def evidence(self, batch: EncodedBatch) -> dict:
         """Indicator factors (T, B, card) of discrete nodes observed in some frame."""
         out = {}
@@ -227,7 +234,7 @@ class InterfaceEngine:
             )
 
     # -------------------------------------------------------------- forward
-    def forward(self, batch: EncodedBatch, beliefs: Sequence[str] = ()):
+    def forward(self, batch: EncodedBatch, beliefs: Sequence[str] = (), _inputs=None):
         """Filtering.
 
         Returns
@@ -240,9 +247,7 @@ class InterfaceEngine:
             P(X_t | y_{1:t}) for the nodes in ``beliefs``.
         """
         T, B = batch.T, batch.B
-        tables0, tables1 = self.tables()
-        lik, lik_scale = self.likelihoods(batch)
-        ev = self.evidence(batch)
+        tables0, tables1, lik, lik_scale, ev = _inputs or self.inputs(batch)
         alpha = np.zeros((T, B, *self.I_shape))
         log_c = np.zeros((T, B))
         filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
@@ -282,10 +287,9 @@ class InterfaceEngine:
             frame where they are observed (in the order of ``frame_index``).
         """
         T, B = batch.T, batch.B
-        alpha, log_c, _ = self.forward(batch)
-        tables0, tables1 = self.tables()
-        lik, _ = self.likelihoods(batch)
-        ev = self.evidence(batch)
+        inputs = self.inputs(batch)
+        tables0, tables1, lik, _, ev = inputs
+        alpha, log_c, _ = self.forward(batch, _inputs=inputs)
         smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
         counts: dict = {}
         parent_post: dict = {}
@@ -308,7 +312,7 @@ class InterfaceEngine:
                 alpha[t - 1, :n] if t else None,
                 beta[:n],
             )
-            cal = sl.tree.calibrate(factors, n, full=True)
+            cal = sl.tree.calibrate(factors, n, full=True, log_z=False)
             for v in beliefs:
                 if v in self.interface:
                     smoothed[v][t, :n] = marginal_of(alpha[t, :n] * beta[:n], self.interface, v)

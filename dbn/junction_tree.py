@@ -345,7 +345,11 @@ class JunctionTree:
         return prog
 
     def calibrate(
-        self, factors: Sequence[np.ndarray | None], batch: int, full: bool = True
+        self,
+        factors: Sequence[np.ndarray | None],
+        batch: int,
+        full: bool = True,
+        log_z: bool = True,
     ) -> Calibration:
         """Shafer-Shenoy propagation: the upward pass, and the downward pass if ``full``.
 
@@ -359,6 +363,9 @@ class JunctionTree:
         full : bool
             If False only messages towards the root are computed (enough for log Z and
             for beliefs of the root clique).
+        log_z : bool
+            If False the root's total (log Z) is not computed: a backward pass, which
+            only needs messages and beliefs, saves one contraction per step.
 
         Returns
         -------
@@ -369,15 +376,17 @@ class JunctionTree:
         present = tuple(f is not None for f in factors)
         steps, root = self._program(present, full)
         messages: dict = {}
+        want_z = log_z
         log_z = np.zeros(batch)
         for key, plan, upward in steps:
             msg, log_norm = _normalise(plan(factors, messages, batch))
             if upward:
                 log_z += log_norm
             messages[key] = msg
-        total = root(factors, messages, batch)
-        with np.errstate(divide="ignore"):
-            log_z += np.log(total)
+        if want_z:
+            total = root(factors, messages, batch)
+            with np.errstate(divide="ignore"):
+                log_z += np.log(total)
         return Calibration(log_z, messages, list(factors), self)
 
     def _belief(self, cal: Calibration, variables, exclude) -> np.ndarray:

@@ -164,3 +164,28 @@ def test_missing_initial_is_a_spec_error():
     del spec["nodes"]["Rain"]["initial"]
     with pytest.raises(SpecError, match=r"nodes\.Rain\.initial"):
         dbn.load(spec)
+
+
+def test_smoothing_memory_is_linear_in_interface_not_clique():
+    """Peak memory of smoothing stays within a few copies of the stored interface
+    messages (T x |I|), far below T x (largest clique) for a two-level HHMM."""
+    import sys
+    import tracemalloc
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from _hhmm_dbn import hhmm_dbn_spec
+
+    model = dbn.load(hhmm_dbn_spec(K=6, J=12, dim=3, components=1))
+    T = 1500
+    seq = {"O": model.sample(1, T, seed=0)[0]["O"]}
+    model.predict_proba({"O": seq["O"][:10]})  # compile outside the measurement
+    interface = 6 * 12 * 2
+    largest_clique = model.engine.slice1.tree.max_clique_size
+    tracemalloc.start()
+    model.predict_proba(seq)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    per_frame = peak / T / 8  # floats per frame
+    assert largest_clique >= 6 * interface  # the distinction is real for this model
+    assert per_frame < 4 * interface, (per_frame, interface, largest_clique)
