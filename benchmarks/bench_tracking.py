@@ -1,0 +1,166 @@
+"""Tracker speed and accuracy on rendered frames (not run by the tests).
+
+Prints, on one core:
+- object tracking (segmentation + back-projection + ICP) frames per second at
+  320 x 240 and 640 x 480, with the pose errors;
+- hand tracking frames per second and mean joint error at two budgets, fitting a
+  hand model 6% larger than the rendered one;
+- per task of tracking.world (one performance each): object position / orientation,
+  palm position and index/middle/ring angle errors through the whole pipeline.
+
+Usage: python benchmarks/bench_tracking.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core, as the targets are stated
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from tests.tracking_scenes import hand_motion, object_lift_tilt, pose_errors  # noqa: E402
+from tracking.calibration import TableFrame, calibrate_table  # noqa: E402
+from tracking.camera import KINECT, backproject  # noqa: E402
+from tracking.hand_model import REPORTED_COLUMNS, HandGeometry, joint_error  # noqa: E402
+from tracking.hand_tracker import HandTracker, observe_hand  # noqa: E402
+from tracking.objects import ObjectTracker, surface_model  # noqa: E402
+from tracking.render import Renderer, default_camera  # noqa: E402
+from tracking.rgbd import HAND_BUDGETS, FrameTracker  # noqa: E402
+from tracking.segmentation import (  # noqa: E402
+    blue_mask,
+    depth_gate,
+    largest_blobs,
+    open_close,
+    skin_mask,
+)
+
+cv2.setNumThreads(1)
+
+
+def _frames(traj, intr, pose, seed=0):
+    r = Renderer(intr, pose)
+    rng = np.random.default_rng(seed)
+    return [
+        r.render(traj.hand[t], traj.object_class, traj.object_pose[t], rng)
+        for t in range(len(traj))
+    ]
+
+
+def bench_objects(T: int) -> None:
+    print("object tracking (MUG lifted and tilted; segmentation + ICP, frames in memory)")
+    for width in (320, 640):
+        intr = KINECT.scaled(width)
+        pose = default_camera()
+        table = TableFrame(pose)
+        traj = object_lift_tilt("MUG", T)
+        frames = _frames(traj, intr, pose)
+        trk = ObjectTracker(surface_model("MUG"))
+        est, elapsed = [], 0.0
+        for f in frames:
+            t0 = time.perf_counter()
+            depth = f.depth * 0.001
+            m = open_close(blue_mask(f.color), 1, 0) & depth_gate(depth, intr, table)
+            pts, _ = backproject(depth, intr, largest_blobs(m))
+            est.append(trk.update(table.to_table(pts), pose.center).pose)
+            elapsed += time.perf_counter() - t0
+        pos, ang = pose_errors(np.array(est), traj.object_pose, trk.model)
+        print(
+            f"  {width}x{intr.height}: {T / elapsed:6.1f} fps   median error "
+            f"{np.nanmedian(pos) * 1000:.2f} mm / {np.nanmedian(ang):.2f} deg"
+        )
+
+
+def bench_hand(T: int) -> None:
+    print("hand tracking (model 6% larger than the rendered hand; 320x240, camera at 0.6 m)")
+    intr = KINECT.scaled(320)
+    pose = default_camera(target=(0.45, 0.08, 0.12), distance=0.6)
+    table = TableFrame(pose)
+    traj = hand_motion(T)
+    frames = _frames(traj, intr, pose)
+    for name in ("fast", "default", "accurate"):
+        trk = HandTracker(HandGeometry(scale=1.06), **HAND_BUDGETS[name])
+        trk.reset(traj.hand[0])
+        est, elapsed = [traj.hand[0]], 0.0
+        for f in frames[1:]:
+            t0 = time.perf_counter()
+            depth = f.depth * 0.001
+            gate = depth_gate(depth, intr, table)
+            skin = largest_blobs(skin_mask(f.color) & gate)
+            obs = observe_hand(depth, skin, blue_mask(f.color) & gate, intr, table)
+            est.append(trk.update(obs).params)
+            elapsed += time.perf_counter() - t0
+        est = np.array(est)
+        je = joint_error(est, traj.hand)
+        palm = np.linalg.norm(est[:, :3] - traj.hand[:, :3], axis=1)
+        ang = np.degrees(np.abs(est[:, REPORTED_COLUMNS] - traj.hand[:, REPORTED_COLUMNS]))
+        print(
+            f"  {name:8s} {HAND_BUDGETS[name]}: {(T - 1) / elapsed:5.1f} fps   mean joint error "
+            f"{np.mean(je) * 1000:.1f} mm, palm median {np.median(palm) * 1000:.1f} mm, "
+            f"index/middle/ring angles median {np.median(ang):.1f} deg"
+        )
+
+
+def bench_tasks(width: int, max_frames: int | None) -> None:
+    try:
+        from tracking.world import simulate_task
+    except ImportError:
+        print("per-task accuracy: tracking.world not available")
+        return
+    from tracking.scene import TASKS
+
+    intr = KINECT.scaled(width)
+    pose = default_camera()
+    print(
+        f"per task, whole pipeline (calibration from frame 0, {width}x{intr.height}, default "
+        "camera at 1.05 m, hand model 6% larger, 'default' budget, one performance each)"
+    )
+    print(
+        "  task      object   frames  obj pos mm  obj deg  palm mm  angles deg  lost hand/obj  fps"
+    )
+    for task in TASKS:
+        traj = simulate_task(task, 7)
+        if max_frames:
+            traj.hand, traj.object_pose = traj.hand[:max_frames], traj.object_pose[:max_frames]
+        frames = _frames(traj, intr, pose)
+        table = calibrate_table(frames[0].color, intr)
+        trk = FrameTracker(intr, table, traj.object_class, "right", HAND_BUDGETS["default"], 1.06)
+        hand, obj = [], []
+        t0 = time.perf_counter()
+        for f in frames:
+            h, o = trk.step(f.color, f.depth * 0.001)
+            hand.append(h)
+            obj.append(o)
+        fps = len(frames) / (time.perf_counter() - t0)
+        hand, obj = np.array(hand), np.array(obj)
+        pos, ang = pose_errors(obj, traj.object_pose, trk.objects.model)
+        palm = np.linalg.norm(hand[:, :3] - traj.hand[:, :3], axis=1)
+        fa = np.degrees(np.abs(hand[:, REPORTED_COLUMNS] - traj.hand[:, REPORTED_COLUMNS]))
+        print(
+            f"  {task:9s} {traj.object_class:12s} {len(frames):4d}  {np.nanmedian(pos) * 1000:9.1f}"
+            f"  {np.nanmedian(ang):7.1f}  {np.nanmedian(palm) * 1000:7.1f}  {np.nanmedian(fa):10.1f}"
+            f"  {np.isnan(palm).mean():5.0%}/{np.isnan(pos).mean():4.0%}  {fps:5.1f}"
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="shorter sequences")
+    ap.add_argument("--no-tasks", action="store_true", help="skip the per-task pipeline runs")
+    ap.add_argument("--task-width", type=int, default=640, help="image width for the tasks")
+    args = ap.parse_args()
+    bench_objects(40 if args.quick else 120)
+    bench_hand(16 if args.quick else 40)
+    if not args.no_tasks:
+        bench_tasks(args.task_width, 60 if args.quick else None)
+
+
+if __name__ == "__main__":
+    main()
