@@ -181,7 +181,8 @@ class Factor:
             if v in self.variables:
                 index[self.batch_ndim + self.variables.index(v)] = int(s)
         keep = tuple(v for v in self.variables if v not in evidence)
-        return Factor(keep, self.values[tuple(index)], self.log_scale, self.batch_ndim)
+        sliced = Factor(keep, self.values[tuple(index)], self.log_scale, self.batch_ndim)
+        return sliced._reduce(keep, lambda values, axis: values)  # rescale the peak to 1
 
     def normalize(self) -> Factor:
         """Scale so that the table sums to one per batch element (log_scale = 0)."""

@@ -205,12 +205,6 @@ def test_extreme_log_values_survive_sum_and_max():
     assert f.log_total() == pytest.approx(logsumexp(logs), rel=1e-15)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Factor.reduce keeps the sliced values without rescaling their peak to 1, so "
-    "the product of two reduced factors can underflow (reported to the owner of "
-    "dbn/factor.py; the fix is to rescale in reduce as _reduce does)",
-)
 def test_products_of_reduced_factors_do_not_underflow():
     f = Factor.from_log(("A", "B"), [[0.0, 0.0], [-500.0, -500.0]])
     g = Factor.from_log(("C", "B"), [[0.0, 0.0], [-500.0, -500.0]])
