@@ -77,7 +77,9 @@ def test_unreadable_and_wrong_depth(recording, tmp_path):
     shutil.copy(recording[1] / "color" / "000003.png", folder / "color" / "000003.png")
     d8 = (cv2.imread(str(folder / "depth" / "000002.png"), -1) // 8).astype(np.uint8)
     cv2.imwrite(str(folder / "depth" / "000002.png"), d8)
-    with pytest.raises(RecordingError, match=r"depth/000002\.png \(frame 2\): depth must be a 16-bit"):
+    with pytest.raises(
+        RecordingError, match=r"depth/000002\.png \(frame 2\): depth must be a 16-bit"
+    ):
         track_recording(folder, track_hand=False)
 
 

@@ -41,6 +41,7 @@ __all__ = [
     "clamp_params",
     "rest_pose",
     "joint_error",
+    "REPORTED_COLUMNS",
 ]
 
 N_PARAMS = len(HAND_PARAMETERS)  # 27
@@ -294,7 +295,8 @@ def joint_error(
     return (d.sum(axis=1) + palm) / (d.shape[1] + 1)
 
 
-# the reported fingers' columns, for error figures on Table I's angles
+#: Columns of the 27-vector holding the index/middle/ring angles (Table I's finger
+#: features), in REPORTED_FINGERS x JOINTS order.
 REPORTED_COLUMNS = np.concatenate(
     [np.arange(finger_slice(f).start, finger_slice(f).stop) for f in REPORTED_FINGERS]
 )
