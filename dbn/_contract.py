@@ -81,7 +81,9 @@ class Contraction:
         Cardinality of every non-batch label.
     """
 
-    def __init__(self, operands: Sequence[tuple[int, ...]], out: tuple[int, ...], cards: Mapping[int, int]):
+    def __init__(
+        self, operands: Sequence[tuple[int, ...]], out: tuple[int, ...], cards: Mapping[int, int]
+    ):
         self.n_operands = len(operands)
         self.operands = [tuple(o) for o in operands]
         self.out = tuple(out)

@@ -96,6 +96,9 @@ class DynamicBayesianNetwork:
             n: self._check(n, initial_cpds.get(n), 0) for n in self.variables if self.previous[n]
         }
         self._engine = None
+        #: emission weights (tempering) of continuous nodes: their log-likelihoods are
+        #: multiplied by the weight in inference (not in sampling nor in the M-step)
+        self.weights: dict[str, float] = {}
 
     # -------------------------------------------------------------- structure
     def family_parents(self, node: str, part: int) -> tuple[str, ...]:
@@ -198,6 +201,18 @@ class DynamicBayesianNetwork:
         except ParameterError as exc:
             raise SpecError("nodes", str(exc), source) from None
         model._decls = decls
+        for n, d in decls.items():
+            if "weight" in d.extra:
+                w = d.extra["weight"]
+                if isinstance(w, bool) or not isinstance(w, (int, float)) or not w > 0:
+                    raise SpecError(f"nodes.{n}.weight", f"must be a number > 0, got {w!r}", source)
+                if d.var.discrete:
+                    raise SpecError(
+                        f"nodes.{n}.weight",
+                        "emission weights apply to continuous (gaussian, gmm) nodes",
+                        source,
+                    )
+                model.weights[n] = float(w)
         return model
 
     def to_spec(self) -> dict[str, Any]:
@@ -513,9 +528,8 @@ class OnlineFilter:
         factors = eng._factors(sl, self._tables[t_local], ev, lik, t_local, 1, self.alpha)
         beliefs = self.dbn.hidden_nodes
         full = any(v not in eng.interface for v in beliefs)
-        cal = sl.tree.calibrate(factors, 1, full=full)
-        log_c = cal.log_z + lik_scale[t_local, :1]
-        eng._check(log_c, t_local, batch)
+        inputs = (*self._tables, lik, lik_scale, ev)
+        cal, log_c = eng._step(sl, factors, inputs, t_local, 1, batch, full=full)
         self.log_likelihood += float(log_c[0])
         self.alpha = cal.belief(eng.interface)
         out = {

@@ -33,7 +33,7 @@ import numpy as np
 
 from .errors import ZeroProbabilityError
 from .junction_tree import JunctionTree
-from .network import indicator, layout_families, scaled_likelihood
+from .network import indicator, layout_families
 
 __all__ = ["InterfaceEngine", "EncodedBatch", "prev_name", "encode_batch", "marginal_of"]
 
@@ -150,40 +150,103 @@ class InterfaceEngine:
     def likelihoods(self, batch: EncodedBatch) -> tuple[dict, np.ndarray]:
         """Scaled likelihood factors of the continuous nodes for every frame.
 
-        Returns ({node: (T, B, *parent_cards)}, log scales (T, B)).
+        Nodes with the same parents are multiplied into one factor (kept under the first
+        node's name; the others get none), which saves work at every step.  Each node's
+        log-likelihood is multiplied by its emission weight (tempering; 1 by default).
+
+        Returns ({node: (T, B, *parent_cards)}, log scales (T, B)); the dict also holds
+        ``("log", node)``, the unscaled log-likelihoods, and ``("peak", node)``, the
+        scale of each factor, for :meth:`_rescue`.
         """
         T, B = batch.T, batch.B
-        out = {}
+        out: dict = {}
         log_scale = np.zeros((T, B))
         valid = batch.valid()
+        groups: dict = {}
         for node in self.continuous:
             vals = batch.values.get(node)
             if vals is None:
                 continue
+            weight = self.dbn.weights.get(node, 1.0)
             observed = valid & ~np.all(np.isnan(vals), axis=2)
             cpd1 = self.dbn.cpd_at(node, 1)
-            lik = np.ones((T, B, *cpd1.parent_cards))
-            for first, cpd in ((True, self.dbn.cpd_at(node, 0)), (False, cpd1)):
-                mask = observed.copy()
-                if first:
-                    mask[1:] = False
-                else:
-                    mask[0] = False
-                if not mask.any():
-                    continue
-                if first and cpd.parent_cards != cpd1.parent_cards:
-                    lik0 = np.ones((B, *cpd.parent_cards))
-                    rows = np.flatnonzero(mask[0])
-                    l0, p0 = scaled_likelihood(cpd, vals[0, rows], cpd.parent_cards)
-                    lik0[rows] = l0
-                    log_scale[0, rows] += p0
-                    out[(node, 0)] = lik0
-                    continue
-                lv, peak = scaled_likelihood(cpd, vals[mask], cpd.parent_cards)
-                lik[mask] = lv
-                log_scale[mask] += peak
-            out[node] = lik
+            cpd0 = self.dbn.cpd_at(node, 0)
+            if cpd0.parent_cards != cpd1.parent_cards:  # slice 0 has fewer parents
+                rows = np.flatnonzero(observed[0])
+                ll0 = np.zeros((B, cpd0.n_parent_configs))
+                if rows.size:
+                    ll0[rows] = weight * cpd0.log_likelihood(vals[0, rows])
+                peak0 = ll0.max(axis=1)
+                out[(node, 0)] = np.exp(ll0 - peak0[:, None]).reshape(B, *cpd0.parent_cards)
+                log_scale[0] += peak0
+                observed = observed.copy()
+                observed[0] = False
+            ll = np.zeros((T, B, cpd1.n_parent_configs))
+            if cpd0 is cpd1:  # one CPD for every slice: one evaluation over all frames
+                parts = ((observed, cpd1),)
+            else:
+                first, later = observed.copy(), observed.copy()
+                first[1:], later[0] = False, False
+                parts = ((first, cpd0), (later, cpd1))
+            for mask, cpd in parts:
+                if mask.any():
+                    ll[mask] = weight * cpd.log_likelihood(vals[mask])
+            scope = self.dbn.family_parents(node, 1)
+            if scope in groups:
+                groups[scope][1][...] += ll
+            else:
+                groups[scope] = (node, ll)
+        for node, ll in groups.values():
+            peak = ll.max(axis=2)
+            shape = (T, B, *self.dbn.cpd_at(node, 1).parent_cards)
+            out[node] = np.exp(ll - peak[..., None]).reshape(shape)
+            out[("log", node)] = ll.reshape(shape)
+            out[("peak", node)] = peak
+            log_scale += peak
         return out, log_scale
+
+    def _rescue(self, sl: _Slice, factors, inputs, t: int, n: int, rows: np.ndarray):
+        """Re-scale the likelihood factors of rows whose step normaliser underflowed.
+
+        A factor is scaled by its maximum over all parent configurations; when every
+        configuration the propagated belief still allows lies ~745 nats below that
+        maximum, the product underflows although the probability is positive.  For those
+        rows each factor is re-scaled by its maximum over the configurations its
+        predicted belief (all other factors of the step) allows, and set to zero
+        outside them (they have probability zero anyway).  Updates ``inputs`` in place,
+        so the backward pass sees the same factors.  Returns the new factor list.
+        """
+        lik, lik_scale = inputs[2], inputs[3]
+        cal = sl.tree.calibrate(factors, n, full=True, log_z=False)
+        factors = list(factors)
+        for node, k in sl.layout.likelihood_of.items():
+            if factors[k] is None or ("log", node) not in lik or (sl.first and (node, 0) in lik):
+                continue
+            pred = cal.belief(sl.layout.scopes[k], exclude=(k,))[rows]
+            ll = lik[("log", node)][t, rows]
+            support = pred > 0
+            axes = tuple(range(1, ll.ndim))
+            best = np.where(support, ll, -np.inf).max(axis=axes)
+            best = np.where(np.isfinite(best), best, lik[("peak", node)][t, rows])
+            shaped = best.reshape((-1,) + (1,) * (ll.ndim - 1))
+            new = np.where(support, np.exp(np.minimum(ll - shaped, 0.0)), 0.0)
+            lik[node][t, rows] = new
+            lik_scale[t, rows] += best - lik[("peak", node)][t, rows]
+            lik[("peak", node)][t, rows] = best
+            factors[k] = lik[node][t, :n]
+        return factors
+
+    def _step(self, sl, factors, inputs, t, n, batch, full=False):
+        """One forward calibration with the underflow rescue; returns (cal, log c_t)."""
+        cal = sl.tree.calibrate(factors, n, full=full)
+        log_c = cal.log_z + inputs[3][t, :n]
+        bad = np.flatnonzero(~np.isfinite(log_c))
+        if bad.size and self.continuous:
+            factors = self._rescue(sl, factors, inputs, t, n, bad)
+            cal = sl.tree.calibrate(factors, n, full=full)
+            log_c = cal.log_z + inputs[3][t, :n]
+        self._check(log_c, t, batch)
+        return cal, log_c
 
     def inputs(self, batch: EncodedBatch) -> tuple:
         """Everything a pass needs that does not change over time steps: the CPD tables
@@ -247,7 +310,8 @@ class InterfaceEngine:
             P(X_t | y_{1:t}) for the nodes in ``beliefs``.
         """
         T, B = batch.T, batch.B
-        tables0, tables1, lik, lik_scale, ev = _inputs or self.inputs(batch)
+        inputs = _inputs or self.inputs(batch)
+        tables0, tables1, lik, lik_scale, ev = inputs
         alpha = np.zeros((T, B, *self.I_shape))
         log_c = np.zeros((T, B))
         filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
@@ -258,9 +322,9 @@ class InterfaceEngine:
             factors = self._factors(
                 sl, tables0 if t == 0 else tables1, ev, lik, t, n, alpha[t - 1, :n] if t else None
             )
-            cal = sl.tree.calibrate(factors, n, full=bool(out_of_interface))
-            log_c[t, :n] = cal.log_z + lik_scale[t, :n]
-            self._check(log_c[t, :n], t, batch)
+            cal, log_c[t, :n] = self._step(
+                sl, factors, inputs, t, n, batch, full=bool(out_of_interface)
+            )
             alpha[t, :n] = cal.belief(self.interface)
             for v in beliefs:
                 filtered[v][t, :n] = (
@@ -344,9 +408,8 @@ class InterfaceEngine:
         Returns ({node: (T, B) int}, log P(path, y) (B,)).
         """
         T, B = batch.T, batch.B
-        tables0, tables1 = self.tables()
-        lik, lik_scale = self.likelihoods(batch)
-        ev = self.evidence(batch)
+        inputs = self.inputs(batch)
+        tables0, tables1, lik, lik_scale, ev = inputs
         delta = np.zeros((T, B, *self.I_shape))
         log_m = np.zeros((T, B))
         for t in range(T):
@@ -356,6 +419,10 @@ class InterfaceEngine:
                 sl, tables0 if t == 0 else tables1, ev, lik, t, n, delta[t - 1, :n] if t else None
             )
             table, log_scale = sl.tree.max_marginal(factors, n, self.interface)
+            bad = np.flatnonzero(~np.isfinite(log_scale + lik_scale[t, :n]))
+            if bad.size and self.continuous:
+                factors = self._rescue(sl, factors, inputs, t, n, bad)
+                table, log_scale = sl.tree.max_marginal(factors, n, self.interface)
             log_m[t, :n] = log_scale + lik_scale[t, :n]
             self._check(log_m[t, :n], t, batch)
             delta[t, :n] = table

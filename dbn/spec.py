@@ -40,6 +40,7 @@ _NODE_KEYS = {
     "prior",
     "frozen",
     "description",
+    "weight",
 }
 
 
@@ -195,7 +196,11 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
             if not isinstance(dim, int) or isinstance(dim, bool) or dim < 1:
                 raise SpecError(f"{path}.dim", f"must be a positive integer, got {dim!r}", source)
             var = Variable(str(name), dim=dim, type=ntype)
-        extra = {k: body[k] for k in ("components", "covariance", "prior", "frozen") if k in body}
+        extra = {
+            k: body[k]
+            for k in ("components", "covariance", "prior", "frozen", "weight")
+            if k in body
+        }
         cpd = body.get("cpd")
         initial = body.get("initial")
         for key, val in (("cpd", cpd), ("initial", initial)):
@@ -236,7 +241,7 @@ def build_cpd(
         return None
     cls = cpd_class(decl.cpd_type)
     node = {"states": list(decl.var.states) if decl.var.states else None, "dim": decl.var.dim}
-    node.update(decl.extra)
+    node.update({k: v for k, v in decl.extra.items() if k != "weight"})
     data = dict(mapping)
     for key in ("prior", "frozen", "covariance"):
         if key in decl.extra and key not in data:
@@ -253,5 +258,5 @@ def initial_cpd(decl: NodeDecl, parents, parent_cards, rng, values=None) -> CPD:
     """A starting CPD for a node the spec left without parameters."""
     cls = cpd_class(decl.cpd_type)
     node = {"states": list(decl.var.states) if decl.var.states else None, "dim": decl.var.dim}
-    node.update(decl.extra)
+    node.update({k: v for k, v in decl.extra.items() if k != "weight"})
     return cls.initialize(decl.var.name, parents, parent_cards, rng, values=values, **node)

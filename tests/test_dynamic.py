@@ -189,3 +189,78 @@ def test_smoothing_memory_is_linear_in_interface_not_clique():
     per_frame = peak / T / 8  # floats per frame
     assert largest_clique >= 6 * interface  # the distinction is real for this model
     assert per_frame < 4 * interface, (per_frame, interface, largest_clique)
+
+
+def test_far_likelihoods_of_allowed_states_do_not_underflow():
+    """The allowed state explains the data ~5,000 nats worse than a forbidden one: the
+    per-frame scaling must not turn the positive probability into a false zero."""
+    spec = {
+        "kind": "dbn",
+        "nodes": {
+            "Q": {
+                "type": "discrete",
+                "states": ["far", "near"],
+                "previous": ["Q"],
+                "initial": {"table": [1.0, 0.0]},
+                "cpd": {"table": [[1.0, 0.0], [0.5, 0.5]]},
+            },
+            "Y": {
+                "type": "gaussian",
+                "dim": 1,
+                "parents": ["Q"],
+                "cpd": {"mean": [[100.0], [0.0]], "cov": [[[1.0]], [[1.0]]]},
+            },
+        },
+    }
+    model = dbn.load(spec)
+    x = np.array([[0.0], [0.5], [-0.3]])
+    from scipy.stats import norm
+
+    expected = norm.logpdf(x[:, 0], loc=100.0, scale=1.0).sum()
+    assert model.log_probability({"Y": x}) == pytest.approx(expected, rel=1e-12)
+    post = model.predict_proba({"Y": x})["Q"]
+    np.testing.assert_allclose(post[:, 0], 1.0)
+    path, lp = model.viterbi({"Y": x}, return_log_probability=True)
+    assert path["Q"].tolist() == [0, 0, 0] and lp == pytest.approx(expected, rel=1e-12)
+    online = model.online()
+    for t in range(3):
+        online.step({"Y": x[t]})
+    assert online.log_likelihood == pytest.approx(expected, rel=1e-12)
+
+
+def test_emission_weight_tempers_the_log_likelihood():
+    spec = {
+        "kind": "dbn",
+        "nodes": {
+            "Q": {
+                "type": "discrete",
+                "states": ["a", "b"],
+                "parents": [],
+                "cpd": {"table": [0.3, 0.7]},
+            },
+            "Y": {
+                "type": "gaussian",
+                "dim": 1,
+                "parents": ["Q"],
+                "weight": 0.5,
+                "cpd": {"mean": [[0.0], [2.0]], "cov": [[[1.0]], [[1.0]]]},
+            },
+            "Z": {
+                "type": "discrete",
+                "states": ["x"],
+                "previous": ["Q"],
+                "initial": {"table": [1.0]},
+                "cpd": {"table": [[1.0], [1.0]]},
+            },
+        },
+    }
+    model = dbn.load(spec)
+    from scipy.stats import norm
+
+    x = 1.3
+    unnorm = np.array([0.3, 0.7]) * np.exp(0.5 * norm.logpdf(x, [0.0, 2.0], 1.0))
+    post = model.predict_proba({"Y": np.array([[x]])})["Q"][0]
+    np.testing.assert_allclose(post, unnorm / unnorm.sum(), atol=1e-12)
+    with pytest.raises(SpecError, match=r"nodes\.Y\.weight"):
+        bad = {**spec, "nodes": {**spec["nodes"], "Y": {**spec["nodes"]["Y"], "weight": -1}}}
+        dbn.load(bad)

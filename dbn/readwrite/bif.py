@@ -87,6 +87,9 @@ class _Token:
     line: int
     #: "punct" for { } ( ) [ ] ;, "word" for a bare word, "quoted" for a "string"
     kind: str = "word"
+    #: offsets of the token in the text (properties are kept verbatim)
+    start: int = 0
+    end: int = 0
 
     def is_(self, text: str) -> bool:
         """True for the punctuation or bare keyword ``text`` (a quoted name never is)."""
@@ -98,6 +101,7 @@ class _Parser:
 
     def __init__(self, text: str, source: str | None):
         self.source = source
+        self.text = text
         self.tokens = list(self._tokenize(text))
         self.pos = 0
 
@@ -116,11 +120,11 @@ class _Parser:
             elif kind == "open_comment":
                 raise self.error(line, "unterminated /* comment")
             elif kind == "string":
-                yield _Token(value[1:-1].strip(), line, "quoted")
+                yield _Token(value[1:-1].strip(), line, "quoted", m.start(), m.end())
             elif kind == "bad":
                 raise self.error(line, f"unexpected character {value!r}")
             else:
-                yield _Token(value, line, kind)
+                yield _Token(value, line, kind, m.start(), m.end())
 
     def error(self, line: int, message: str, variable: str | None = None) -> SpecError:
         err = SpecError(f"line {line}", message, source=self.source)
@@ -152,31 +156,31 @@ class _Parser:
         return tok
 
     def skip_property(self) -> str:
-        """Consume ``property ... ;`` (the keyword already read); return its text."""
-        words = []
+        """Consume ``property ... ;`` (the keyword already read); return its text verbatim."""
+        first = last = None
         while True:
             tok = self.next("';' closing the property")
             if tok.is_(";"):
-                return " ".join(words)
-            words.append(f'"{tok.text}"' if tok.kind == "quoted" else tok.text)
+                return self.text[first.start : last.end] if first else ""
+            first = first or tok
+            last = tok
 
-    def numbers(self, variable: str, what: str) -> tuple[list[float], int]:
+    def numbers(self, variable: str, what: str) -> list[float]:
         """Probabilities up to ``;``, checked to be finite and non-negative."""
-        start = self.peek().line if self.peek() is not None else 0
         values = []
         while True:
             tok = self.next(f"';' ending the {what}")
             if tok.is_(";"):
-                return values, start
+                return values
             try:
                 value = float(tok.text)
             except ValueError:
-                raise self.error(
-                    tok.line, f"{what} of '{variable}': '{tok.text}' is not a number", variable
-                ) from None
+                value = math.nan
             if not math.isfinite(value) or value < 0:
                 raise self.error(
-                    tok.line, f"{what} of '{variable}': {tok.text} is not a probability", variable
+                    tok.line,
+                    f"probability of '{variable}': {what} value '{tok.text}' is not a probability",
+                    variable,
                 )
             values.append(value)
 
@@ -306,13 +310,14 @@ class _Parser:
         if not names:
             raise self.error(open_tok.line, "probability block names no variable")
         child = names[0].text
+        header = child + (" | " + ", ".join(t.text for t in names[1:]) if names[1:] else "")
         for tok in names:
             if tok.text not in variables:
-                role = "variable" if tok is names[0] else f"parent of '{child}'"
+                what = "variable" if tok is names[0] else f"parent of '{child}'"
                 raise self.error(
                     tok.line,
-                    f"unknown {role} '{tok.text}' in probability "
-                    f"( {' '.join(t.text for t in names)} ) (declare it in a 'variable' block)",
+                    f"probability ( {header} ): '{tok.text}' is an unknown {what} (declare it "
+                    "in a 'variable' block first)",
                     child,
                 )
         parents = [t.text for t in names[1:]]
@@ -343,13 +348,13 @@ class _Parser:
             if tok.text == "property":
                 self.skip_property()
             elif tok.text in ("table", "default"):
-                values, line = self.numbers(child, tok.text)
+                values = self.numbers(child, tok.text)
                 if tok.text == "table":
                     if len(values) != n_configs * card:
                         raise self.error(
                             tok.line,
-                            f"table of '{child}' has {len(values)} values, expected "
-                            f"{n_configs * card} ({card} states x {n_configs} parent "
+                            f"probability of '{child}': table has {len(values)} values, "
+                            f"expected {n_configs * card} ({card} states x {n_configs} parent "
                             "configurations)",
                             child,
                         )
@@ -391,7 +396,7 @@ class _Parser:
                         )
                     idx.append(lookup[t.text])
                 row = int(np.ravel_multi_index(idx, parent_cards)) if parents else 0
-                values, _ = self.numbers(child, "row")
+                values = self.numbers(child, "row")
                 label = ", ".join(t.text for t in config)
                 if explicit[row]:
                     raise self.error(
