@@ -9,6 +9,7 @@ Every error is a :class:`~dbn.errors.SpecError` quoting the YAML path, e.g.
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,8 +63,34 @@ def _builtin_kinds() -> None:
         _KINDS["dbn"] = DynamicBayesianNetwork.from_spec
 
 
+class _SpecLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` with YAML 1.2 booleans: only true/false are booleans, so
+    ``states: [no, yes]`` (DESIGN.md's own example) stays a list of names rather than
+    turning into [False, True] as YAML 1.1 would."""
+
+
+_SpecLoader.yaml_implicit_resolvers = {
+    key: [(tag, regexp) for tag, regexp in resolvers if tag != "tag:yaml.org,2002:bool"]
+    for key, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_SpecLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:bool",
+    re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
+    list("tTfF"),
+)
+
+
+def safe_load_yaml(text: str):
+    """Parse YAML safely (no tags that build objects) with YAML 1.2 booleans."""
+    loader = _SpecLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
 def read_spec_file(path: str | os.PathLike) -> dict:
-    """Read a YAML spec with ``yaml.safe_load``; errors name the file and line."""
+    """Read a YAML spec safely (a ``yaml.SafeLoader``); errors name the file and line."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -72,7 +99,7 @@ def read_spec_file(path: str | os.PathLike) -> dict:
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError("", f"cannot read the file ({exc})", source=str(path)) from None
     try:
-        data = yaml.safe_load(text)
+        data = safe_load_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""

@@ -147,3 +147,17 @@ def test_yaml_tags_are_not_executed(tmp_path):
 
 def test_every_spec_error_is_a_dbn_error():
     assert issubclass(SpecError, DBNError) and issubclass(SpecError, ValueError)
+
+
+def test_yes_no_state_names_stay_names(tmp_path):
+    """YAML 1.1 reads `no`/`yes` as booleans; specs read them as the state names they are."""
+    f = tmp_path / "u.yaml"
+    f.write_text(
+        "kind: bayesian_network\nnodes:\n  Rain:\n    type: discrete\n    states: [no, yes]\n"
+        "    cpd: {table: [0.4, 0.6]}\n  Flag:\n    states: [a, b]\n    parents: [Rain]\n"
+        "    cpd: {table: [[0.5, 0.5], [0.1, 0.9]], frozen: true}\n"
+    )
+    bn = dbn.load(f)
+    assert bn.variables["Rain"].states == ("no", "yes")
+    assert bn.cpds["Flag"].frozen is True
+    assert bn.marginals({"Rain": "yes"})["Flag"][1] == pytest.approx(0.9)
