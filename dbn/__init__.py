@@ -19,7 +19,7 @@ from .factor import Factor
 from .junction_tree import JunctionTree
 from .modelfile import load_model, save_model
 from .network import BayesianNetwork
-from .spec import load, register_kind
+from .spec import load, read_spec_file as read_spec, register_kind
 from .variables import Variable
 
 __all__ = [
@@ -35,6 +35,7 @@ __all__ = [
     "errors",
     "load",
     "load_model",
+    "read_spec",
     "register_cpd",
     "register_kind",
     "save_model",

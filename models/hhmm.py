@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 import dbn
 import dbn.cpds
@@ -42,19 +41,8 @@ __all__ = ["HHMM", "FlatHMM", "from_spec", "load_spec"]
 
 
 def load_spec(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a YAML spec with ``yaml.safe_load``; errors name the file."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise dbn.errors.SpecError("", f"cannot read spec ({exc.strerror})", str(path)) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise dbn.errors.SpecError("", f"not valid YAML: {exc}", str(path)) from None
-    if not isinstance(data, Mapping):
-        raise dbn.errors.SpecError("", "a spec is a YAML mapping", str(path))
-    return dict(data)
+    """Read a YAML spec with the engine's safe reader (errors name the file and line)."""
+    return dbn.read_spec(path)
 
 
 def from_spec(spec: Mapping[str, Any] | str | os.PathLike, source: str | None = None) -> HHMM:
