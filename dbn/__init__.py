@@ -19,7 +19,8 @@ from .factor import Factor
 from .junction_tree import JunctionTree
 from .modelfile import load_model, save_model
 from .network import BayesianNetwork
-from .spec import load, read_spec_file as read_spec, register_kind
+from .spec import load, register_kind
+from .spec import read_spec_file as read_spec
 from .variables import Variable
 
 __all__ = [
