@@ -9,6 +9,7 @@ A :class:`CameraPose` maps table-frame points into the camera frame,
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -171,8 +172,10 @@ def project(points: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarra
     return np.stack([u, v], axis=-1), z
 
 
+@lru_cache(maxsize=8)
 def pixel_rays(intr: Intrinsics) -> np.ndarray:
-    """Ray direction of every pixel, scaled so that its z is 1.
+    """Ray direction of every pixel, scaled so that its z is 1 (cached per camera,
+    read-only: copy before modifying).
 
     Returns
     -------
@@ -185,6 +188,7 @@ def pixel_rays(intr: Intrinsics) -> np.ndarray:
     rays[..., 0] = u[None, :]
     rays[..., 1] = v[:, None]
     rays[..., 2] = 1.0
+    rays.flags.writeable = False
     return rays
 
 
