@@ -217,28 +217,22 @@ class DynamicBayesianNetwork:
 
     def to_spec(self) -> dict[str, Any]:
         """The network as a ``kind: dbn`` spec dict including current parameters."""
+        from .spec import model_spec, node_spec
+
         nodes = {}
         for n in self.order:
-            v = self.variables[n]
-            body: dict[str, Any] = {"type": v.type}
-            if v.discrete:
-                body["states"] = list(v.states)
-            else:
-                body["dim"] = v.dim
-            body["parents"] = list(self.parents[n])
-            if self.previous[n]:
-                body["previous"] = list(self.previous[n])
-            if self._decls is not None:
-                body.update(dict(self._decls[n].extra))
-            if self.previous[n] and self.initial_cpds.get(n) is not None:
-                body["initial"] = self.initial_cpds[n].to_dict()
-            if self.cpds[n] is not None:
-                body["cpd"] = self.cpds[n].to_dict()
-            nodes[n] = body
-        out = {"kind": self.kind, **self._spec_extra, "nodes": nodes}
-        if self.name:
-            out["name"] = self.name
-        return out
+            extra = dict(self._decls[n].extra) if self._decls else {}
+            if n in self.weights:
+                extra["weight"] = self.weights[n]
+            nodes[n] = node_spec(
+                self.variables[n],
+                self.parents[n],
+                extra,
+                self.cpds[n],
+                self.previous[n],
+                self.initial_cpds.get(n) if self.previous[n] else None,
+            )
+        return model_spec(self.kind, self.name, self._spec_extra, nodes)
 
     def save(self, path: str | os.PathLike) -> None:
         """Write a safe model file (``.npz`` + JSON header, no pickle)."""
@@ -522,13 +516,10 @@ class OnlineFilter:
         # a frame after the first is encoded as slice 1 of a two-frame batch, so that the
         # transition CPDs evaluate it
         batch = encode_batch(self.dbn, [seq])
-        lik, lik_scale = eng.likelihoods(batch)
-        ev = eng.evidence(batch)
-        sl = eng.slice1 if t_local else eng.slice0
-        factors = eng._factors(sl, self._tables[t_local], ev, lik, t_local, 1, self.alpha)
+        inputs = (*self._tables, *eng.likelihoods(batch), eng.evidence(batch))
+        sl, factors = eng._factors(inputs, t_local, 1, self.alpha)
         beliefs = self.dbn.hidden_nodes
         full = any(v not in eng.interface for v in beliefs)
-        inputs = (*self._tables, lik, lik_scale, ev)
         cal, log_c = eng._step(sl, factors, inputs, t_local, 1, batch, full=full)
         self.log_likelihood += float(log_c[0])
         self.alpha = cal.belief(eng.interface)

@@ -266,8 +266,15 @@ class InterfaceEngine:
             out[node] = indicator(codes.reshape(-1), card).reshape(codes.shape + (card,))
         return out
 
-    def _factors(self, sl: _Slice, tables, ev, lik, t: int, n: int, alpha=None, beta=None):
-        factors = list(tables)
+    def _factors(self, inputs, t: int, n: int, carried=None, beta=None):
+        """The slice and the factor list of step ``t`` for the first ``n`` sequences.
+
+        ``carried`` is the message from step t-1 over I_{t-1} (alpha or delta), ``beta``
+        the message from the future over I_t (or a clamp); both None when absent.
+        """
+        tables0, tables1, lik, _, ev = inputs
+        sl = self.slice0 if t == 0 else self.slice1
+        factors = list(tables0 if t == 0 else tables1)
         for node, k in sl.layout.evidence_of.items():
             if node in ev:
                 factors[k] = ev[node][t, :n]
@@ -277,9 +284,9 @@ class InterfaceEngine:
             elif node in lik:
                 factors[k] = lik[node][t, :n]
         if sl.alpha_index is not None:
-            factors[sl.alpha_index] = alpha
+            factors[sl.alpha_index] = carried
         factors[sl.beta_index] = beta
-        return factors
+        return sl, factors
 
     def _check(self, log_c: np.ndarray, t: int, batch: EncodedBatch) -> None:
         bad = np.flatnonzero(~np.isfinite(log_c))
@@ -311,17 +318,13 @@ class InterfaceEngine:
         """
         T, B = batch.T, batch.B
         inputs = _inputs or self.inputs(batch)
-        tables0, tables1, lik, lik_scale, ev = inputs
         alpha = np.zeros((T, B, *self.I_shape))
         log_c = np.zeros((T, B))
         filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
         out_of_interface = [v for v in beliefs if v not in self.interface]
         for t in range(T):
             n = batch.active(t)
-            sl = self.slice0 if t == 0 else self.slice1
-            factors = self._factors(
-                sl, tables0 if t == 0 else tables1, ev, lik, t, n, alpha[t - 1, :n] if t else None
-            )
+            sl, factors = self._factors(inputs, t, n, alpha[t - 1, :n] if t else None)
             cal, log_c[t, :n] = self._step(
                 sl, factors, inputs, t, n, batch, full=bool(out_of_interface)
             )
@@ -352,7 +355,6 @@ class InterfaceEngine:
         """
         T, B = batch.T, batch.B
         inputs = self.inputs(batch)
-        tables0, tables1, lik, _, ev = inputs
         alpha, log_c, _ = self.forward(batch, _inputs=inputs)
         smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
         counts: dict = {}
@@ -365,17 +367,7 @@ class InterfaceEngine:
         beta = np.ones((B, *self.I_shape))
         for t in range(T - 1, -1, -1):
             n = batch.active(t)
-            sl = self.slice0 if t == 0 else self.slice1
-            factors = self._factors(
-                sl,
-                tables0 if t == 0 else tables1,
-                ev,
-                lik,
-                t,
-                n,
-                alpha[t - 1, :n] if t else None,
-                beta[:n],
-            )
+            sl, factors = self._factors(inputs, t, n, alpha[t - 1, :n] if t else None, beta[:n])
             cal = sl.tree.calibrate(factors, n, full=True, log_z=False)
             for v in beliefs:
                 if v in self.interface:
@@ -409,15 +401,12 @@ class InterfaceEngine:
         """
         T, B = batch.T, batch.B
         inputs = self.inputs(batch)
-        tables0, tables1, lik, lik_scale, ev = inputs
+        lik_scale = inputs[3]
         delta = np.zeros((T, B, *self.I_shape))
         log_m = np.zeros((T, B))
         for t in range(T):
             n = batch.active(t)
-            sl = self.slice0 if t == 0 else self.slice1
-            factors = self._factors(
-                sl, tables0 if t == 0 else tables1, ev, lik, t, n, delta[t - 1, :n] if t else None
-            )
+            sl, factors = self._factors(inputs, t, n, delta[t - 1, :n] if t else None)
             table, log_scale = sl.tree.max_marginal(factors, n, self.interface)
             bad = np.flatnonzero(~np.isfinite(log_scale + lik_scale[t, :n]))
             if bad.size and self.continuous:
@@ -437,17 +426,7 @@ class InterfaceEngine:
                 current[ending] = np.stack(np.unravel_index(flat, self.I_shape), axis=1)
             clamp = np.zeros((n, *self.I_shape))
             clamp[(np.arange(n), *current[:n].T)] = 1.0
-            sl = self.slice0 if t == 0 else self.slice1
-            factors = self._factors(
-                sl,
-                tables0 if t == 0 else tables1,
-                ev,
-                lik,
-                t,
-                n,
-                delta[t - 1, :n] if t else None,
-                clamp,
-            )
+            sl, factors = self._factors(inputs, t, n, delta[t - 1, :n] if t else None, clamp)
             assignment, _ = sl.tree.mpe(factors, n)
             for v in self.hidden:
                 path[v][t, :n] = assignment[v]

@@ -207,24 +207,18 @@ class BayesianNetwork:
 
     def to_spec(self) -> dict[str, Any]:
         """The network as a spec dict (plain data; includes learned parameters)."""
-        nodes = {}
-        for n in self.order:
-            v = self.variables[n]
-            body: dict[str, Any] = {"type": v.type}
-            if v.discrete:
-                body["states"] = list(v.states)
-            else:
-                body["dim"] = v.dim
-            body["parents"] = list(self.parents[n])
-            if self._decls is not None:
-                body.update({k: val for k, val in self._decls[n].extra.items()})
-            if self.cpds[n] is not None:
-                body["cpd"] = self.cpds[n].to_dict()
-            nodes[n] = body
-        out = {"kind": self.kind, **self._spec_extra, "nodes": nodes}
-        if self.name:
-            out["name"] = self.name
-        return out
+        from .spec import model_spec, node_spec
+
+        nodes = {
+            n: node_spec(
+                self.variables[n],
+                self.parents[n],
+                self._decls[n].extra if self._decls else None,
+                self.cpds[n],
+            )
+            for n in self.order
+        }
+        return model_spec(self.kind, self.name, self._spec_extra, nodes)
 
     def save(self, path: str | os.PathLike) -> None:
         """Write a safe model file (``.npz`` + JSON header, no pickle)."""

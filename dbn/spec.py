@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +21,16 @@ from .cpds import CPD, cpd_class, cpd_types
 from .errors import ParameterError, SpecError
 from .variables import Variable
 
-__all__ = ["load", "register_kind", "read_spec_file", "NodeDecl", "parse_nodes", "build_cpd"]
+__all__ = [
+    "load",
+    "register_kind",
+    "read_spec_file",
+    "NodeDecl",
+    "parse_nodes",
+    "build_cpd",
+    "node_spec",
+    "model_spec",
+]
 
 _KINDS: dict[str, Callable[[dict, str | None], Any]] = {}
 
@@ -287,3 +296,36 @@ def initial_cpd(decl: NodeDecl, parents, parent_cards, rng, values=None) -> CPD:
     node = {"states": list(decl.var.states) if decl.var.states else None, "dim": decl.var.dim}
     node.update({k: v for k, v in decl.extra.items() if k != "weight"})
     return cls.initialize(decl.var.name, parents, parent_cards, rng, values=values, **node)
+
+
+def node_spec(
+    var: Variable,
+    parents: Sequence[str],
+    extra: Mapping | None,
+    cpd: CPD | None,
+    previous: Sequence[str] = (),
+    initial: CPD | None = None,
+) -> dict[str, Any]:
+    """One node's declaration as plain spec data (the inverse of :func:`parse_nodes`)."""
+    body: dict[str, Any] = {"type": var.type}
+    if var.discrete:
+        body["states"] = list(var.states)
+    else:
+        body["dim"] = var.dim
+    body["parents"] = list(parents)
+    if previous:
+        body["previous"] = list(previous)
+    body.update(dict(extra or {}))
+    if initial is not None:
+        body["initial"] = initial.to_dict()
+    if cpd is not None:
+        body["cpd"] = cpd.to_dict()
+    return body
+
+
+def model_spec(kind: str, name: str | None, extra: Mapping, nodes: dict) -> dict[str, Any]:
+    """A whole spec dict: kind, the spec's other top-level keys, name and nodes."""
+    out = {"kind": kind, **extra, "nodes": nodes}
+    if name:
+        out["name"] = name
+    return out
