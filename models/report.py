@@ -1,0 +1,706 @@
+"""Report folders: what ``hhmm evaluate`` and ``hhmm demo`` write, and what ``hhmm infer``
+writes per sequence.
+
+A report folder holds
+
+* ``summary.json``: the frame-level accuracies of DATA_FORMAT.md (fractions in [0, 1]),
+  both confusion matrices (row-normalised percent and raw counts) with their label
+  order, per-class accuracies, per-sequence results and the paper's numbers;
+* ``task_confusion.csv`` / ``primitive_confusion.csv`` (percent) and
+  ``*_counts.csv``: Tables IV and V of the paper, one row per true class;
+* ``task_confusion.png`` / ``primitive_confusion.png``: the same as heat maps;
+* ``timelines/<sequence>.png``: true vs recognised task and primitive over time, with
+  the top-level posterior as a stacked area and the primitive posterior as a heat strip;
+* ``dbn.png``: the model drawn as the paper's Fig. 2 (:mod:`models.draw`);
+* ``report.md``: the numbers next to the paper's and links to all of the above.
+
+The pictures need matplotlib (the ``plot`` extra); without it the CSV, JSON and
+Markdown files are still written and a warning says what was skipped.
+
+References
+----------
+Patel et al., "Learning object, grasping and manipulation activities using
+hierarchical HMMs" (paper/ in the project's shared folder), Tables IV and V.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._atomic import atomic_file
+from .recognizer import TASK_INDEPENDENT, Evaluation, top_truth
+
+__all__ = [
+    "PAPER_TASK_ACCURACY",
+    "PAPER_PRIMITIVE_ACCURACY",
+    "PAPER_TASK_DIAGONAL",
+    "PAPER_PRIMITIVE_DIAGONAL",
+    "have_matplotlib",
+    "format_confusion",
+    "write_confusion_csv",
+    "plot_confusion",
+    "plot_timeline",
+    "summary_dict",
+    "write_report",
+    "write_inference",
+]
+
+log = logging.getLogger(__name__)
+
+#: the paper's overall frame accuracies (sec. V)
+PAPER_TASK_ACCURACY = 0.91
+PAPER_PRIMITIVE_ACCURACY = 0.88
+#: the diagonals of the paper's Table IV (percent), under this library's label names
+#: (the paper prints HNDOVER and, once, TLSUE)
+PAPER_TASK_DIAGONAL = {
+    "POUR": 52.59,
+    "HNDOVR": 98.83,
+    "TLUSE": 98.12,
+    "SPRAY": 99.82,
+    "DSHWSH": 99.58,
+    "DRINK": 91.54,
+    "SHIFT": 92.16,
+    "SPRINKLE": 75.10,
+}
+#: the diagonal of Table V (percent); the paper's rows APPWH and PERTGR are APTWH and
+#: PERLTGR
+PAPER_PRIMITIVE_DIAGONAL = {
+    "APPRH": 99.37,
+    "APTWH": 100.0,
+    "RETRT": 95.20,
+    "PUTBK": 72.38,
+    "GRTOP": 95.25,
+    "GRHDL": 77.17,
+    "GRMID": 95.38,
+    "GRTUE": 92.06,
+    "LIFT": 83.82,
+    "TILT": 74.61,
+    "UNTLT": 57.26,
+    "LWRTL": 98.51,
+    "RAITL": 100.0,
+    "MVTOU": 98.84,
+    "RELSE": 91.84,
+    "GRBOT": 79.09,
+    "INVRT": 100.0,
+    "PERLTGR": 100.0,
+    "SHAKE": 100.0,
+}
+
+
+def have_matplotlib() -> bool:
+    """True if matplotlib (the ``plot`` extra) can be imported."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _figure(width: float, height: float):
+    # a bare Figure (no pyplot): no global state, no GUI backend, safe in any process
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=110, layout="constrained")
+
+
+def _save_figure(fig, path: Path) -> None:
+    with atomic_file(path, "wb") as fh:
+        fig.savefig(fh, format="png")
+
+
+def _json_number(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _per_class(counts: np.ndarray, labels: Sequence[str]) -> dict[str, float | None]:
+    rows = counts.sum(axis=1)
+    return {
+        lab: (float(counts[i, i] / rows[i]) if rows[i] else None) for i, lab in enumerate(labels)
+    }
+
+
+# ---------------------------------------------------------------------------- text
+
+
+def format_confusion(
+    labels: Sequence[str],
+    percent: np.ndarray,
+    counts: np.ndarray,
+    paper: Mapping[str, float] | None = None,
+) -> str:
+    """A confusion matrix as the paper prints it, plus frame count and accuracy columns.
+
+    Parameters
+    ----------
+    labels : sequence of str, length K
+    percent : ndarray, shape (K, K)
+        Row-normalised percentages (rows: truth, columns: recognised).
+    counts : ndarray, shape (K, K)
+        The frame counts behind them.
+    paper : mapping, optional
+        The paper's per-class accuracy (percent), printed in a last column.
+
+    Returns
+    -------
+    str
+    """
+    width = max(7, max(len(x) for x in labels) + 1)
+    head = " " * width + "".join(f"{x:>{width}}" for x in labels) + f"{'frames':>8}"
+    head += "    ours" + ("   paper" if paper else "")
+    lines = [head]
+    for i, lab in enumerate(labels):
+        n = int(counts[i].sum())
+        row = f"{lab:<{width}}" + "".join(f"{v:>{width}.2f}" for v in percent[i]) + f"{n:>8d}"
+        row += f"{percent[i, i]:>8.1f}" if n else f"{'-':>8}"
+        if paper:
+            ref = paper.get(lab)
+            row += f"{ref:>8.1f}" if ref is not None else f"{'-':>8}"
+        lines.append(row)
+    return "\n".join(lines)
+
+
+def write_confusion_csv(
+    path: str | os.PathLike, labels: Sequence[str], matrix: np.ndarray, fmt: str = "{:.2f}"
+) -> None:
+    """One row per true class: ``truth, <recognised label>..., frames``."""
+    matrix = np.asarray(matrix)
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["truth \\ recognised", *labels])
+    for lab, row in zip(labels, matrix, strict=True):
+        w.writerow([lab, *(fmt.format(v) for v in row)])
+    with atomic_file(path) as fh:
+        fh.write(buf.getvalue())
+
+
+# ---------------------------------------------------------------------------- pictures
+
+
+def plot_confusion(
+    path: str | os.PathLike,
+    labels: Sequence[str],
+    percent: np.ndarray,
+    title: str,
+    what: str = "task",
+    counts: np.ndarray | None = None,
+) -> None:
+    """A row-normalised confusion matrix as an annotated heat map (PNG).
+
+    Parameters
+    ----------
+    path : path
+    labels : sequence of str, length K
+    percent : ndarray, shape (K, K)
+        Rows: truth; columns: recognised; each row sums to 100 (or 0 if unseen).
+    title : str
+    what : str
+        Names the axes ("true task", "recognised task").
+    counts : ndarray, shape (K, K), optional
+        Frame counts: each row's total is shown next to its label, and rows without
+        test frames are greyed out (0 % there means "not tested", not "never right").
+    """
+    k = len(labels)
+    size = max(5.0, 0.5 * k + 2.5)
+    fig = _figure(size + 1.2, size)
+    ax = fig.add_subplot()
+    im = ax.imshow(percent, cmap="Blues", vmin=0, vmax=100, aspect="equal")
+    font = 9 if k <= 10 else 7
+    for i in range(k):
+        for j in range(k):
+            v = percent[i, j]
+            if v >= 0.5:
+                ax.text(
+                    j,
+                    i,
+                    f"{v:.0f}",
+                    ha="center",
+                    va="center",
+                    fontsize=font,
+                    color="white" if v > 55 else "black",
+                )
+    ax.set_xticks(range(k), labels, rotation=60, ha="right", rotation_mode="anchor", fontsize=9)
+    rows = None if counts is None else np.asarray(counts).sum(axis=1)
+    ylabels = (
+        list(labels) if rows is None else [f"{a} ({n})" for a, n in zip(labels, rows, strict=True)]
+    )
+    ax.set_yticks(range(k), ylabels, fontsize=9)
+    if rows is not None:
+        for i in np.flatnonzero(rows == 0):
+            ax.axhspan(i - 0.5, i + 0.5, color="#dddddd", zorder=2)
+            ax.text(
+                (k - 1) / 2, i, "no test frames", ha="center", va="center", fontsize=8, zorder=3
+            )
+    ax.set_xlabel(f"recognised {what}", fontsize=10)
+    ax.set_ylabel(f"true {what}" + (" (frames)" if rows is not None else ""), fontsize=10)
+    ax.set_title(title, fontsize=11)
+    bar = fig.colorbar(im, ax=ax, shrink=0.8)
+    bar.set_label("% of the true class's frames", fontsize=9)
+    _save_figure(fig, Path(path))
+
+
+def _palette(n: int) -> list:
+    from matplotlib import colormaps
+
+    if n <= 10:
+        return [colormaps["tab10"](i) for i in range(n)]
+    if n <= 20:
+        # tab20 pairs a dark and a light shade; take the darks first so that
+        # neighbouring states stay distinct
+        order = list(range(0, 20, 2)) + list(range(1, 20, 2))
+        return [colormaps["tab20"](order[i]) for i in range(n)]
+    return [colormaps["gist_ncar"](i / n) for i in range(n)]
+
+
+def _bands(ax, rows: Sequence[Sequence[int]], names: Sequence[str], colours, t_end: float) -> None:
+    """Coloured label bands, one per row (index -1 = unlabelled, left blank)."""
+    from matplotlib.colors import ListedColormap
+
+    grid = np.ma.masked_less(np.asarray(rows, dtype=float), 0)
+    cmap = ListedColormap(colours)
+    cmap.set_bad("white")
+    ax.imshow(
+        grid,
+        aspect="auto",
+        cmap=cmap,
+        vmin=-0.5,
+        vmax=len(colours) - 0.5,
+        interpolation="nearest",
+        extent=(0, t_end, len(rows) - 0.5, -0.5),
+    )
+    ax.set_yticks(range(len(rows)), names, fontsize=9)
+    for k in range(1, len(rows)):  # white gaps between the bands
+        ax.axhline(k - 0.5, color="white", linewidth=2)
+
+
+def plot_timeline(
+    path: str | os.PathLike,
+    name: str,
+    fps: float,
+    top_states: Sequence[str],
+    bottom_states: Sequence[str],
+    truth_top: Sequence[str | None],
+    truth_bottom: Sequence[str | None],
+    prediction: Mapping[str, Any],
+    top_level: str = "task",
+    bottom_level: str = "primitive",
+) -> None:
+    """One sequence over time: true vs recognised task and primitive, and posteriors.
+
+    Panels, top to bottom: task bands (truth, marginal MAP, Viterbi), the top-level
+    posterior P(task_t | y_1:T) as a stacked area, primitive bands, and the primitive
+    posterior as a heat strip (one row per primitive).
+
+    Parameters
+    ----------
+    path : path
+    name : str
+        The sequence, in the title.
+    fps : float
+        Frames per second (the x axis is in seconds).
+    top_states, bottom_states : sequence of str
+        State names of the two levels (colour order).
+    truth_top, truth_bottom : sequence of (str or None), length T
+        Per-frame truth (None = unlabelled).
+    prediction : mapping
+        One entry of :meth:`Recognizer.predict`: ``task``, ``primitive``,
+        ``task_viterbi``, ``primitive_viterbi``, ``sequence_task`` and ``proba``.
+    top_level, bottom_level : str
+        Level names (keys of ``prediction['proba']``).
+    """
+    T = len(prediction["task"])
+    t_end = T / fps
+    ti = {s: i for i, s in enumerate(top_states)}
+    bi = {s: i for i, s in enumerate(bottom_states)}
+    top_colours, bottom_colours = _palette(len(top_states)), _palette(len(bottom_states))
+    P_top = np.asarray(prediction["proba"][top_level])
+    P_bottom = np.asarray(prediction["proba"][bottom_level])
+
+    def idx(values, index):
+        return [index.get(v, -1) if v is not None else -1 for v in values]
+
+    fig = _figure(12, 9.5)
+    # one column: constrained layout gives every panel the same width (the widest
+    # right margin, here the legends and the colour bar), so the time axes line up
+    grid = fig.add_gridspec(4, 1, height_ratios=[1.0, 1.6, 1.0, 3.2])
+    ax_tb = fig.add_subplot(grid[0])
+    ax_tp = fig.add_subplot(grid[1], sharex=ax_tb)
+    ax_pb = fig.add_subplot(grid[2], sharex=ax_tb)
+    ax_pp = fig.add_subplot(grid[3], sharex=ax_tb)
+
+    _bands(
+        ax_tb,
+        [idx(truth_top, ti), idx(prediction["task"], ti), idx(prediction["task_viterbi"], ti)],
+        ["truth", "recognised", "Viterbi"],
+        top_colours,
+        t_end,
+    )
+    ax_tb.set_title(f"{top_level}", fontsize=10, loc="left")
+
+    time = (np.arange(T) + 0.5) / fps
+    ax_tp.stackplot(time, P_top.T, colors=top_colours, labels=list(top_states), linewidth=0)
+    ax_tp.set_ylim(0, 1)
+    ax_tp.set_xlim(0, t_end)
+    ax_tp.set_ylabel(f"P({top_level})", fontsize=9)
+    ax_tp.legend(
+        loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, frameon=False, borderaxespad=0
+    )
+
+    _bands(
+        ax_pb,
+        [
+            idx(truth_bottom, bi),
+            idx(prediction["primitive"], bi),
+            idx(prediction["primitive_viterbi"], bi),
+        ],
+        ["truth", "recognised", "Viterbi"],
+        bottom_colours,
+        t_end,
+    )
+    ax_pb.set_title(f"{bottom_level}", fontsize=10, loc="left")
+    # a legend of the primitives that occur here only: all 19 would not fit
+    seen = sorted({i for i in idx(truth_bottom, bi) + idx(prediction["primitive"], bi) if i >= 0})
+    from matplotlib.patches import Patch
+
+    ax_pb.legend(
+        handles=[Patch(color=bottom_colours[i], label=bottom_states[i]) for i in seen],
+        loc="upper left",
+        bbox_to_anchor=(1.005, 1.25),
+        fontsize=7,
+        frameon=False,
+        ncol=2 if len(seen) > 5 else 1,
+        borderaxespad=0,
+    )
+
+    im = ax_pp.imshow(
+        P_bottom.T,
+        aspect="auto",
+        cmap="viridis",
+        vmin=0,
+        vmax=1,
+        interpolation="nearest",
+        extent=(0, t_end, len(bottom_states) - 0.5, -0.5),
+    )
+    ax_pp.set_yticks(range(len(bottom_states)), list(bottom_states), fontsize=7)
+    ax_pp.set_ylabel(f"P({bottom_level})", fontsize=9)
+    ax_pp.set_xlabel("time (s)", fontsize=10)
+    # an inset colour bar sits in the margin the legends above already take
+    bar = fig.colorbar(im, cax=ax_pp.inset_axes((1.012, 0.0, 0.018, 1.0)))
+    bar.set_label(f"P({bottom_level} | all frames)", fontsize=8)
+    for ax in (ax_tb, ax_tp, ax_pb):
+        ax.tick_params(labelbottom=False)
+
+    def frame_acc(truth, pred, labels=None):
+        pairs = [
+            (a, b)
+            for a, b in zip(truth, pred, strict=True)
+            if a is not None and (labels is None or a in labels)
+        ]
+        return 100.0 * sum(a == b for a, b in pairs) / len(pairs) if pairs else float("nan")
+
+    tasks = [s for s in top_states if s not in TASK_INDEPENDENT]
+    true_task = next((s for s in truth_top if s in tasks), None)
+    fig.suptitle(
+        f"{name}: true {top_level} {true_task or '?'}, recognised "
+        f"{prediction.get('sequence_task') or '?'}  —  frame accuracy: {top_level} "
+        f"{frame_acc(truth_top, prediction['task'], tasks):.0f}%, {bottom_level} "
+        f"{frame_acc(truth_bottom, prediction['primitive']):.0f}%",
+        fontsize=11,
+    )
+    _save_figure(fig, Path(path))
+
+
+# ---------------------------------------------------------------------------- folders
+
+
+def summary_dict(ev: Evaluation, **extra: Any) -> dict[str, Any]:
+    """``summary.json``'s content: :meth:`Evaluation.summary` plus counts, per-class
+    accuracies and the paper's numbers (NaN becomes null: JSON has no NaN)."""
+    out = ev.summary()
+    for key in (
+        "task_accuracy",
+        "primitive_accuracy",
+        "sequence_accuracy",
+        "viterbi_task_accuracy",
+        "viterbi_primitive_accuracy",
+    ):
+        out[key] = _json_number(out[key])
+    out["task_counts"] = ev.task_counts.tolist()
+    out["primitive_counts"] = ev.primitive_counts.tolist()
+    out["per_class_accuracy"] = {
+        "task": _per_class(ev.task_counts, ev.task_labels),
+        "primitive": _per_class(ev.primitive_counts, ev.primitive_labels),
+    }
+    out["paper"] = {
+        "task_accuracy": PAPER_TASK_ACCURACY,
+        "primitive_accuracy": PAPER_PRIMITIVE_ACCURACY,
+        "task_per_class": {k: v / 100 for k, v in PAPER_TASK_DIAGONAL.items()},
+        "primitive_per_class": {k: v / 100 for k, v in PAPER_PRIMITIVE_DIAGONAL.items()},
+    }
+    out.update(extra)
+    return out
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None else f"{100 * x:.1f} %"
+
+
+def _markdown(summary: Mapping[str, Any], timelines: Sequence[str], pictures: bool) -> str:
+    ev_task, ev_prim = summary["task_accuracy"], summary["primitive_accuracy"]
+    lines = [
+        "# Task and primitive recognition report",
+        "",
+        f"Model: `{summary.get('model', '?')}`; test data: `{summary.get('data', '?')}` "
+        f"({summary.get('n_sequences', '?')} sequences, {summary.get('n_frames', '?')} frames).",
+        "",
+        "| frame accuracy | this run | the paper |",
+        "|---|---:|---:|",
+        f"| task (Table IV) | {_pct(ev_task)} | {100 * PAPER_TASK_ACCURACY:.0f} % |",
+        f"| primitive (Table V) | {_pct(ev_prim)} | {100 * PAPER_PRIMITIVE_ACCURACY:.0f} % |",
+        f"| whole sequence's task | {_pct(summary.get('sequence_accuracy'))} | – |",
+        f"| task, Viterbi path | {_pct(summary.get('viterbi_task_accuracy'))} | – |",
+        f"| primitive, Viterbi path | {_pct(summary.get('viterbi_primitive_accuracy'))} | – |",
+        "",
+        "Task accuracy counts the frames whose true top level is one of the tasks (not "
+        "APPRH/RETRT); primitive accuracy counts every labelled frame (DATA_FORMAT.md).",
+        "",
+    ]
+    for what, paper, title in (
+        ("task", PAPER_TASK_DIAGONAL, "Table IV: tasks"),
+        ("primitive", PAPER_PRIMITIVE_DIAGONAL, "Table V: action primitives"),
+    ):
+        per = summary["per_class_accuracy"][what]
+        lines += [f"## {title}", ""]
+        if pictures:
+            lines += [f"![{what} confusion matrix]({what}_confusion.png)", ""]
+        lines += [
+            f"Row-normalised percentages: [{what}_confusion.csv]({what}_confusion.csv); "
+            f"frame counts: [{what}_counts.csv]({what}_counts.csv).",
+            "",
+            f"| {what} | this run | the paper |",
+            "|---|---:|---:|",
+        ]
+        for lab, acc in per.items():
+            ref = paper.get(lab)
+            lines.append(f"| {lab} | {_pct(acc)} | {'–' if ref is None else f'{ref:.1f} %'} |")
+        lines.append("")
+    per_seq = summary.get("per_sequence") or []
+    if per_seq:
+        lines += ["## Sequences", "", "| sequence | task | recognised |", "|---|---|---|"]
+        tl = set(timelines)
+        for s in per_seq:
+            name = s.get("name") or "?"
+            shown = f"[{name}](timelines/{name}.png)" if name in tl else name
+            lines.append(f"| {shown} | {s.get('task') or '–'} | {s.get('predicted') or '–'} |")
+        lines.append("")
+    if pictures:
+        lines += ["## The model", "", "![the DBN](dbn.png)", ""]
+        if timelines:
+            first = timelines[0]
+            lines += [
+                "## A timeline",
+                "",
+                f"![{first}](timelines/{first}.png)",
+                "",
+                "Every test sequence has one in `timelines/`.",
+                "",
+            ]
+    files = summary.get("files") or []
+    if files:
+        lines += ["## Files", ""] + [f"- [{f}]({f})" for f in files] + [""]
+    return "\n".join(lines)
+
+
+def write_report(
+    folder: str | os.PathLike,
+    ev: Evaluation,
+    sequences: Sequence[Mapping[str, Any]],
+    predictions: Sequence[Mapping[str, Any]],
+    top_states: Sequence[str],
+    bottom_states: Sequence[str],
+    *,
+    model_to_draw: Any = None,
+    top_level: str = "task",
+    bottom_level: str = "primitive",
+    pictures: bool = True,
+    progress: Any = None,
+    **extra: Any,
+) -> dict[str, Any]:
+    """Write a report folder (see the module docstring) into an existing folder.
+
+    Parameters
+    ----------
+    folder : path
+        An existing (normally temporary, see :func:`models._atomic.atomic_directory`)
+        folder.
+    ev : Evaluation
+        From :meth:`Recognizer.evaluate`.
+    sequences, predictions : sequences of mappings
+        The test sequences (columns with ``name``, ``task``, ``primitive``) and their
+        :meth:`Recognizer.predict` results, in the same order.
+    top_states, bottom_states : sequence of str
+    model_to_draw : HHMM, optional
+        Drawn as ``dbn.png``.
+    pictures : bool
+        Write the PNG files (needs matplotlib; skipped with a warning if absent).
+    progress : callable(), optional
+        Called after each timeline.
+    **extra
+        More keys for ``summary.json`` (``model``, ``data``, timings...).
+
+    Returns
+    -------
+    dict
+        The content of ``summary.json``.
+    """
+    folder = Path(folder)
+    if pictures and not have_matplotlib():
+        log.warning(
+            "matplotlib is not installed: writing the report without pictures "
+            "(pip install 'hhmm-manipulation[plot]')"
+        )
+        pictures = False
+    files = []
+    for what, labels, percent, counts in (
+        ("task", ev.task_labels, ev.task_confusion, ev.task_counts),
+        ("primitive", ev.primitive_labels, ev.primitive_confusion, ev.primitive_counts),
+    ):
+        write_confusion_csv(folder / f"{what}_confusion.csv", labels, percent)
+        write_confusion_csv(folder / f"{what}_counts.csv", labels, counts, "{:d}")
+        files += [f"{what}_confusion.csv", f"{what}_counts.csv"]
+    timelines: list[str] = []
+    if pictures:
+        for what, labels, percent, acc, paper in (
+            ("task", ev.task_labels, ev.task_confusion, ev.task_accuracy, PAPER_TASK_ACCURACY),
+            (
+                "primitive",
+                ev.primitive_labels,
+                ev.primitive_confusion,
+                ev.primitive_accuracy,
+                PAPER_PRIMITIVE_ACCURACY,
+            ),
+        ):
+            table = "IV" if what == "task" else "V"
+            plot_confusion(
+                folder / f"{what}_confusion.png",
+                labels,
+                percent,
+                f"Table {table}, {what}s: frame accuracy {100 * acc:.1f}% "
+                f"(paper {100 * paper:.0f}%)",
+                what,
+                ev.task_counts if what == "task" else ev.primitive_counts,
+            )
+            files.append(f"{what}_confusion.png")
+        if model_to_draw is not None:
+            from .draw import draw_model
+
+            draw_model(model_to_draw, folder / "dbn.png")
+            files.append("dbn.png")
+        (folder / "timelines").mkdir(exist_ok=True)
+        for seq, pred in zip(sequences, predictions, strict=True):
+            name = str(seq.get("name") or f"sequence_{len(timelines):03d}")
+            T = len(pred["task"])
+            prim = _labels_of(seq.get("primitive"), T)
+            task = _labels_of(seq.get("task"), T)
+            plot_timeline(
+                folder / "timelines" / f"{name}.png",
+                name,
+                float(seq.get("fps") or 30.0),
+                top_states,
+                bottom_states,
+                top_truth(prim, task),
+                prim,
+                pred,
+                top_level,
+                bottom_level,
+            )
+            timelines.append(name)
+            if progress is not None:
+                progress()
+    summary = summary_dict(ev, files=files + ["summary.json", "report.md"], **extra)
+    summary["timelines"] = [f"timelines/{n}.png" for n in timelines]
+    with atomic_file(folder / "summary.json") as fh:
+        json.dump(summary, fh, indent=2)
+        fh.write("\n")
+    with atomic_file(folder / "report.md") as fh:
+        fh.write(_markdown(summary, timelines, pictures))
+    return summary
+
+
+def _labels_of(values: Any, T: int) -> list[str | None]:
+    if values is None:
+        return [None] * T
+    return [None if (v is None or v == "" or v != v) else str(v) for v in list(values)]
+
+
+def write_inference(
+    folder: str | os.PathLike,
+    sequences: Sequence[Mapping[str, Any]],
+    predictions: Sequence[Mapping[str, Any]],
+    top_states: Sequence[str],
+    bottom_states: Sequence[str],
+    top_level: str = "task",
+    bottom_level: str = "primitive",
+) -> list[Path]:
+    """Per-frame results, one CSV per sequence, plus ``sequences.csv``.
+
+    Each ``<sequence>.csv`` has the columns ``frame``, ``time``, ``task``,
+    ``primitive`` (marginal MAP, the paper's protocol), ``task_viterbi``,
+    ``primitive_viterbi`` (the joint path), then ``p_task_<state>`` and
+    ``p_primitive_<state>`` (smoothed posteriors, each group sums to 1 per frame).
+    ``sequences.csv`` lists each sequence's frames and recognised task.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    folder = Path(folder)
+    written = []
+    rows = []
+    for k, (seq, pred) in enumerate(zip(sequences, predictions, strict=True)):
+        name = str(seq.get("name") or f"sequence_{k:03d}")
+        fps = float(seq.get("fps") or 30.0)
+        Pt = np.asarray(pred["proba"][top_level])
+        Pb = np.asarray(pred["proba"][bottom_level])
+        T = len(Pt)
+        buf = io.StringIO(newline="")
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(
+            ["frame", "time", top_level, bottom_level, f"{top_level}_viterbi"]
+            + [f"{bottom_level}_viterbi"]
+            + [f"p_{top_level}_{s}" for s in top_states]
+            + [f"p_{bottom_level}_{s}" for s in bottom_states]
+        )
+        for t in range(T):
+            w.writerow(
+                [t, f"{t / fps:.4f}", pred["task"][t], pred["primitive"][t]]
+                + [pred["task_viterbi"][t], pred["primitive_viterbi"][t]]
+                + [f"{p:.6g}" for p in Pt[t]]
+                + [f"{p:.6g}" for p in Pb[t]]
+            )
+        path = folder / f"{name}.csv"
+        with atomic_file(path) as fh:
+            fh.write(buf.getvalue())
+        written.append(path)
+        tasks = [i for i, s in enumerate(top_states) if s not in TASK_INDEPENDENT]
+        mass = Pt[:, tasks].sum(axis=0)
+        share = float(mass.max() / mass.sum()) if tasks and mass.sum() > 0 else float("nan")
+        rows.append([name, T, pred.get("sequence_task") or "", f"{share:.4f}"])
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["sequence", "frames", f"recognised_{top_level}", "posterior_share"])
+    w.writerows(rows)
+    with atomic_file(folder / "sequences.csv") as fh:
+        fh.write(buf.getvalue())
+    written.append(folder / "sequences.csv")
+    return written
