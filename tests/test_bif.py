@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import dbn
 from dbn.cpds import TabularCPD
 from dbn.enumeration import Enumeration
 from dbn.errors import SpecError
@@ -338,9 +339,6 @@ def test_oracle_matches_pgmpy(net):
 
 @pytest.mark.parametrize("net", NETWORKS)
 def test_engine_matches_pgmpy(net):
-    dbn = pytest.importorskip("dbn")
-    if not hasattr(dbn, "load"):
-        pytest.skip("dbn.load is not available yet")
     bn = dbn.load(read_bif(BIF / f"{net}.bif"))
     for case in load_reference(net)["cases"]:
         evidence = case["evidence"]  # state names, as the engine accepts them
