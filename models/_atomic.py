@@ -27,6 +27,14 @@ __all__ = ["MARKER", "atomic_file", "atomic_directory", "check_replaceable_direc
 MARKER = ".hhmm-output"
 
 
+def _umask() -> int:
+    # mkstemp/mkdtemp create private (0600/0700) entries; outputs should get the
+    # permissions any other new file of the user gets
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_file(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
     """Open a temporary file next to ``path``; on success it replaces ``path``.
@@ -53,6 +61,7 @@ def atomic_file(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
             fh = os.fdopen(fd, mode, encoding="utf-8", newline="")
         with fh:
             yield fh
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -117,6 +126,7 @@ def atomic_directory(path: str | os.PathLike) -> Iterator[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
+        os.chmod(tmp, 0o777 & ~_umask())
         (tmp / MARKER).write_text("written by the hhmm command line; safe to replace\n")
         yield tmp
         check_replaceable_directory(path)  # it may have been filled meanwhile

@@ -436,6 +436,8 @@ def _in_file(seqs: Sequence[dict[str, Any]], run: Callable[[], Any]) -> Any:
 
 
 def _load_model(path: str | os.PathLike) -> HHMM:
+    if Path(path).is_dir():
+        raise IsADirectoryError(21, "is a folder, not a model file", str(path))
     return HHMM.load(path)
 
 
@@ -551,24 +553,42 @@ def _print_tables(ev, out=None) -> None:
 # ---------------------------------------------------------------------- simulate / render
 
 
-def _render_and_track(name: str, traj, seed: int, hand_budget: str) -> tuple[str, dict]:
-    """Render one trajectory's RGB-D frames and track them back into feature columns
-    (in memory: a 30 s recording is 100 MB of PNGs).  Runs in a worker process."""
-    from tracking.calibration import calibrate_table
+def _rig_calibration(trajectories: Sequence[Any]):
+    """The table frame of the simulated rig, from the first frame that shows the board.
+
+    Every simulated recording uses the same fixed camera, so the chessboard is found
+    once, as a lab calibrates its camera once: in some performances the object lies on
+    the board from the first frame on (tluse_03 at seed 0), where a per-recording
+    calibration could not succeed.
+    """
+    from tracking.calibration import CalibrationError, calibrate_table
+    from tracking.camera import KINECT_QVGA
+    from tracking.render import render_trajectory
+
+    for traj in trajectories:
+        frame = next(iter(render_trajectory(traj, KINECT_QVGA, seed=0)))
+        try:
+            return calibrate_table(frame.color, KINECT_QVGA)
+        except CalibrationError:
+            continue
+    raise CalibrationError("no rendered first frame shows the whole chessboard")
+
+
+def _render_and_track(name: str, traj, seed: int, table, hand_budget: str) -> tuple[str, dict]:
+    """Render one trajectory's RGB-D frames and track them back into feature columns.
+
+    In memory (a 30 s recording is about 100 MB of PNGs); runs in a worker process.
+    ``table`` is the rig's table frame (:func:`_rig_calibration`).
+    """
+    from tracking.camera import KINECT_QVGA
     from tracking.render import render_trajectory
     from tracking.rgbd import HAND_BUDGETS, FrameTracker, features_from_poses
 
+    tracker = FrameTracker(
+        KINECT_QVGA, table, traj.object_class, "right", HAND_BUDGETS[hand_budget]
+    )
     hand, obj = [], []
-    tracker = None
-    from tracking.camera import KINECT_QVGA
-
     for frame in render_trajectory(traj, KINECT_QVGA, seed=seed):
-        if tracker is None:
-            # the chessboard is fully visible in the first frame of the simulated world
-            table = calibrate_table(frame.color, KINECT_QVGA, source=f"{name} frame 0")
-            tracker = FrameTracker(
-                KINECT_QVGA, table, traj.object_class, "right", HAND_BUDGETS[hand_budget]
-            )
         h, o = tracker.step(frame.color, frame.depth * 0.001)
         hand.append(h)
         obj.append(o)
@@ -595,13 +615,19 @@ def _in_workers(fn, items: list[tuple], jobs: int, bar: Progress) -> list:
         return out
     import concurrent.futures as cf
 
-    with cf.ProcessPoolExecutor(max_workers=jobs) as pool:
+    pool = cf.ProcessPoolExecutor(max_workers=jobs)
+    try:
         futures = [pool.submit(fn, *item) for item in items]
         results = []
         for fut, item in zip(futures, items, strict=True):
             results.append(fut.result())
             bar.update(1, str(item[0]))
-        return results
+    except BaseException:
+        # a failed item (or Ctrl-C) stops the run now, not after every other item
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown()
+    return results
 
 
 def _simulate_into(
@@ -645,9 +671,9 @@ def _simulate_into(
         jobs,
     )
     with _bar(len(items), "render+track", quiet) as bar:
-        tables = dict(
-            _in_workers(_render_and_track, [(n, t, s, "fast") for n, t, s in items], jobs, bar)
-        )
+        table = _rig_calibration(trajs.values())
+        work = [(n, t, s, table, "fast") for n, t, s in items]
+        tables = dict(_in_workers(_render_and_track, work, jobs, bar))
     write_dataset(
         folder,
         tables,
@@ -664,10 +690,24 @@ def _simulate_into(
 # ---------------------------------------------------------------------- commands
 
 
+def _refuse_clash(out: Path, clash: list[str]) -> None:
+    if clash:
+        raise FileExistsError(
+            f"{out}: would replace {', '.join(clash[:5])}{' ...' if len(clash) > 5 else ''}; "
+            "nothing written (--force replaces them)"
+        )
+
+
 def _cmd_simulate(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(20, "exists and is not a folder", str(out))
+    if out.is_dir() and not args.force:
+        # fail before simulating: the simulator names sequence r of a task <task>_<r>
+        from tracking.scene import TASKS
+
+        names = [f"{t.lower()}_{r:02d}.csv" for t in TASKS for r in range(1, args.reps + 1)]
+        _refuse_clash(out, [n for n in names + ["dataset.yaml"] if (out / n).exists()])
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
@@ -683,12 +723,8 @@ def _cmd_simulate(args) -> int:
         if not out.exists():
             os.replace(stage, out)
         else:
-            clash = [n for n in made if (out / n).exists()]
-            if clash and not args.force:
-                raise FileExistsError(
-                    f"{out}: would replace {', '.join(clash[:5])}"
-                    f"{' ...' if len(clash) > 5 else ''}; nothing written (--force replaces them)"
-                )
+            if not args.force:
+                _refuse_clash(out, [n for n in made if (out / n).exists()])
             for n in made:
                 if (out / n).is_dir():
                     shutil.rmtree(out / n)
@@ -878,19 +914,18 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_stream(args) -> int:
+    from tracking.io import read_metadata
     from tracking.stream import replay
 
     model = _load_model(args.model)
     rec = Recognizer(model)
     top_states, bottom_states = model.states(rec.top_level), model.states(rec.bottom_level)
     online = model.online()
-    from tracking.io import read_metadata
-
     fps = read_metadata(Path(args.file).parent)["fps"]  # what replay paces by
     frames = replay(args.file, realtime=not args.no_wait, speed=args.speed)
     right = {"task": [0, 0], "primitive": [0, 0]}
     spent, n = 0.0, 0
-    print(f"{'time':>8}  {rec.top_level:<22} {rec.bottom_level:<22} truth")
+    print(f"{'time':>8}  {rec.top_level:<26} {rec.bottom_level:<26} truth")
     for i, frame in frames:
         truth_p = frame.pop("primitive", None)
         truth_t = frame.pop("task", None)
@@ -911,9 +946,7 @@ def _cmd_stream(args) -> int:
         if i % args.every == 0:
             shown = f"{truth_top}/{truth_p}" if truth_p else ""
             print(
-                f"{i / fps:>7.2f}s  "
-                f"{guess_t:<9} {pt.max():4.2f} {_runner_up(pt, top_states):<7} "
-                f"{guess_p:<9} {pb.max():4.2f} {_runner_up(pb, bottom_states):<7} {shown}",
+                f"{i / fps:>7.2f}s  {_belief(pt, top_states)} {_belief(pb, bottom_states)} {shown}",
                 flush=True,
             )
     summary = f"streamed {n} frames; recognition {n / spent:.0f} frames/s" if spent else ""
@@ -925,9 +958,13 @@ def _cmd_stream(args) -> int:
     return EXIT_OK
 
 
-def _runner_up(p: np.ndarray, states: Sequence[str]) -> str:
-    order = np.argsort(p)
-    return f"{states[int(order[-2])]}" if len(p) > 1 else ""
+def _belief(p: np.ndarray, states: Sequence[str]) -> str:
+    """``BEST 0.97 (SECOND 0.02)``: the filtered belief's two most probable states."""
+    order = np.argsort(p)[::-1]
+    text = f"{states[int(order[0])]:<8} {p[order[0]]:4.2f}"
+    if len(p) > 1:
+        text += f" ({states[int(order[1])]} {p[order[1]]:.2f})"
+    return f"{text:<26}"
 
 
 def _cmd_draw(args) -> int:

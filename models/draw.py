@@ -339,7 +339,9 @@ def _legend_handles(layout: GraphLayout) -> list:
 
 
 def draw_layout(layout: GraphLayout, path: str | os.PathLike) -> Path:
-    """Render a :class:`GraphLayout` to a PNG (written atomically).
+    """Render a :class:`GraphLayout` to a picture (written atomically).
+
+    The format follows the suffix of ``path`` (``.png``, ``.svg``, ``.pdf``).
 
     Returns
     -------
@@ -442,7 +444,7 @@ def draw_layout(layout: GraphLayout, path: str | os.PathLike) -> Path:
         frameon=False,
     )
     with atomic_file(path, "wb") as fh:
-        fig.savefig(fh, format="png")
+        fig.savefig(fh, format=path.suffix.lstrip(".").lower() or "png")
     return path
 
 
