@@ -30,6 +30,8 @@ import numpy as np
 
 import dbn
 
+from .features import ObservationFeatures
+
 __all__ = [
     "Level",
     "Observation",
@@ -81,6 +83,8 @@ _OBS_KEYS = {
     "weight",
     "every",
     "relative_to",
+    "transform",
+    "origin",
     "description",
 }
 
@@ -645,29 +649,56 @@ def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]
             node[key] = ob[key]
     feats = {
         k: ob[k]
-        for k in ("derive", "lag", "quaternion", "scaler", "weight", "every", "relative_to")
+        for k in (
+            "derive",
+            "lag",
+            "quaternion",
+            "scaler",
+            "every",
+            "relative_to",
+            "transform",
+            "origin",
+        )
         if k in ob
     }
     if "standardise" in ob or "standardize" in ob:
         feats["standardize"] = ob.get("standardize", ob.get("standardise"))
-    if typ == "discrete" and ({"derive", "quaternion", "standardize"} & set(feats)):
+    if typ == "discrete" and (
+        {"derive", "quaternion", "standardize", "transform", "origin", "relative_to"} & set(feats)
+    ):
         ctx.fail(path, "derived features, quaternions and standardisation are for continuous nodes")
-    derive = feats.get("derive", "raw")
-    if derive not in ("raw", "velocity", "both"):
-        ctx.fail(f"{path}.derive", f"expected raw, velocity or both, got {derive!r}")
     lag = feats.get("lag", 1)
     if isinstance(lag, bool) or not isinstance(lag, int) or lag < 1:
         ctx.fail(f"{path}.lag", f"expected a positive number of frames, got {lag!r}")
-    if "weight" in feats:
-        # tempering needs the engine to scale a node's log-likelihood (see the report
-        # in docs/hhmm_spec.md); refuse rather than silently ignore it
-        ctx.fail(f"{path}.weight", "emission weights are not supported by the engine yet")
+    if "weight" in ob:
+        # tempering: the engine multiplies the node's log-likelihood by the weight in
+        # inference (speech recognisers scale their acoustic model the same way)
+        w = ob["weight"]
+        if isinstance(w, bool) or not isinstance(w, int | float) or not np.isfinite(w) or w <= 0:
+            ctx.fail(f"{path}.weight", f"expected a number > 0, got {w!r}")
+        if typ == "discrete":
+            ctx.fail(f"{path}.weight", "emission weights apply to continuous (gaussian, gmm) nodes")
+        node["weight"] = float(w)
     if "every" in feats:
         e = feats["every"]
         if isinstance(e, bool) or not isinstance(e, int) or e < 1:
             ctx.fail(f"{path}.every", f"expected a positive number of frames, got {e!r}")
+    if "derive" in feats and not isinstance(feats["derive"], str):
+        feats["derive"] = list(ctx.names(feats["derive"], f"{path}.derive"))
+    if "relative_to" in feats:
+        feats["relative_to"] = list(ctx.names(feats["relative_to"], f"{path}.relative_to"))
     if typ != "discrete":
-        node["dim"] = len(columns) * (2 if derive == "both" else 1)
+        # the observation layer checks derive, transform and origin against the columns
+        # and gives the node's dimension; its message is quoted with the YAML path
+        try:
+            layer = ObservationFeatures.from_options(name, columns, feats)
+        except dbn.errors.ParameterError as exc:
+            key = next((k for k in ("derive", "transform", "origin") if k in str(exc)), None)
+            message = str(exc).split(": ", 1)[-1]
+            if key and message.startswith(f"{key}: "):
+                message = message[len(key) + 2 :]
+            ctx.fail(f"{path}.{key}" if key else path, message)
+        node["dim"] = layer.dim
     return Observation(name, typ, tuple(columns), tuple(depends), node, feats)
 
 

@@ -7,11 +7,22 @@ What an HHMM spec's observation node may ask of its columns (docs/hhmm_spec.md):
   made continuous through time (each frame on the side of the last valid one) and the
   whole sequence is then put on the hemisphere of its first valid frame (w >= 0).
   The rule is causal, so the online recogniser computes the same features.
-* ``derive: raw | velocity | both`` with ``lag: L``: the paper's features are *motion*;
-  mirror-image primitives (lift / put back, tilt / untilt) differ only in the sign of
-  their velocity.  The velocity is the backward difference ``(x_t - x_{t-L}) / L`` per
-  frame; it is NaN where either end is missing or t < L (propagated, never invented),
-  and causal, for the same reason as above.
+* ``transform: up | norm | planar``: a per-frame function of the (relative) columns.
+  ``up`` turns a quaternion into the world's up axis in the body frame (the vertical
+  component of each body axis; the z-component is the cosine of the tilt), which is
+  the same for q and -q and for any heading of the scene, unlike raw quaternion
+  components; ``norm`` is the Euclidean length (a distance, 1 dim); ``planar`` maps a
+  3-vector to (horizontal length, vertical component), the same whatever the azimuth
+  at which the object stands.
+* ``origin: start``: subtract the first frame in which every column is observed
+  (displacement from where the sequence started: the hand's rest, the object's place);
+  NaN before that frame.
+* ``derive: raw | velocity | both`` or a list of ``raw``, ``velocity``, ``speed``
+  with ``lag: L``: the paper's features are *motion*; mirror-image primitives (lift /
+  put back, tilt / untilt) differ only in the sign of their velocity.  The velocity is
+  the backward difference ``(x_t - x_{t-L}) / L`` per frame, ``speed`` its norm (1
+  dim); both are NaN where either end is missing or t < L (propagated, never
+  invented), and causal, for the same reason as above.
 * ``relative_to: [columns]``: subtract other columns first (the hand relative to the
   object: the paper's features describe the *interaction* of hand and object).
 * ``standardize: true``: per-dimension centring and scaling fitted on the training
@@ -19,6 +30,9 @@ What an HHMM spec's observation node may ask of its columns (docs/hhmm_spec.md):
 * ``every: N``: enter the node's evidence only every N-th frame (others missing), so
   that a constant attribute (the object class) does not multiply its evidence by the
   sequence length.
+
+The steps apply in the order columns, ``relative_to``, ``origin``, quaternion sign,
+``transform``, ``derive``, ``standardize``, ``every``.
 
 Discrete columns hold state names or indices; None, '' and NaN are missing (-1).
 """
@@ -33,14 +47,23 @@ import numpy as np
 import dbn
 
 __all__ = [
+    "TRANSFORMS",
+    "DERIVED",
     "quaternion_hemisphere",
+    "quaternion_up",
+    "planar",
+    "norm",
     "backward_difference",
     "ObservationFeatures",
     "FeaturePipeline",
+    "OnlineFeatures",
     "discrete_indices",
 ]
 
 _QUAT_SUFFIXES = ("_qw", "_qx", "_qy", "_qz")
+#: the outputs ``derive`` may list (``both`` is raw then velocity)
+DERIVED = ("raw", "velocity", "speed")
+_DERIVE_ALIASES = {"raw": ("raw",), "velocity": ("velocity",), "both": ("raw", "velocity")}
 
 
 def quaternion_hemisphere(q: np.ndarray) -> np.ndarray:
@@ -70,6 +93,66 @@ def quaternion_hemisphere(q: np.ndarray) -> np.ndarray:
         sign = -sign
     q[valid] *= sign[:, None]
     return q
+
+
+def quaternion_up(q: np.ndarray) -> np.ndarray:
+    """The world's up axis in the body frame: the third row of the rotation matrix.
+
+    Component i is the vertical (z) component of body axis i, so the result does not
+    change with the heading of the scene (a rotation about the world's z axis) nor
+    with the sign of q (it is quadratic in q); its last component is the cosine of the
+    body's tilt from upright.
+
+    Parameters
+    ----------
+    q : ndarray, shape (T, 4)
+        Quaternions (w, x, y, z), not necessarily unit (they are normalised); NaN rows
+        give NaN rows.
+
+    Returns
+    -------
+    ndarray, shape (T, 3)
+        ``(R[2, 0], R[2, 1], R[2, 2])`` of the rotation R of each q.
+    """
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q.T
+    n2 = np.einsum("ij,ij->i", q, q)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = 2.0 / n2
+    return np.column_stack([s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)])
+
+
+def planar(v: np.ndarray) -> np.ndarray:
+    """(Horizontal length, vertical component) of 3-vectors: ``(hypot(x, y), z)``.
+
+    The same whatever the azimuth of the vector, so a reach towards an object
+    looks alike wherever the object stands on the table.
+
+    Parameters
+    ----------
+    v : ndarray, shape (T, 3)
+
+    Returns
+    -------
+    ndarray, shape (T, 2)
+    """
+    v = np.asarray(v, dtype=float)
+    return np.column_stack([np.hypot(v[:, 0], v[:, 1]), v[:, 2]])
+
+
+def norm(v: np.ndarray) -> np.ndarray:
+    """Euclidean length per frame, shape (T, 1) (NaN if any component is NaN)."""
+    v = np.asarray(v, dtype=float)
+    return np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
+
+
+#: per-frame transforms: name -> (function (T, D) -> (T, D'), output dim given D or
+#: None, required input dim or None)
+TRANSFORMS: dict[str, tuple] = {
+    "up": (quaternion_up, lambda d: 3, 4),
+    "planar": (planar, lambda d: 2, 3),
+    "norm": (norm, lambda d: 1, None),
+}
 
 
 def backward_difference(x: np.ndarray, lag: int) -> np.ndarray:
@@ -110,6 +193,29 @@ def discrete_indices(values: Any, states: Sequence[str], where: str) -> np.ndarr
     return out
 
 
+def derive_outputs(derive: str | Sequence[str], where: str = "derive") -> tuple[str, ...]:
+    """The outputs a ``derive`` value asks for, in order (``both`` = raw, velocity).
+
+    Raises
+    ------
+    dbn.errors.ParameterError
+        For an unknown or repeated output, naming ``where``.
+    """
+    if isinstance(derive, str):
+        if derive not in _DERIVE_ALIASES and derive not in DERIVED:
+            raise dbn.errors.ParameterError(
+                f"{where}: expected raw, velocity, both or a list of {list(DERIVED)}, got {derive!r}"
+            )
+        return _DERIVE_ALIASES.get(derive, (derive,))
+    out = tuple(derive)
+    bad = [d for d in out if d not in DERIVED]
+    if bad or not out or len(set(out)) != len(out):
+        raise dbn.errors.ParameterError(
+            f"{where}: expected a non-empty list of distinct {list(DERIVED)}, got {list(out)}"
+        )
+    return out
+
+
 class ObservationFeatures:
     """Column -> feature transform of one observation node.
 
@@ -119,8 +225,9 @@ class ObservationFeatures:
         The observation node.
     columns : sequence of str
         Its data columns, D_raw of them.
-    derive : {'raw', 'velocity', 'both'}
-        Raw columns, their velocities, or both (raw first): output dim D_raw or 2 D_raw.
+    derive : str or sequence of str
+        ``raw``, ``velocity``, ``both`` (raw then velocity), or a list of ``raw``,
+        ``velocity`` and ``speed`` (the norm of the velocity), concatenated in order.
     lag : int
         Frames of the backward difference.
     quaternion : bool, optional
@@ -131,17 +238,21 @@ class ObservationFeatures:
         ``{mean: (dim,), scale: (dim,)}`` already fitted.
     every : int
         Keep the evidence of every ``every``-th frame only.
-    relative_to : sequence of str, optional
-        Columns subtracted from ``columns`` (same count) before anything else.
     states : sequence of str, optional
         For a discrete node: its states (then no transform applies).
+    relative_to : sequence of str, optional
+        Columns subtracted from ``columns`` (same count) before anything else.
+    transform : {'up', 'planar', 'norm'}, optional
+        A per-frame function applied before the velocities (see :data:`TRANSFORMS`).
+    origin : {'start'}, optional
+        Subtract the first frame in which every column is observed.
     """
 
     def __init__(
         self,
         name: str,
         columns: Sequence[str],
-        derive: str = "raw",
+        derive: str | Sequence[str] = "raw",
         lag: int = 1,
         quaternion: bool | None = None,
         standardize: bool = False,
@@ -149,6 +260,8 @@ class ObservationFeatures:
         every: int = 1,
         states: Sequence[str] | None = None,
         relative_to: Sequence[str] | None = None,
+        transform: str | None = None,
+        origin: str | None = None,
     ):
         self.name = name
         self.columns = tuple(columns)
@@ -158,13 +271,36 @@ class ObservationFeatures:
                 f"observation '{name}': relative_to names {len(self.relative_to)} columns, "
                 f"it needs {len(self.columns)} (one per column)"
             )
-        self.derive = derive
+        self.derive = derive if isinstance(derive, str) else list(derive)
+        self.outputs = derive_outputs(derive, f"observation '{name}': derive")
         self.lag = int(lag)
         if quaternion is None:
             quaternion = len(self.columns) == 4 and all(
                 c.endswith(s) for c, s in zip(self.columns, _QUAT_SUFFIXES, strict=True)
             )
         self.quaternion = bool(quaternion)
+        if transform is not None and transform not in TRANSFORMS:
+            raise dbn.errors.ParameterError(
+                f"observation '{name}': transform: expected one of {list(TRANSFORMS)}, "
+                f"got {transform!r}"
+            )
+        self.transform_name = transform
+        if transform is not None:
+            needs = TRANSFORMS[transform][2]
+            if needs is not None and needs != len(self.columns):
+                raise dbn.errors.ParameterError(
+                    f"observation '{name}': transform {transform!r} takes {needs} columns, "
+                    f"got {len(self.columns)}"
+                )
+        if origin not in (None, "start"):
+            raise dbn.errors.ParameterError(
+                f"observation '{name}': origin: expected 'start', got {origin!r}"
+            )
+        if origin is not None and self.quaternion:
+            raise dbn.errors.ParameterError(
+                f"observation '{name}': origin does not apply to a quaternion"
+            )
+        self.origin = origin
         self.standardize = bool(standardize)
         self.every = int(every)
         self.states = tuple(states) if states is not None else None
@@ -174,9 +310,41 @@ class ObservationFeatures:
             self.mean = np.asarray(scaler["mean"], dtype=float)
             self.scale = np.asarray(scaler["scale"], dtype=float)
 
+    @classmethod
+    def from_options(
+        cls,
+        name: str,
+        columns: Sequence[str],
+        options: Mapping[str, Any],
+        states: Sequence[str] | None = None,
+    ) -> ObservationFeatures:
+        """Build from a parsed spec's feature options (the keys of this class's
+        parameters; unknown keys are ignored: they belong to the node)."""
+        keys = (
+            "derive",
+            "lag",
+            "quaternion",
+            "standardize",
+            "scaler",
+            "every",
+            "relative_to",
+            "transform",
+            "origin",
+        )
+        kw = {k: options[k] for k in keys if k in options}
+        if "standardize" in kw:
+            kw["standardize"] = bool(kw["standardize"])
+        return cls(name, columns, states=states, **kw)
+
+    @property
+    def base_dim(self) -> int:
+        """Dimension after ``transform``, before the velocities."""
+        d = len(self.columns)
+        return d if self.transform_name is None else TRANSFORMS[self.transform_name][1](d)
+
     @property
     def dim(self) -> int:
-        return len(self.columns) * (2 if self.derive == "both" else 1)
+        return sum(1 if o == "speed" else self.base_dim for o in self.outputs)
 
     def _stack(self, seq: Mapping[str, Any]) -> np.ndarray:
         x = self._stack_columns(seq, self.columns)
@@ -203,6 +371,18 @@ class ObservationFeatures:
             )
         return np.stack(cols, axis=1)
 
+    def _per_frame(self, x: np.ndarray) -> np.ndarray:
+        """``transform`` of a (T, D) block (after relative_to, origin, quaternion sign)."""
+        if self.transform_name is None:
+            return x
+        return TRANSFORMS[self.transform_name][0](x)
+
+    def _outputs(self, base: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        parts = {"raw": base, "velocity": velocity}
+        if "speed" in self.outputs:
+            parts["speed"] = norm(velocity)
+        return np.concatenate([parts[o] for o in self.outputs], axis=1)
+
     def unscaled(self, seq: Mapping[str, Any]) -> np.ndarray:
         """Features before standardisation, shape (T, dim) (or (T,) state indices)."""
         if self.states is not None:
@@ -214,13 +394,16 @@ class ObservationFeatures:
             out = discrete_indices(seq[col], self.states, f"column '{col}'")
         else:
             x = self._stack(seq)
+            if self.origin == "start":
+                valid = np.flatnonzero(~np.isnan(x).any(axis=1))
+                # before the first complete frame there is no origin yet: NaN (causal,
+                # so that the online recogniser computes the same features)
+                x = x - (x[valid[0]] if valid.size else np.nan)
+                x[: valid[0] if valid.size else len(x)] = np.nan
             if self.quaternion:
                 x = quaternion_hemisphere(x)
-            if self.derive == "velocity":
-                x = backward_difference(x, self.lag)
-            elif self.derive == "both":
-                x = np.concatenate([x, backward_difference(x, self.lag)], axis=1)
-            out = x
+            base = self._per_frame(x)
+            out = self._outputs(base, backward_difference(base, self.lag))
         if self.every > 1:
             out = out.copy()
             drop = np.arange(len(out)) % self.every != 0
@@ -234,9 +417,10 @@ class ObservationFeatures:
         x = np.concatenate([self.unscaled(s) for s in sequences], axis=0)
         ok = ~np.isnan(x)
         if not ok.any(axis=0).all():
-            bad = self.columns[int(np.flatnonzero(~ok.any(axis=0))[0]) % len(self.columns)]
+            bad = int(np.flatnonzero(~ok.any(axis=0))[0])
             raise dbn.errors.EvidenceError(
-                f"observation '{self.name}': no observed value to standardise '{bad}'"
+                f"observation '{self.name}': no observed value to standardise feature {bad} "
+                f"(columns {list(self.columns)})"
             )
         self.mean = np.nanmean(x, axis=0)
         scale = np.nanstd(x, axis=0)
@@ -272,6 +456,22 @@ class FeaturePipeline:
     def __init__(self, features: Sequence[ObservationFeatures]):
         self.features = {f.name: f for f in features}
 
+    @classmethod
+    def from_observations(cls, observations: Sequence[Any]) -> FeaturePipeline:
+        """The pipeline of a parsed spec's observation nodes (:class:`models._spec.Observation`:
+        ``name``, ``type``, ``columns``, ``node`` and ``features``)."""
+        return cls(
+            [
+                ObservationFeatures.from_options(
+                    ob.name,
+                    ob.columns,
+                    ob.features,
+                    states=ob.node.get("states") if ob.type == "discrete" else None,
+                )
+                for ob in observations
+            ]
+        )
+
     @property
     def needs_fit(self) -> bool:
         return any(f.standardize and f.mean is None for f in self.features.values())
@@ -304,7 +504,8 @@ class OnlineFeatures:
     """Frame-by-frame features with a buffer of the last ``lag`` frames (O(1) memory).
 
     Gives the same values as :meth:`FeaturePipeline.transform` on the whole sequence,
-    because every transform is causal.
+    because every transform is causal (the origin is the first complete frame, the
+    quaternion sign follows the last valid frame, velocities look back ``lag`` frames).
     """
 
     def __init__(self, pipeline: FeaturePipeline):
@@ -313,6 +514,7 @@ class OnlineFeatures:
         self._history: dict[str, list[np.ndarray]] = {n: [] for n in pipeline.features}
         self._last_q: dict[str, np.ndarray | None] = {n: None for n in pipeline.features}
         self._flip: dict[str, float] = {n: 1.0 for n in pipeline.features}
+        self._origin: dict[str, np.ndarray | None] = {n: None for n in pipeline.features}
 
     def step(self, frame: Mapping[str, Any]) -> dict[str, Any]:
         """Evidence ``{node: value}`` of one frame of data columns."""
@@ -330,6 +532,10 @@ class OnlineFeatures:
             x = _frame_values(frame, f.columns)
             if f.relative_to is not None:
                 x = x - _frame_values(frame, f.relative_to)
+            if f.origin == "start":
+                if self._origin[name] is None and not np.isnan(x).any():
+                    self._origin[name] = x
+                x = x - self._origin[name] if self._origin[name] is not None else x * np.nan
             if f.quaternion and not np.isnan(x).any():
                 last = self._last_q[name]
                 if last is None:
@@ -338,12 +544,16 @@ class OnlineFeatures:
                     self._flip[name] = -self._flip[name]
                 x = x * self._flip[name]
                 self._last_q[name] = x
+            base = f._per_frame(x[None])[0]
             hist = self._history[name]
-            hist.append(x)
+            hist.append(base)
             if len(hist) > f.lag + 1:
                 hist.pop(0)
-            vel = (x - hist[0]) / f.lag if len(hist) == f.lag + 1 else np.full_like(x, np.nan)
-            feat = {"raw": x, "velocity": vel, "both": np.concatenate([x, vel])}[f.derive]
+            if len(hist) == f.lag + 1:
+                vel = (base - hist[0]) / f.lag
+            else:
+                vel = np.full_like(base, np.nan)
+            feat = f._outputs(base[None], vel[None])[0]
             if f.standardize:
                 feat = (feat - f.mean) / f.scale
             if self.t % f.every != 0:

@@ -34,7 +34,7 @@ import dbn.cpds
 from ._compile import compile_dbn, f_parents, q_parents, read_parameters
 from ._flat import FlatHMM, HiddenNode, build_flat_hmm
 from ._spec import FLAG_STATES, HHMMStructure, finish_node, parse_spec
-from .features import FeaturePipeline, ObservationFeatures, discrete_indices
+from .features import FeaturePipeline, discrete_indices
 
 __all__ = ["HHMM", "FlatHMM", "from_spec", "load_spec"]
 
@@ -102,23 +102,7 @@ class HHMM:
         if not s.top_finish:
             self.finish_flags = self.finish_flags[:-1]
         self.observations = [ob.name for ob in s.observations]
-        self.features = FeaturePipeline(
-            [
-                ObservationFeatures(
-                    ob.name,
-                    ob.columns,
-                    derive=ob.features.get("derive", "raw"),
-                    lag=ob.features.get("lag", 1),
-                    quaternion=ob.features.get("quaternion"),
-                    standardize=bool(ob.features.get("standardize", False)),
-                    scaler=ob.features.get("scaler"),
-                    every=ob.features.get("every", 1),
-                    relative_to=ob.features.get("relative_to"),
-                    states=ob.node.get("states") if ob.type == "discrete" else None,
-                )
-                for ob in s.observations
-            ]
-        )
+        self.features = FeaturePipeline.from_observations(s.observations)
         self._dbn = None
         self.history_: list[float] = []
 

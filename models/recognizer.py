@@ -31,6 +31,13 @@ import numpy as np
 
 import dbn
 
+from ._sequence_obs import (
+    SequenceObservation,
+    entry_factors,
+    modulated_cpds,
+    parse_sequence_observations,
+    sequence_value,
+)
 from .hhmm import HHMM, from_spec
 
 __all__ = [
@@ -257,6 +264,16 @@ class Recognizer:
         Whether the top-level truth is given to EM (default: hidden, as the paper).
     top_level, bottom_level : str, optional
         Level names (default: the spec's first and last levels).
+    decode : {'frame', 'sequence'}
+        Per-frame task: the marginal MAP of the top level ('frame', the paper's
+        protocol), or the sequence's task wherever the top level's marginal MAP is a
+        task rather than a task-independent state ('sequence': one task per sequence,
+        decided over the whole sequence).
+    sequence_rule : {'peak', 'mass'}
+        The sequence's task: the task whose posterior peaks highest over the frames
+        ('peak': with one task per sequence, max_t P(Q_t = k | y) is P(task = k | y)
+        wherever the task surely runs), or the largest posterior mass summed over the
+        frames ('mass', which favours long tasks).
 
     Attributes
     ----------
@@ -271,13 +288,25 @@ class Recognizer:
         top: str = "unsupervised",
         top_level: str | None = None,
         bottom_level: str | None = None,
+        decode: str = "frame",
+        sequence_rule: str = "peak",
     ):
         if top not in ("unsupervised", "supervised"):
             raise dbn.errors.ParameterError(
                 f"top: expected 'unsupervised' or 'supervised', got {top!r}"
             )
+        if decode not in ("frame", "sequence"):
+            raise dbn.errors.ParameterError(
+                f"decode: expected 'frame' or 'sequence', got {decode!r}"
+            )
+        if sequence_rule not in ("peak", "mass"):
+            raise dbn.errors.ParameterError(
+                f"sequence_rule: expected 'peak' or 'mass', got {sequence_rule!r}"
+            )
         self.model = spec if isinstance(spec, HHMM) else from_spec(spec)
         self.top = top
+        self.decode = decode
+        self.sequence_rule = sequence_rule
         self.top_level = top_level or self.model.levels[0]
         self.bottom_level = bottom_level or self.model.levels[-1]
         for name in (self.top_level, self.bottom_level):
@@ -285,6 +314,13 @@ class Recognizer:
                 raise dbn.errors.ParameterError(
                     f"level {name!r} is not in the spec {self.model.levels}"
                 )
+        #: constant attributes of a sequence entered on the top-level choice (the spec's
+        #: ``sequence_observations``; see models._sequence_obs)
+        self.sequence_observations: list[SequenceObservation] = parse_sequence_observations(
+            self.model.structure.extra.get("sequence_observations"),
+            self.model.structure,
+            self.model.source,
+        )
         self.fit_time_: float | None = None
 
     # ------------------------------------------------------------------ evidence
@@ -318,40 +354,121 @@ class Recognizer:
         if not seqs:
             raise dbn.errors.EvidenceError("no training sequences")
         start = time.perf_counter()
-        self.model.fit(
-            [self._evidence(s, True) for s in seqs], max_iter=max_iter, tol=tol, seed=seed, **kwargs
-        )
+        evidence = [self._evidence(s, True) for s in seqs]
+        self.model.fit(evidence, max_iter=max_iter, tol=tol, seed=seed, **kwargs)
+        if self.sequence_observations:
+            self._fit_sequence_observations(seqs, evidence)
         self.fit_time_ = time.perf_counter() - start
         return self
 
+    def _choice_weights(self, seqs, evidence) -> np.ndarray:
+        """Each training sequence's top-level choice, shape (n, K): the labels with
+        ``top='supervised'``, else the model's posterior (the peak over the frames of
+        P(Q_t = k | y, labels): the task level stays hidden)."""
+        states = list(self.model.states(self.top_level))
+        if self.top == "supervised":
+            out = np.zeros((len(seqs), len(states)))
+            for i, s in enumerate(seqs):
+                task = sequence_task_of(s)
+                if task in states:
+                    out[i, states.index(task)] = 1.0
+            return out
+        proba = self.model.predict_proba(evidence)
+        return np.stack([p[self.top_level].max(axis=0) for p in proba])
+
+    def _fit_sequence_observations(self, seqs, evidence) -> None:
+        weights = self._choice_weights(seqs, evidence)
+        states = list(self.model.states(self.top_level))
+        section = self.model.structure.extra.setdefault("sequence_observations", {})
+        for obs in self.sequence_observations:
+            weights_k = weights.copy()
+            weights_k[:, [states.index(k) for k in obs.independent_of]] = 0.0
+            total = weights_k.sum(axis=1, keepdims=True)
+            weights_k = np.divide(weights_k, total, out=np.zeros_like(weights_k), where=total > 0)
+            obs.fit(weights_k, [sequence_value(s, obs) for s in seqs], states)
+            # kept in the spec, so that HHMM.save / to_spec carry the learned table
+            section[obs.name] = obs.to_spec()
+
     # ------------------------------------------------------------------ prediction
+    def _infer(self, seqs: Sequence[Mapping[str, Any]], viterbi: bool):
+        """Smoothed posteriors (and Viterbi paths) with the sequence observations
+        entered on the top-level choice: one engine call per group of sequences that
+        share their attribute values (the engine shares tables over a batch)."""
+        ev = [self._evidence(s, False) for s in seqs]
+        states = list(self.model.states(self.top_level))
+        groups: dict[tuple, list[int]] = {}
+        for i, s in enumerate(seqs):
+            key = tuple(sequence_value(s, o) for o in self.sequence_observations)
+            groups.setdefault(key, []).append(i)
+        proba: list = [None] * len(seqs)
+        paths: list = [None] * len(seqs)
+        net = self.model.dbn
+        top = self.top_level
+        for key, idx in groups.items():
+            l = entry_factors(self.sequence_observations, key, states)
+            batch = [ev[i] for i in idx]
+            saved = net.cpds[top], net.initial_cpds[top]
+            try:
+                if l is not None:
+                    net.cpds[top], net.initial_cpds[top] = modulated_cpds(self.model, l)
+                p = self.model.predict_proba(batch)
+                v = self.model.viterbi(batch) if viterbi else [None] * len(batch)
+            finally:
+                net.cpds[top], net.initial_cpds[top] = saved
+            for i, pi, vi in zip(idx, p, v, strict=True):
+                proba[i], paths[i] = pi, vi
+        return proba, paths
+
     def predict_proba(self, data: Any) -> list[dict[str, np.ndarray]]:
         """Smoothed posteriors per level: ``[{level: (T, card)}]`` per sequence."""
         seqs = load_sequences(data)
-        return self.model.predict_proba([self._evidence(s, False) for s in seqs])
+        return self._infer(seqs, viterbi=False)[0]
+
+    def sequence_posterior(self, proba_top: np.ndarray) -> np.ndarray:
+        """P(task = k | y) over the tasks (the top-level states that are not task
+        independent) from a sequence's top-level marginals (T, K), by the
+        ``sequence_rule``; sums to 1."""
+        states = self.model.states(self.top_level)
+        tasks = [i for i, s in enumerate(states) if s not in TASK_INDEPENDENT]
+        pt = proba_top[:, tasks]
+        score = pt.max(axis=0) if self.sequence_rule == "peak" else pt.sum(axis=0)
+        total = score.sum()
+        return score / total if total > 0 else np.full(len(tasks), 1.0 / len(tasks))
 
     def predict(self, data: Any) -> list[dict[str, Any]]:
-        """Per sequence: per-frame ``task`` and ``primitive`` (marginal MAP),
-        ``task_viterbi`` and ``primitive_viterbi`` (the joint path), ``sequence_task``
-        and the posteriors ``proba``."""
+        """Per sequence: per-frame ``task`` and ``primitive`` (marginal MAP; with
+        ``decode='sequence'`` the frames of a task carry the sequence's task),
+        ``task_viterbi`` and ``primitive_viterbi`` (the joint path), ``sequence_task``,
+        ``sequence_proba`` ({task: P(task | y)}) and the posteriors ``proba``."""
         seqs = load_sequences(data)
-        ev = [self._evidence(s, False) for s in seqs]
-        proba = self.model.predict_proba(ev)
-        paths = self.model.viterbi(ev)
+        proba, paths = self._infer(seqs, viterbi=True)
         top_states = self.model.states(self.top_level)
         bottom_states = self.model.states(self.bottom_level)
         tasks = [i for i, s in enumerate(top_states) if s not in TASK_INDEPENDENT]
         out = []
         for p, v in zip(proba, paths, strict=True):
             pt, pb = p[self.top_level], p[self.bottom_level]
-            mass = pt[:, tasks].sum(axis=0)
+            post = self.sequence_posterior(pt) if tasks else np.zeros(0)
+            best = tasks[int(post.argmax())] if tasks else None
+            frame_top = pt.argmax(axis=1)
+            if self.decode == "sequence" and tasks:
+                # collapse the tasks into one "some task" state, then name it
+                indep = [i for i in range(len(top_states)) if i not in tasks]
+                merged = np.column_stack([pt[:, indep], pt[:, tasks].sum(axis=1)])
+                pick = merged.argmax(axis=1)
+                frame_top = np.where(
+                    pick == len(indep), best, np.asarray(indep)[np.minimum(pick, len(indep) - 1)]
+                )
             out.append(
                 {
-                    "task": [top_states[i] for i in pt.argmax(axis=1)],
+                    "task": [top_states[i] for i in frame_top],
                     "primitive": [bottom_states[i] for i in pb.argmax(axis=1)],
                     "task_viterbi": [top_states[i] for i in v[self.top_level]],
                     "primitive_viterbi": [bottom_states[i] for i in v[self.bottom_level]],
-                    "sequence_task": top_states[tasks[int(mass.argmax())]] if tasks else None,
+                    "sequence_task": top_states[best] if tasks else None,
+                    "sequence_proba": {
+                        top_states[k]: float(x) for k, x in zip(tasks, post, strict=True)
+                    },
                     "proba": {self.top_level: pt, self.bottom_level: pb},
                 }
             )

@@ -11,7 +11,10 @@ from models.features import (
     ObservationFeatures,
     backward_difference,
     discrete_indices,
+    norm,
+    planar,
     quaternion_hemisphere,
+    quaternion_up,
 )
 
 
@@ -109,3 +112,82 @@ def test_online_features_equal_offline():
     for name in ("h", "q"):
         np.testing.assert_allclose(np.array([r[name] for r in rows]), offline[name], atol=1e-12)
     assert [r["c"] for r in rows] == offline["c"].tolist()
+
+
+def test_quaternion_up_is_the_third_row_of_the_rotation_sign_and_heading_invariant():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    rot = Rotation.random(20, random_state=4)
+    q = rot.as_quat()[:, [3, 0, 1, 2]]  # scipy is scalar-last
+    up = quaternion_up(q)
+    np.testing.assert_allclose(up, rot.as_matrix()[:, 2, :], atol=1e-12)
+    np.testing.assert_allclose(quaternion_up(-q), up, atol=1e-12)
+    np.testing.assert_allclose(quaternion_up(2.5 * q), up, atol=1e-12)  # normalised
+    heading = Rotation.from_euler("z", rng.uniform(-np.pi, np.pi, (20, 1)))
+    turned = (heading * rot).as_quat()[:, [3, 0, 1, 2]]
+    np.testing.assert_allclose(quaternion_up(turned), up, atol=1e-12)
+    q[3] = np.nan
+    assert np.isnan(quaternion_up(q)[3]).all()
+
+
+def test_planar_norm_origin_and_speed():
+    x = np.array([[3.0, 4.0, 1.0], [0.0, 1.0, 2.0], [np.nan, 0.0, 0.0], [6.0, 8.0, 5.0]])
+    np.testing.assert_allclose(planar(x[[0, 1, 3]]), [[5.0, 1.0], [1.0, 2.0], [10.0, 5.0]])
+    assert np.isnan(planar(x)[2, 0]) and planar(x)[2, 1] == 0.0
+    np.testing.assert_allclose(norm(x[[0, 3]]), [[np.sqrt(26.0)], [np.sqrt(125.0)]])
+    cols = {"a": x[:, 0], "b": x[:, 1], "c": x[:, 2]}
+    f = ObservationFeatures("o", ["a", "b", "c"], origin="start", derive=["raw", "speed"])
+    out = f.transform(cols)
+    assert f.dim == 4 and out.shape == (4, 4)
+    np.testing.assert_allclose(out[0, :3], 0.0)
+    assert np.isnan(f.transform({**cols, "a": [np.nan, 0.0, 1.0, 2.0]})[0, :3]).all()
+    np.testing.assert_allclose(out[3, :3], [3.0, 4.0, 4.0])
+    np.testing.assert_allclose(out[1, 3], np.sqrt(9.0 + 9.0 + 1.0))
+    assert np.isnan(out[0, 3]) and np.isnan(out[2, 3]) and np.isnan(out[3, 3])
+    g = ObservationFeatures("o", ["a", "b", "c"], transform="planar", derive="both", lag=1)
+    assert g.dim == 4
+    np.testing.assert_allclose(g.transform(cols)[1], [1.0, 2.0, -4.0, 1.0])
+
+
+def test_bad_feature_options_are_parameter_errors():
+    with pytest.raises(dbn.errors.ParameterError, match="transform 'up' takes 4 columns"):
+        ObservationFeatures("o", ["a", "b", "c"], transform="up")
+    with pytest.raises(dbn.errors.ParameterError, match="transform: expected one of"):
+        ObservationFeatures("o", ["a"], transform="log")
+    with pytest.raises(dbn.errors.ParameterError, match="derive"):
+        ObservationFeatures("o", ["a"], derive=["raw", "acceleration"])
+    with pytest.raises(dbn.errors.ParameterError, match="origin does not apply"):
+        ObservationFeatures("o", ["o_qw", "o_qx", "o_qy", "o_qz"], origin="start")
+
+
+def test_online_features_equal_offline_for_derived_features():
+    rng = np.random.default_rng(5)
+    T = 30
+    q = _random_rotation_path(rng, T)
+    q[rng.random(T) < 0.3] *= -1
+    seq = {f"h{c}": rng.normal(size=T) for c in "xyz"}
+    seq.update({f"o{c}": rng.normal(size=T) for c in "xyz"})
+    seq.update({f"q_q{c}": q[:, i] for i, c in enumerate("wxyz")})
+    seq["hx"][0] = np.nan  # the origin is the first complete frame
+    seq["ox"][9:12] = np.nan
+    H, O = ["hx", "hy", "hz"], ["ox", "oy", "oz"]
+    pipe = FeaturePipeline(
+        [
+            ObservationFeatures("d", H, origin="start", transform="planar", derive="both", lag=2),
+            ObservationFeatures("r", H, relative_to=O, transform="norm", derive=["raw", "speed"]),
+            ObservationFeatures(
+                "u",
+                ["q_qw", "q_qx", "q_qy", "q_qz"],
+                transform="up",
+                lag=3,
+                derive=["velocity", "raw"],
+                standardize=True,
+            ),
+        ]
+    ).fit([seq])
+    offline = pipe.transform(seq)
+    online = pipe.online()
+    rows = [online.step({k: v[t] for k, v in seq.items()}) for t in range(T)]
+    for name in ("d", "r", "u"):
+        np.testing.assert_allclose(np.array([r[name] for r in rows]), offline[name], atol=1e-12)

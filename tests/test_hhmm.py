@@ -629,6 +629,65 @@ def test_engine_equals_flat_hmm(depth, obs, top):
             )
 
 
+def test_emission_weight_reaches_the_engine_and_tempers_the_flat_chain():
+    """``weight: w`` on an observation node multiplies its log-likelihood by w in
+    inference: the engine equals forward-backward on w x the flat chain's emissions."""
+    if not hasattr(dbn.cpds, "GaussianCPD"):
+        pytest.skip("GaussianCPD not there yet")
+    rng = np.random.default_rng(7)
+    spec = random_spec(2, rng, "gaussian", finish=True)
+    spec["observations"]["Y"]["weight"] = 0.3
+    model = from_spec(spec)
+    assert model.to_dbn_spec()["nodes"]["Y"]["weight"] == 0.3
+    assert model.to_spec()["observations"]["Y"]["weight"] == 0.3
+    seq = random_sequence(model, 25, rng)
+    flat = model.to_flat_hmm()
+    ll, post, _ = forward_backward(flat.start, flat.transition, 0.3 * flat.log_emission(seq))
+    assert model.log_probability(seq) == pytest.approx(ll, abs=1e-9)
+    np.testing.assert_allclose(
+        model.predict_proba(seq)["L0"], flat.marginal(post, "L0", 2), atol=1e-9
+    )
+
+
+@pytest.mark.parametrize(
+    "edit, path, message",
+    [
+        ({"weight": 0}, "observations.Y.weight", "expected a number > 0"),
+        ({"weight": True}, "observations.Y.weight", "expected a number > 0"),
+        ({"transform": "up"}, "observations.Y.transform", "takes 4 columns"),
+        ({"transform": "exp"}, "observations.Y.transform", "expected one of"),
+        ({"derive": ["raw", "jerk"]}, "observations.Y.derive", "distinct"),
+        ({"origin": "end"}, "observations.Y.origin", "expected 'start'"),
+    ],
+)
+def test_observation_option_errors_quote_the_yaml_path(edit, path, message):
+    spec = random_spec(2, np.random.default_rng(8), "gaussian")
+    spec["observations"]["Y"].update(edit)
+    with pytest.raises(dbn.errors.SpecError, match=message) as err:
+        from_spec(spec, source="x.yaml")
+    assert err.value.path == path
+
+
+def test_weight_on_a_discrete_observation_is_refused():
+    spec = random_spec(2, np.random.default_rng(9))
+    spec["observations"]["Y"]["weight"] = 0.5
+    with pytest.raises(dbn.errors.SpecError, match="continuous") as err:
+        from_spec(spec)
+    assert err.value.path == "observations.Y.weight"
+
+
+def test_derived_features_set_the_node_dimension():
+    spec = random_spec(2, np.random.default_rng(10), "gaussian")
+    ob = spec["observations"]["Y"]
+    ob.update(columns=["a", "b", "c"], transform="planar", derive=["raw", "velocity", "speed"])
+    ob.pop("cpd")
+    model = from_spec(spec)
+    assert model.to_dbn_spec()["nodes"]["Y"]["dim"] == 5
+    rng = np.random.default_rng(11)
+    ev = model.evidence({c: rng.normal(size=9) for c in "abc"})
+    assert ev["Y"].shape == (9, 5)
+
+
 @needs_engine
 def test_engine_semi_supervised_evidence_on_levels(reference, bnt):
     _, _, seqs = bnt

@@ -7,6 +7,8 @@ end-to-end run of the paper's protocol on specs/activity.yaml.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -195,6 +197,80 @@ def test_online_beliefs_equal_filtering(tiny_data):
     T = len(seq["x0"])
     steps = [stream.step({k: v[t] for k, v in seq.items()}) for t in range(T)]
     np.testing.assert_allclose(np.array([s["task"] for s in steps]), filtered["task"], atol=1e-9)
+
+
+# ---------------------------------------------------------------------- sequence observations
+def _tiny_with_sequence_object(starts=("APPRH",)) -> dict:
+    spec = copy.deepcopy(TINY)
+    del spec["observations"]["thing"]
+    spec["levels"][0]["grammar"]["starts"] = list(starts)
+    spec["sequence_observations"] = {
+        "thing": {
+            "column": "object",
+            "states": ["cup", "box"],
+            "informs": "task",
+            "independent_of": ["APPRH", "RETRT"],
+            "prior": 0.5,
+        }
+    }
+    return spec
+
+
+def test_sequence_observation_table_from_one_count_per_sequence(tiny_data, tmp_path):
+    train, _ = split_by_repetition(tiny_data)
+    rec = Recognizer(_tiny_with_sequence_object()).fit(train, max_iter=3)
+    (obs,) = rec.sequence_observations
+    # 3 training sequences per task, all A with a cup: (3 + 0.5) / (3 + 2 x 0.5)
+    np.testing.assert_allclose(obs.table["A"], [0.875, 0.125], atol=1e-6)
+    np.testing.assert_allclose(obs.table["B"], [0.125, 0.875], atol=1e-6)
+    rec.model.save(tmp_path / "m.npz")
+    back = Recognizer(dbn.load_model(tmp_path / "m.npz"))
+    np.testing.assert_allclose(back.sequence_observations[0].table["A"], obs.table["A"])
+
+
+@pytest.mark.filterwarnings("ignore::dbn.cpds.DegenerateEMWarning")
+def test_sequence_observation_is_exact_when_the_task_is_chosen_first(tiny_data):
+    """With the task chosen at slice 1, the object entered on the choice gives
+    P(Q_t | y, o) = sum_k P(Q_t | y, task = k) P(y, task = k) P(o | k) / Z: the reference
+    clamps the first frame's task (plain evidence, no h-transform involved)."""
+    train = [dict(s) for s in tiny_data[::2]]
+    for s in train:  # the APPRH frames belong to the task here
+        s["primitive"] = [None if p == "APPRH" else p for p in s["primitive"]]
+    rec = Recognizer(_tiny_with_sequence_object(starts=("A", "B"))).fit(train, max_iter=3)
+    rec.sequence_observations[0].table = {"A": [0.7, 0.3], "B": [0.2, 0.8]}
+    seq = {k: v for k, v in tiny_data[1].items() if k in ("x0", "x1", "object")}
+    seq["object"] = ["box"] * len(seq["x0"])
+    got = rec.predict_proba([seq])[0]
+    T = len(seq["x0"])
+    weights, parts = [], []
+    for k, l in (("A", 0.3), ("B", 0.8)):
+        clamped = dict(seq, task=[k] + [None] * (T - 1))
+        weights.append(rec.model.log_probability(clamped) + np.log(l))
+        parts.append(rec.model.predict_proba(clamped))
+    w = np.exp(np.array(weights) - max(weights))
+    w /= w.sum()
+    for level in ("task", "primitive"):
+        ref = w[0] * parts[0][level] + w[1] * parts[1][level]
+        np.testing.assert_allclose(got[level], ref, atol=1e-9)
+    pred = rec.predict([seq])[0]
+    assert pred["sequence_proba"]["A"] == pytest.approx(w[0], abs=1e-6)
+
+
+def test_sequence_observation_errors():
+    spec = _tiny_with_sequence_object()
+    spec["sequence_observations"]["thing"]["informs"] = "primitive"
+    with pytest.raises(dbn.errors.SpecError, match="only the top level") as err:
+        Recognizer(spec)
+    assert err.value.path == "sequence_observations.thing.informs"
+    spec = _tiny_with_sequence_object()
+    spec["sequence_observations"]["thing"]["independent_of"] = ["LIFT"]
+    with pytest.raises(dbn.errors.SpecError, match="unknown state 'LIFT'"):
+        Recognizer(spec)
+    rec = Recognizer(_tiny_with_sequence_object())
+    with pytest.raises(dbn.errors.EvidenceError, match="one value per sequence"):
+        from models._sequence_obs import sequence_value
+
+        sequence_value({"object": ["cup", "box"]}, rec.sequence_observations[0])
 
 
 # ---------------------------------------------------------------------- the paper's spec
