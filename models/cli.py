@@ -46,7 +46,7 @@ from ._atomic import atomic_directory, check_replaceable_directory
 from .hhmm import HHMM
 from .recognizer import TASK_INDEPENDENT, Recognizer, as_columns, split_by_repetition, top_truth
 
-__all__ = ["main", "build_parser", "builtin_spec", "resolve_spec", "BadInput"]
+__all__ = ["main", "build_parser", "builtin_spec", "resolve_spec", "BadInput", "MissingDependency"]
 
 log = logging.getLogger("hhmm")
 
@@ -57,6 +57,10 @@ DEFAULT_SPEC_NAME = "activity"
 
 class BadInput(Exception):
     """Input the command line refuses (exit 2); the message names file and field."""
+
+
+class MissingDependency(Exception):
+    """An optional extra is not installed (exit 1, with the command that installs it)."""
 
 
 # ---------------------------------------------------------------------- specs
@@ -100,12 +104,18 @@ def resolve_spec(value: str | None) -> Path:
     if value is None:
         return builtin_spec()
     path = Path(value)
-    if path.exists() or os.sep in value or path.suffix in (".npz", ".bif"):
+    if path.exists():
         return path
-    try:
-        return builtin_spec(value)
-    except BadInput:
-        return path  # let the loader report the missing file by its name
+    # a bare name ('activity'), or the README's specs/activity.yaml run outside a checkout
+    if path.suffix in ("", ".yaml"):
+        try:
+            found = builtin_spec(path.stem)
+        except BadInput:
+            return path  # let the loader report the missing file by its name
+        if path.name != path.stem or os.sep in value:
+            log.info("%s not found here: using the built-in spec %s", value, found)
+        return found
+    return path
 
 
 # ---------------------------------------------------------------------- parsing
@@ -149,28 +159,32 @@ def _jobs(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``hhmm`` (subcommands and their options)."""
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument(
-        "-q", "--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars"
-    )
-    common.add_argument(
-        "--debug",
-        action="store_true",
-        default=argparse.SUPPRESS,
-        help="show tracebacks of internal errors and debug messages",
-    )
+
+    def add_common(p: argparse.ArgumentParser, default) -> None:
+        p.add_argument("-q", "--quiet", action="store_true", default=default, help="no progress")
+        p.add_argument(
+            "--debug",
+            action="store_true",
+            default=default,
+            help="show tracebacks of internal errors and debug messages",
+        )
+
     parser = _Parser(
         prog="hhmm",
         description="Learn and recognise manipulation tasks from action primitives "
         "with a hierarchical HMM (the paper's experiment: hhmm demo).",
-        parents=[common],
     )
-    parser.set_defaults(quiet=False, debug=False)
+    # -q/--debug work before or after the command: the command's copies default to
+    # SUPPRESS so that they do not reset what was given before it (own action
+    # objects: argparse's parents= would share them, and set_defaults would reach both)
+    add_common(parser, False)
     parser.add_argument("--version", action="version", version=f"hhmm {dbn.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     def command(name: str, help: str) -> argparse.ArgumentParser:
-        return sub.add_parser(name, help=help, description=help, parents=[common])
+        p = sub.add_parser(name, help=help, description=help)
+        add_common(p, argparse.SUPPRESS)
+        return p
 
     spec_help = "a kind: hhmm spec (default: the paper's built-in 'activity' spec)"
 
@@ -894,6 +908,7 @@ def _cmd_demo(args) -> int:
             test,
             tmp,
             args.quiet,
+            extra_files=["model.npz", "data/"],
             model="model.npz",
             data="data",
             train=[s["name"] for s in train],
@@ -972,7 +987,7 @@ def _cmd_draw(args) -> int:
     from .report import have_matplotlib
 
     if not have_matplotlib():
-        raise RuntimeError("hhmm draw needs matplotlib: pip install 'hhmm-manipulation[plot]'")
+        raise MissingDependency("drawing needs matplotlib: pip install 'hhmm-manipulation[plot]'")
     out = Path(args.out)
     if out.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise BadInput(f"{out}: -o must end in .png, .svg or .pdf")
@@ -1027,6 +1042,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return EXIT_BAD_INPUT
             if args.debug:
                 traceback.print_exc()
+            if isinstance(exc, MissingDependency):
+                sys.stderr.write(f"hhmm {args.command}: error: {exc}\n")
+                return EXIT_INTERNAL
             sys.stderr.write(
                 f"hhmm {args.command}: internal error: {type(exc).__name__}: {_one_line(exc)} "
                 "(run with --debug for the traceback)\n"

@@ -533,6 +533,7 @@ def write_report(
     bottom_level: str = "primitive",
     pictures: bool = True,
     progress: Any = None,
+    extra_files: Sequence[str] = (),
     **extra: Any,
 ) -> dict[str, Any]:
     """Write a report folder (see the module docstring) into an existing folder.
@@ -554,6 +555,8 @@ def write_report(
         Write the PNG files (needs matplotlib; skipped with a warning if absent).
     progress : callable(), optional
         Called after each timeline.
+    extra_files : sequence of str
+        Other files of the folder to list in ``report.md`` (a model file, data).
     **extra
         More keys for ``summary.json`` (``model``, ``data``, timings...).
 
@@ -626,7 +629,7 @@ def write_report(
             timelines.append(name)
             if progress is not None:
                 progress()
-    summary = summary_dict(ev, files=files + ["summary.json", "report.md"], **extra)
+    summary = summary_dict(ev, files=[*extra_files, *files, "summary.json", "report.md"], **extra)
     summary["timelines"] = [f"timelines/{n}.png" for n in timelines]
     with atomic_file(folder / "summary.json") as fh:
         json.dump(summary, fh, indent=2)

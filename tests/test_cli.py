@@ -329,12 +329,23 @@ def test_infer_writes_posteriors(trained, user_data, tmp_path):
 
 def test_train_supervised_top_and_jobs(user_data, tmp_path):
     model = tmp_path / "sup.npz"
+    # the README's --spec specs/activity.yaml, run outside a checkout: the built-in spec
     res = run(
-        "train", "--spec", "activity", "--data", user_data / "train", "--out", model,
-        "--top", "supervised", "--max-iter", "2", "--jobs", "2", "--quiet",
+        "train", "--spec", "specs/activity.yaml", "--data", user_data / "train", "--out", model,
+        "--top", "supervised", "--max-iter", "2", "--jobs", "2", "--quiet", cwd=tmp_path,
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert zipfile.is_zipfile(model)
+
+
+def test_options_before_or_after_the_command():
+    from models.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["--quiet", "demo"]).quiet
+    assert parser.parse_args(["demo", "-q"]).quiet
+    assert not parser.parse_args(["demo"]).quiet
+    assert parser.parse_args(["--debug", "draw", "-o", "x.png"]).debug
 
 
 def test_draw_specs(tmp_path):
