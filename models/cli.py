@@ -43,8 +43,14 @@ import dbn
 from dbn._progress import Progress  # the engine's bar: one look for every bar of the CLI
 
 from ._atomic import atomic_directory, check_replaceable_directory
-from .hhmm import HHMM
+from .hhmm import HHMM, from_spec
 from .recognizer import TASK_INDEPENDENT, Recognizer, as_columns, split_by_repetition, top_truth
+
+# Model files name their kind; the CLI reads kind: hhmm files, so it registers the
+# plugin itself instead of relying on ``import models`` having run (an editable install
+# made while models/ had no __init__.py imports models as a namespace package, and the
+# registration in models/__init__.py never runs).
+dbn.register_kind("hhmm", from_spec)
 
 __all__ = ["main", "build_parser", "builtin_spec", "resolve_spec", "BadInput", "MissingDependency"]
 
@@ -877,6 +883,11 @@ def _cmd_evaluate(args) -> int:
 
 def _cmd_demo(args) -> int:
     start = time.perf_counter()
+    if args.reps < 2:
+        raise BadInput(
+            f"--reps {args.reps}: the demo trains on half of every task's repetitions and "
+            "tests on the rest, so it needs at least 2"
+        )
     check_replaceable_directory(args.out)
     out = Path(args.out)
     spec = builtin_spec()

@@ -205,12 +205,23 @@ def test_help_version_and_no_command():
     assert_bad_input(run(), "a command is required")
 
 
-def test_console_script():
+def test_console_script(trained, user_data, tmp_path):
+    """The installed ``hhmm`` script, from a folder that is not the checkout."""
     exe = shutil.which("hhmm")
     if exe is None:
         pytest.skip("the package is not installed (no hhmm script on PATH)")
     res = subprocess.run([exe, "--version"], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0 and res.stdout.startswith("hhmm ")
+    data = user_data / "test" / "shift_04.csv"
+    res = subprocess.run(
+        [exe, "infer", "--model", trained, "--data", data, "--out", "pred", "-q"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "pred" / "shift_04.csv").is_file()
 
 
 @pytest.fixture(scope="module")
@@ -590,6 +601,10 @@ BAD = {
         lambda w: ["simulate", "--out", w["root"] / "s", "--reps", "0"],
         ["--reps", "positive integer"],
     ),
+    "a demo without a test half": (
+        lambda w: ["demo", "--out", w["root"] / "d", "--reps", "1"],
+        ["--reps 1", "at least 2"],
+    ),
     "picture type": (
         lambda w: ["draw", "-o", w["root"] / "x.txt"],
         ["x.txt", ".png"],
@@ -648,3 +663,16 @@ def test_atomic_directory_keeps_the_old_folder_on_failure(tmp_path):
         raise RuntimeError("crash while writing")
     assert (target / "a.txt").read_text() == "first"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not os.environ.get("HHMM_RUN_SLOW"), reason="renders and tracks 3,300 frames; HHMM_RUN_SLOW=1"
+)
+def test_demo_through_rendered_frames_and_the_tracker(tmp_path):
+    out = tmp_path / "report"
+    res = run("demo", "--render", "--reps", "2", "--max-iter", "2", "--out", out, timeout=900)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["render"] is True and 0 <= summary["primitive_accuracy"] <= 1
+    assert len(list((out / "data").glob("*.csv"))) == 16
