@@ -112,13 +112,14 @@ def resolve_spec(value: str | None) -> Path:
     path = Path(value)
     if path.exists():
         return path
-    # a bare name ('activity'), or the README's specs/activity.yaml run outside a checkout
-    if path.suffix in ("", ".yaml"):
+    # a bare name ('activity'), or the README's specs/activity.yaml run outside a
+    # checkout; any other missing path is reported by the loader, by its name
+    if path.suffix in ("", ".yaml") and str(path.parent) in (".", "specs"):
         try:
             found = builtin_spec(path.stem)
         except BadInput:
-            return path  # let the loader report the missing file by its name
-        if path.name != path.stem or os.sep in value:
+            return path
+        if path.suffix:
             log.info("%s not found here: using the built-in spec %s", value, found)
         return found
     return path
@@ -130,7 +131,7 @@ def resolve_spec(value: str | None) -> Path:
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit 2), as every other bad input."""
 
-    def error(self, message: str):  # noqa: D102 (argparse API)
+    def error(self, message: str):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
