@@ -12,6 +12,7 @@ The engine knows nothing of HHMMs, tasks or cameras.  Entry points:
 """
 
 from . import cpds, errors
+from ._progress import Progress
 from .cpds import CPD, register_cpd
 from .dynamic import DynamicBayesianNetwork, OnlineFilter
 from .em import ConvergenceMonitor
@@ -31,6 +32,7 @@ __all__ = [
     "Factor",
     "JunctionTree",
     "OnlineFilter",
+    "Progress",
     "Variable",
     "cpds",
     "errors",

@@ -62,6 +62,12 @@ def _restore(node: Any, arrays: Any) -> Any:
     return node
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def save_model(model, path: str | os.PathLike, extra: dict | None = None) -> Path:
     """Write ``model`` (anything with ``to_spec()``) to ``path`` atomically."""
     path = Path(path)
@@ -79,6 +85,7 @@ def save_model(model, path: str | os.PathLike, extra: dict | None = None) -> Pat
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez_compressed(fh, **arrays)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes owner-only files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

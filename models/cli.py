@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 import dbn
-from dbn._progress import Progress  # the engine's bar: one look for every bar of the CLI
+from dbn import Progress  # the engine's bar: one look for every bar of the CLI
 
 from ._atomic import atomic_directory, check_replaceable_directory
 from .hhmm import HHMM, from_spec
