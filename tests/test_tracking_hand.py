@@ -4,8 +4,8 @@ deliberately mismatched (6% larger) hand model."""
 import numpy as np
 import pytest
 
-from tests.tracking_scenes import hand_motion
-from tracking._geom import quat_to_matrix
+from tests.tracking_scenes import hand_motion, held_turn_and_shake
+from tracking._geom import quat_to_matrix, rotation_angle
 from tracking.calibration import TableFrame
 from tracking.camera import KINECT_QVGA
 from tracking.hand_model import (
@@ -122,6 +122,32 @@ def test_tracks_with_mismatched_model(motion, method):
     assert np.median(palm) <= 0.010
     assert np.median(angles) <= 10.0
     assert np.mean(joint_error(est, traj.hand)) <= 0.010
+
+
+def test_follows_a_held_object_through_turns_and_shakes():
+    """Turning over at 12 degrees a frame needs the rotational part of the motion
+    prediction; shaking by +-2 cm between frames defeats any constant-velocity model
+    (the fit lands 1-3 cm off) and needs the palm carried by the object's motion."""
+    traj = held_turn_and_shake(16)
+    obs = _observations(traj)
+    trk = HandTracker(HandGeometry(scale=1.06))
+    trk.reset(traj.hand[0])
+    est = [traj.hand[0]]
+    for t in range(1, len(traj)):
+        Ra, Rb = (
+            quat_to_matrix(traj.object_pose[t - 1, 3:]),
+            quat_to_matrix(traj.object_pose[t, 3:]),
+        )
+        R = Rb @ Ra.T
+        motion = (R, traj.object_pose[t, :3] - R @ traj.object_pose[t - 1, :3])
+        est.append(trk.update(obs[t], object_motion=motion).params)
+    est = np.array(est)
+    palm = np.linalg.norm(est[:, :3] - traj.hand[:, :3], axis=1)
+    turn = np.degrees(
+        rotation_angle(quat_to_matrix(est[:, 3:7]), quat_to_matrix(traj.hand[:, 3:7]))
+    )
+    assert np.median(palm) <= 0.005 and np.max(palm) <= 0.010
+    assert np.max(turn) <= 8.0
 
 
 def test_initialises_without_known_pose(motion):

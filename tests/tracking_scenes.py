@@ -78,3 +78,28 @@ def pose_errors(estimate: np.ndarray, truth: np.ndarray, model=None):
     else:
         c = (np.trace(np.swapaxes(cands, -1, -2) @ Rt[:, None], axis1=-2, axis2=-1) - 1) / 2
     return pos, np.degrees(np.arccos(np.clip(c.max(axis=1), -1, 1)))
+
+
+def held_turn_and_shake(T: int = 20, object_class: str = "SALT_SHAKER") -> Trajectory:
+    """A hand holding the object from the side turns it over about the forearm
+    (12 degrees a frame, as INVRT does at its peak) and then shakes it up and down by
+    +-2 cm from one frame to the next (SHAKE at 5 Hz): motions faster than a hand
+    tracker's own motion model follows, while the object moves rigidly with the palm."""
+    turn = T // 2
+    angle = np.radians(12.0) * np.minimum(np.arange(T), turn)
+    R0 = rot_z(np.radians(160)) @ rot_x(np.radians(90))  # palm vertical, thumb up
+    hand = np.tile(rest_pose(), (T, 1))
+    hand[:, :3] = (0.42, 0.10, 0.16)
+    shake = np.where(np.arange(T) > turn, 0.02 * (-1.0) ** np.arange(T), 0.0)
+    hand[:, 2] += shake
+    R = R0[None] @ np.stack([rot_x(a) for a in angle])  # about the palm's own x
+    hand[:, 3:7] = matrix_to_quat(R)
+    for finger in ("index", "middle", "ring", "pinky"):
+        cols = finger_slice(finger)
+        hand[:, cols.start : cols.stop] = (0.9, 0.0, 0.9, 0.5)
+    # the object sits in the palm (which faces its -z), fingers wrapped round it
+    grip = np.array([0.02, 0.0, -0.045])
+    pose = np.zeros((T, 7))
+    pose[:, :3] = hand[:, :3] + np.einsum("tij,j->ti", R, grip)
+    pose[:, 3:] = matrix_to_quat(R @ rot_x(np.radians(-90)))
+    return Trajectory(hand, pose, object_class, "SPRINKLE", ["SHAKE"] * T, meta={"scene": "held"})

@@ -439,8 +439,8 @@ class HandTracker:
         J_s = ws * np.einsum("si,sid->sd", g_table, Jc) * active
         return r, np.vstack([J_d, J_s])
 
-    def _lm(self, params: np.ndarray, obs: HandObservation, iterations: int):
-        sil = self._allowed(obs)
+    def _lm(self, params: np.ndarray, obs: HandObservation, iterations: int, sil=None):
+        sil = self._allowed(obs) if sil is None else sil
         prior_centre = params.copy()
         n = len(obs.points)
         prior = np.zeros(_N_DOF)
@@ -501,13 +501,45 @@ class HandTracker:
 
     # ------------------------------------------------------------ per frame
     def _predict(self) -> np.ndarray:
-        """Constant velocity for the palm position; the rest as last frame."""
+        """Constant velocity for the palm: position and (body-frame) rotation.
+
+        The rotation matters as much as the position: turning a held object over
+        (INVRT) spins the palm by up to ~15 degrees a frame about an axis through it,
+        more than a local fit recovers from the last frame's pose.
+        """
         p = self.params.copy()
         if self._prev is not None:
             p[:3] += self.params[:3] - self._prev[:3]
-        return p
+            q0, q1 = self._prev[3:7], self.params[3:7]
+            dq = quat_multiply(q0 * [1.0, -1.0, -1.0, -1.0], q1)  # q0^-1 q1, body frame
+            p[3:7] = quat_multiply(q1, dq)
+        return clamp_params(p)
 
-    def update(self, obs: HandObservation, arm_direction: np.ndarray | None = None) -> HandEstimate:
+    def _seeds(self, object_motion) -> list[np.ndarray]:
+        """Starting poses for this frame's fit: the constant-velocity prediction, the
+        last pose (the prediction overshoots a sudden stop) and, when the object
+        moved, the last pose carried along with it (a hand holding the object moves
+        rigidly with it, and the object's ICP pose is far more accurate than the
+        hand's own motion model on fast shakes and turns)."""
+        seeds = [self._predict(), self.params.copy()]
+        if object_motion is not None:
+            R, t = object_motion
+            carried = self.params.copy()
+            carried[:3] = R @ self.params[:3] + t
+            carried[3:7] = quat_multiply(matrix_to_quat(R), self.params[3:7])
+            seeds.append(clamp_params(carried))
+        return seeds
+
+    def _seed_cost(self, params: np.ndarray, obs: HandObservation, sil) -> float:
+        r, _ = self._residuals(params, obs, sil, False)
+        return float(r @ r)
+
+    def update(
+        self,
+        obs: HandObservation,
+        arm_direction: np.ndarray | None = None,
+        object_motion: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> HandEstimate:
         """Fit one frame.
 
         Parameters
@@ -516,6 +548,11 @@ class HandTracker:
         arm_direction : ndarray, shape (3,), optional
             Unit vector from the forearm towards the hand (table frame), used only to
             initialise.
+        object_motion : (R, t), optional
+            The object's rigid motion since the previous frame in the table frame
+            (``x -> R @ x + t``, R (3, 3), t (3,)), when it is tracked in both frames.
+            The palm carried by it is one more seed of the fit (see :meth:`_seeds`);
+            the seed that explains the observed points best is refined.
 
         Returns
         -------
@@ -533,10 +570,12 @@ class HandTracker:
                     best = (p, cost)
             params, cost = best
         else:
-            seed = self._predict()
+            seeds = self._seeds(object_motion)
+            sil = self._allowed(obs)
+            seed = min(seeds, key=lambda s: self._seed_cost(s, obs, sil))
             params, cost = seed, 0.0
             if self.method in ("lm", "lm+pso"):
-                params, cost = self._lm(seed, obs, self.iterations)
+                params, cost = self._lm(seed, obs, self.iterations, sil)
             if self.method in ("pso", "lm+pso"):
                 params, _ = self._pso(params, obs)
         # the LM cost is a mean squared distance: it tells a fit that lost the hand

@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 import yaml
 
-from ._geom import sign_continuous
+from ._geom import quat_to_matrix, sign_continuous
 from .calibration import CalibrationError, TableFrame, calibrate_table
 from .camera import Intrinsics, backproject
 from .hand_model import HandGeometry, finger_slice
@@ -384,6 +384,7 @@ class FrameTracker:
         )
         self.track_hand = track_hand
         self.rng = np.random.default_rng(0)
+        self._last_object: np.ndarray | None = None
 
     def step(self, rgb: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Track one frame: RGB (H, W, 3) uint8 and depth (H, W) metres.
@@ -407,8 +408,19 @@ class FrameTracker:
             arm = None
             if self.hands.params is None:
                 arm = _arm_direction(depth, gate & ~blue, skin, intr, table)
-            hand = self.hands.update(obs, arm).params
+            hand = self.hands.update(obs, arm, _rigid_motion(self._last_object, obj)).params
+        self._last_object = obj
         return hand, obj
+
+
+def _rigid_motion(before: np.ndarray | None, after: np.ndarray):
+    """The motion ``(R, t)`` taking object pose ``before`` (7,) to ``after`` (7,), in
+    the table frame (``x -> R @ x + t``); None when either pose is missing."""
+    if before is None or not (np.all(np.isfinite(before)) and np.all(np.isfinite(after))):
+        return None
+    R0, R1 = quat_to_matrix(before[3:7]), quat_to_matrix(after[3:7])
+    R = R1 @ R0.T
+    return R, after[:3] - R @ before[:3]
 
 
 def features_from_poses(hand: np.ndarray, obj: np.ndarray, object_class: str) -> dict:
