@@ -383,6 +383,13 @@ class DynamicBayesianNetwork:
             n for n, c in self.initial_cpds.items() if c is None
         ]
         rng = np.random.default_rng(seed)
+        valid = batch.valid()
+        complete = all(
+            node in batch.codes and np.all(batch.codes[node][valid] >= 0)
+            for node in self.hidden_nodes
+        ) and not any(c is not None and c.has_latent for c in self.cpds.values())
+        if complete:  # fully observed: one M-step is the closed-form maximum likelihood
+            max_iter = min(max_iter, 1)
         best = None
         for _ in range(max(1, restarts if uninitialised else 1)):
             start = (dict(self.cpds), dict(self.initial_cpds))

@@ -119,3 +119,21 @@ def test_gaussian_hmm_equals_hmmlearn():
     ours, our_lp = model.viterbi({"Y": X}, return_log_probability=True)
     assert our_lp == pytest.approx(lp, abs=1e-8)
     assert np.array_equal(ours["Q"], path)
+
+
+def test_fully_observed_sequences_give_closed_form_counts():
+    truth = dbn.load(gaussian_hmm_spec(*_truth(6)))
+    seqs = truth.sample(10, 50, seed=6)
+    model = dbn.load(gaussian_hmm_spec(*_truth(6), with_params=False))
+    model.fit(seqs, seed=0)
+    assert len(model.history_) == 2
+    counts = np.zeros((3, 3))
+    for s in seqs:
+        np.add.at(counts, (s["Q"][:-1], s["Q"][1:]), 1.0)
+    np.testing.assert_allclose(
+        model.cpds["Q"].table, counts / counts.sum(1, keepdims=True), atol=1e-12
+    )
+    x = np.concatenate([s["Y"] for s in seqs])
+    q = np.concatenate([s["Q"] for s in seqs])
+    means = np.stack([x[q == k].mean(0) for k in range(3)])
+    np.testing.assert_allclose(model.cpds["Y"].to_dict()["mean"], means, atol=1e-10)
