@@ -16,6 +16,7 @@ from tracking.render import (
     LABEL_TABLE,
     Renderer,
     default_camera,
+    render_trajectory,
     write_recording,
 )
 
@@ -85,6 +86,11 @@ def test_write_recording(tmp_path):
     d = cv2.imread(str(folder / "depth" / "000005.png"), cv2.IMREAD_UNCHANGED)
     assert d.dtype == np.uint16 and d.shape == (240, 320) and d.max() > 500
     assert np.load(folder / "ground_truth.npz")["hand"].shape == (6, 27)
+    # the fast PNG settings are lossless: the files hold exactly the rendered frames
+    for t, frame in enumerate(render_trajectory(traj)):
+        color = cv2.imread(str(folder / "color" / f"{t:06d}.png"))[..., ::-1]
+        depth = cv2.imread(str(folder / "depth" / f"{t:06d}.png"), cv2.IMREAD_UNCHANGED)
+        assert np.array_equal(color, frame.color) and np.array_equal(depth, frame.depth)
     with pytest.raises(FileExistsError):
         write_recording(folder, traj)
     assert [p.name for p in tmp_path.iterdir()] == ["rec"]  # no temporary left behind
