@@ -85,3 +85,15 @@ def test_json_round_trip(tmp_path):
     (tmp_path / "bad.json").write_text("{not json")
     with pytest.raises(CalibrationError, match="bad.json"):
         load_table_frame(tmp_path / "bad.json")
+
+
+def test_simulated_takes_start_with_the_board_visible():
+    """DATA_FORMAT.md: the board is visible in the first frames.  The world keeps the
+    object off it (before, the hammer of seed 0's tluse_03 hid it in every frame)."""
+    from tracking.world import simulate_trajectories
+
+    renderer = Renderer(INTR, default_camera())
+    for name, traj in simulate_trajectories(4, 0).items():
+        frame = renderer.render(traj.hand[0], traj.object_class, traj.object_pose[0])
+        tf = calibrate_table(frame.color, INTR, source=name)
+        assert tf.reprojection_error < 0.5, name

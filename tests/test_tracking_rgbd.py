@@ -109,6 +109,17 @@ def test_bad_metadata(recording, tmp_path):
         read_recording(tmp_path / "nowhere")
 
 
+def test_board_covered_at_the_start(recording, tmp_path):
+    """A board hidden in the first frames (here: blurred) is found in a later one."""
+    folder = _copy(recording[1], tmp_path)
+    for t in range(8):
+        p = folder / "color" / f"{t:06d}.png"
+        cv2.imwrite(str(p), cv2.GaussianBlur(cv2.imread(str(p)), (0, 0), 6))
+    with pytest.warns(UserWarning, match="covered in the first 5 frame"):
+        f = track_recording(folder, track_hand=False)
+    assert np.isfinite(f["object_x"][8:]).all()
+
+
 def test_no_chessboard(recording, tmp_path):
     folder = _copy(recording[1], tmp_path)
     for p in (folder / "color").glob("*.png"):

@@ -4,7 +4,8 @@ Pipeline per recording (DATA_FORMAT.md, "RGB-D recordings"):
 
 1. read and validate ``recording.yaml`` and the frame lists;
 2. the table frame from the chessboard in the first frames (the detection with the
-   lowest reprojection error of the first ``calibration_frames``);
+   lowest reprojection error of the first ``calibration_frames``; if the board is
+   covered in all of them, of a dozen frames spread over the rest, with a warning);
 3. per frame: blue-object and skin masks gated to points above the table; the object
    by ICP (:class:`tracking.objects.ObjectTracker`), the hand by the model-based fit
    (:class:`tracking.hand_tracker.HandTracker`) with the object as an occluder;
@@ -258,9 +259,10 @@ def load_frame(rec: Recording, t: int) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(bgr[..., ::-1]), raw.astype(np.float64) * rec.depth_scale
 
 
-def _calibrate(rec: Recording, frames: int) -> TableFrame:
+def _best_board(rec: Recording, frames) -> TableFrame | None:
+    """The chessboard detection with the lowest reprojection error among ``frames``."""
     best = None
-    for t in range(min(frames, len(rec))):
+    for t in frames:
         rgb, _ = load_frame(rec, t)
         try:
             tf = calibrate_table(rgb, rec.intr, rec.inner_corners, rec.square, rec.color[t])
@@ -268,11 +270,30 @@ def _calibrate(rec: Recording, frames: int) -> TableFrame:
             continue
         if best is None or tf.reprojection_error < best.reprojection_error:
             best = tf
+    return best
+
+
+def _calibrate(rec: Recording, frames: int, later_frames: int = 12) -> TableFrame:
+    """The table frame from the first ``frames`` frames or, if the board is covered in
+    all of them, from ``later_frames`` frames spread over the rest of the recording
+    (the camera does not move, so any frame that shows the board will do; a failed
+    detection costs ~0.5 s at 640 x 480, hence only a sample of frames)."""
+    first = min(frames, len(rec))
+    best = _best_board(rec, range(first))
+    if best is None and first < len(rec):
+        later = np.unique(np.linspace(first, len(rec) - 1, later_frames).round().astype(int))
+        best = _best_board(rec, later)
+        if best is not None:
+            warnings.warn(
+                f"{rec.color[0]}: the chessboard is covered in the first {first} frame(s); "
+                "the table frame comes from a later frame",
+                stacklevel=3,
+            )
     if best is None:
-        n = min(frames, len(rec))
         raise CalibrationError(
             f"{rec.color[0]}: no {max(rec.inner_corners)} x {min(rec.inner_corners)} chessboard "
-            f"found in the first {n} frame(s); the board must be fully visible at the start"
+            f"found in the first {first} frame(s) nor in {later_frames} later ones; the board "
+            "must be fully visible at the start"
         )
     return best
 
@@ -314,7 +335,8 @@ def track_recording(
     hand_scale : float
         Size of the fitted hand relative to the built-in model.
     calibration_frames : int
-        How many first frames may show the chessboard.
+        How many first frames may show the chessboard (later frames are searched,
+        with a warning, when none of these does).
     track_hand : bool
         False leaves the hand columns NaN (object tracking only: camera rate).
 
@@ -329,7 +351,7 @@ def track_recording(
     RecordingError
         Malformed folder, metadata or frame (naming the file and frame).
     CalibrationError
-        No chessboard in the first frames.
+        No chessboard in the first frames nor in a sample of the later ones.
     """
     rec = read_recording(folder)
     if isinstance(hand_budget, str):

@@ -452,6 +452,22 @@ def _top_of(object_class: str) -> float:
     return float(_POINTS[object_class][:, 2].max())
 
 
+#: the table area of tracking.render's default chessboard (9 x 6 inner corners of
+#: 25 mm squares at the origin, with its 2 cm white border): x range, y range
+_BOARD_AREA = ((-0.045, 0.245), (-0.045, 0.170))
+
+
+def _board_clearance(object_class: str, quaternion: np.ndarray, position: np.ndarray) -> float:
+    """How far along +x the object must move for its outline to clear the board area
+    by 2 cm (0 if it already does)."""
+    pts = _rotate(quaternion, _POINTS[object_class]) + position
+    (x0, x1), (y0, y1) = _BOARD_AREA
+    margin = 0.02
+    if pts[:, 1].min() > y1 + margin or pts[:, 1].max() < y0 - margin:
+        return 0.0
+    return max(0.0, x1 + margin - pts[:, 0].min())
+
+
 # ------------------------------------------------------------------------ durations
 
 #: mean duration in seconds of the primitives whose length does not scale with a distance
@@ -510,6 +526,9 @@ class _Performer:
         yaw = u(-np.pi, np.pi) if shape.yaw is None else palm_az + shape.yaw + rng.normal(0, 0.1)
         obj_q = _axis_angle(_UP, yaw)
         obj_p = np.array([*obj_xy, support_height(self.cls, obj_q)])
+        # a user starts with the chessboard in view (DATA_FORMAT.md): an object that
+        # would stand on it is pushed along +x, off the board
+        obj_p[0] += _board_clearance(self.cls, obj_q, obj_p)
 
         # the grasp pose in the table frame (the object stands upright)
         if shape.kind == "top":
