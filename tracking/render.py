@@ -230,6 +230,9 @@ class Renderer:
         The chessboard's inner corners (long, short).
     square : float
         Chessboard square side, metres.
+    skin_rgb : (float, float, float), optional
+        The hand's albedo (RGB, 0..1): another skin tone or a tinted light (default a
+        light skin tone).
     """
 
     def __init__(
@@ -239,8 +242,10 @@ class Renderer:
         hand_geometry: HandGeometry | None = None,
         inner_corners: tuple[int, int] = (9, 6),
         square: float = 0.025,
+        skin_rgb: tuple[float, float, float] | None = None,
     ):
         self.intr = intrinsics
+        self.skin_rgb = _SKIN_RGB if skin_rgb is None else np.asarray(skin_rgb, float)
         self.pose = pose if pose is not None else default_camera()
         self.hand = hand_geometry or HandGeometry()
         self.inner_corners = (max(inner_corners), min(inner_corners))
@@ -377,7 +382,7 @@ class Renderer:
             lab = labels[win]
             albedo = np.zeros(lab.shape + (3,), np.float32)
             albedo[lab == LABEL_OBJECT] = _OBJECT_RGB
-            albedo[lab == LABEL_HAND] = _SKIN_RGB
+            albedo[lab == LABEL_HAND] = self.skin_rgb
             albedo[lab == LABEL_SLEEVE] = _SLEEVE_RGB
             shade = self._lambert(zbuf[win], self.rays[win])
             sub = albedo * shade[..., None] * 255

@@ -45,7 +45,14 @@ from .scene import (
     OBJECT_POSITION,
     REPORTED_FINGERS,
 )
-from .segmentation import blue_mask, depth_gate, largest_blobs, open_close, skin_mask
+from .segmentation import (
+    SkinModel,
+    blue_mask,
+    depth_gate,
+    largest_blobs,
+    open_close,
+    skin_mask,
+)
 
 __all__ = [
     "RecordingError",
@@ -387,6 +394,10 @@ class FrameTracker:
         Keyword arguments of :class:`HandTracker`.
     hand_scale : float
     track_hand : bool
+    adapt_skin : bool
+        Fit a colour model of the user's skin (:class:`SkinModel`) to the first frame
+        where the fixed YCrCb box finds the hand, and segment with it from then on
+        (TRACKING.md); False keeps the box.
     """
 
     def __init__(
@@ -398,6 +409,7 @@ class FrameTracker:
         hand_budget: dict | None = None,
         hand_scale: float = 1.0,
         track_hand: bool = True,
+        adapt_skin: bool = True,
     ):
         self.intr, self.table = intr, table
         self.objects = ObjectTracker(surface_model(object_class))
@@ -407,6 +419,19 @@ class FrameTracker:
         self.track_hand = track_hand
         self.rng = np.random.default_rng(0)
         self._last_object: np.ndarray | None = None
+        self.adapt_skin = adapt_skin
+        self.skin_model: SkinModel | None = None
+
+    def _skin(self, rgb: np.ndarray, gate: np.ndarray) -> np.ndarray:
+        """The hand's pixels: the fitted skin model's largest blob above the table, or
+        the fixed box's until a frame shows enough of the hand to fit the model."""
+        if self.skin_model is None:
+            blob = largest_blobs(open_close(skin_mask(rgb), 0, 1) & gate, 1, 30)
+            if self.adapt_skin:
+                self.skin_model = SkinModel.fit(rgb, blob)
+            if self.skin_model is None:
+                return blob
+        return largest_blobs(open_close(self.skin_model.mask(rgb), 0, 1) & gate, 1, 30)
 
     def step(self, rgb: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Track one frame: RGB (H, W, 3) uint8 and depth (H, W) metres.
@@ -424,7 +449,7 @@ class FrameTracker:
         obj = self.objects.update(table.to_table(pts), table.pose.center).pose
         hand = np.full(27, np.nan)
         if self.track_hand:
-            skin = largest_blobs(open_close(skin_mask(rgb), 0, 1) & gate, 1, 30)
+            skin = self._skin(rgb, gate)
             occluder = cv2.dilate(blue.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
             obs = observe_hand(depth, skin, occluder, intr, table, rng=self.rng)
             arm = None

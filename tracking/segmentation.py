@@ -1,13 +1,21 @@
 """Pixel masks: the blue object, skin, depth above the table, largest blobs.
 
+Skin starts from a fixed YCrCb box (:func:`skin_mask`) and is then told by a colour
+model of the user's own hand fitted to the first frame that shows it
+(:class:`SkinModel`, TRACKING.md): no fixed box fits every skin tone and light (under
+a warm light the brightly lit palm leaves the box, and the fit then has half a
+hand), while the hand's own chromaticity stays put as its shading changes.
+
 All functions take whole images and return boolean masks of the same height and
 width; the work is done by OpenCV (colour conversion, in-range tests, morphology,
-connected components), so nothing loops over pixels in Python.
+connected components) and numpy table look-ups, so nothing loops over pixels in
+Python.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -19,6 +27,7 @@ __all__ = [
     "ColorThresholds",
     "blue_mask",
     "skin_mask",
+    "SkinModel",
     "height_above_table",
     "depth_gate",
     "largest_blobs",
@@ -71,6 +80,120 @@ def skin_mask(rgb: np.ndarray, thresholds: ColorThresholds = DEFAULT) -> np.ndar
     cr0, cr1, cb0, cb1, y0 = thresholds.skin_ycrcb
     ycc = cv2.cvtColor(rgb, cv2.COLOR_RGB2YCrCb)
     return cv2.inRange(ycc, (y0, cr0, cb0), (255, cr1, cb1)) > 0
+
+
+#: chi-square quantile with 2 degrees of freedom at 0.999: the squared Mahalanobis
+#: distance within which a pixel's chroma counts as the fitted skin colour
+_CHI2_2_999 = 13.82
+
+
+@dataclass(frozen=True)
+class SkinModel:
+    """A Gaussian over the normalised chromaticity (r, g) of one person's skin.
+
+    ``r = R / (R + G + B)`` and ``g = G / (R + G + B)`` do not change when a white
+    light's shading dims or brightens a surface, so one Gaussian fitted to the hand in
+    the first frame covers its bright and its shaded parts alike, while the grey
+    table and sleeve and the blue object lie far off.
+
+    Attributes
+    ----------
+    mean : ndarray, shape (2,)
+        Mean (r, g).
+    covariance : ndarray, shape (2, 2)
+    min_sum : float
+        Darkest ``R + G + B`` that may be skin (darker pixels' chromaticity is noise).
+    threshold : float
+        Squared Mahalanobis distance to the mean that still counts as skin.
+
+    References
+    ----------
+    Yang, Lu, Waibel, "Skin-color modeling and adaptation", ACCV 1998 (a Gaussian
+    in normalised rg, adapted to the user and the light).
+    """
+
+    mean: np.ndarray
+    covariance: np.ndarray
+    min_sum: float
+    threshold: float = _CHI2_2_999
+
+    @staticmethod
+    def _chromaticity(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(r, g) (..., 2) and the sum R + G + B (...) of uint8 RGB pixels (..., 3)."""
+        x = pixels.astype(np.float32)
+        total = x.sum(axis=-1)
+        rg = x[..., :2] / np.maximum(total, 1.0)[..., None]
+        return rg, total
+
+    @classmethod
+    def fit(cls, rgb: np.ndarray, mask: np.ndarray, min_pixels: int = 50) -> SkinModel | None:
+        """Fit to the pixels of ``mask`` (a hand found by the fixed box).
+
+        The mask is eroded by one pixel first when enough is left (outline pixels
+        blend the hand with what is behind it; a hand of thin fingers, the rest
+        missed by the box, keeps its outline) and the fit is repeated once without
+        the pixels it rejects.
+
+        Parameters
+        ----------
+        rgb : ndarray, shape (H, W, 3), uint8
+        mask : ndarray of bool, shape (H, W)
+        min_pixels : int
+            Fewer pixels and there is nothing to fit: returns None.
+
+        Returns
+        -------
+        SkinModel or None
+        """
+        inner = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        if inner.sum() < min_pixels:
+            inner = mask
+        if inner.sum() < min_pixels:
+            return None
+        rg, total = cls._chromaticity(rgb[inner])
+        rg = rg.astype(float)
+        keep = np.ones(len(rg), bool)
+        for _ in range(2):
+            mean = rg[keep].mean(axis=0)
+            cov = np.cov(rg[keep].T) + 2.5e-5 * np.eye(2)
+            d = rg - mean
+            keep = np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d) <= _CHI2_2_999
+        # the box's luma floor cut the darkest skin: allow down to half the 2nd
+        # percentile, but not into the dark where chromaticity is noise
+        min_sum = max(0.5 * float(np.percentile(total[keep], 2)), 45.0)
+        return cls(mean, cov, min_sum)
+
+    @cached_property
+    def _table(self) -> np.ndarray:
+        """Skin or not per colour bin of 4 x 4 x 4 levels, flat (64 ** 3,) bool.
+
+        Each bin is tested at its centre with the covariance widened by the
+        chromaticity noise at that brightness (pixel noise of ~2 levels plus the
+        binning, over R + G + B): dark skin is noisier than bright skin.
+        """
+        c = np.arange(64) * 4 + 1.5
+        rgb = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1).reshape(-1, 3)
+        total = rgb.sum(-1)
+        d = rgb[:, :2] / total[:, None] - self.mean
+        noise = 2 * (2.0**2 + 4.0**2 / 12) / total**2
+        cov = self.covariance + noise[:, None, None] * np.eye(2)
+        d2 = np.einsum("ni,nij,nj->n", d, np.linalg.inv(cov), d)
+        return (d2 <= self.threshold) & (total >= self.min_sum)
+
+    def mask(self, rgb: np.ndarray) -> np.ndarray:
+        """Pixels of this skin colour (a table look-up: ~2 ms at 640 x 480).
+
+        Parameters
+        ----------
+        rgb : ndarray, shape (H, W, 3), uint8
+
+        Returns
+        -------
+        ndarray of bool, shape (H, W)
+        """
+        q = rgb >> 2
+        index = q[..., 0].astype(np.uint32) * 4096 + q[..., 1].astype(np.uint32) * 64 + q[..., 2]
+        return np.take(self._table, index)
 
 
 def height_above_table(depth: np.ndarray, intr: Intrinsics, table: TableFrame) -> np.ndarray:
