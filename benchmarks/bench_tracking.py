@@ -1,10 +1,13 @@
 """Tracker speed and accuracy on rendered frames (not run by the tests).
 
 Prints, on one core:
+- the table frame from the chessboard over 16 camera poses all round the table at
+  320 x 240 and 640 x 480: rotation and origin errors, and time per detection;
+- writing a recording folder of up to 240 frames (rendering + lossless PNGs);
 - object tracking (segmentation + back-projection + ICP) frames per second at
   320 x 240 and 640 x 480, with the pose errors;
-- hand tracking frames per second and mean joint error at two budgets, fitting a
-  hand model 6% larger than the rendered one;
+- hand tracking frames per second and mean joint error at three budgets, fitting a
+  hand model 6% larger than the rendered one (and 8% larger, 6% smaller);
 - per task of tracking.world (one performance each): object position / orientation,
   palm position and index/middle/ring angle errors through the whole pipeline.
 
@@ -54,6 +57,53 @@ def _frames(traj, intr, pose, seed=0):
     ]
 
 
+def bench_chessboard() -> None:
+    from tracking._geom import rotation_angle
+
+    print("chessboard (16 camera poses: 8 azimuths x elevations 50/70 deg, 0.7 m away)")
+    for width in (320, 640):
+        intr = KINECT.scaled(width)
+        rot, pos, work, times = [], [], [], []
+        for az in (-90, -30, 0, 60, 90, 150, 180, -150):
+            for el in (50, 70):
+                pose = default_camera((0.1, 0.06, 0.0), 0.7, el, az)
+                image = (
+                    Renderer(intr, pose).render(None, None, None, np.random.default_rng(1)).color
+                )
+                t0 = time.perf_counter()
+                tf = calibrate_table(image, intr)
+                times.append(time.perf_counter() - t0)
+                rot.append(np.degrees(rotation_angle(tf.pose.R, pose.R)))
+                pos.append(np.linalg.norm(tf.pose.t - pose.t))
+                p = np.array([0.3, 0.2, 0.1])  # a point in the work area
+                work.append(np.linalg.norm(tf.to_table(pose.to_camera(p)) - p))
+        print(
+            f"  {width}x{intr.height}: rotation median {np.median(rot):.2f} / max {np.max(rot):.2f}"
+            f" deg, origin median {np.median(pos) * 1000:.2f} / max {np.max(pos) * 1000:.2f} mm, "
+            f"work-area point max {np.max(work) * 1000:.2f} mm, {np.median(times) * 1000:.1f} ms"
+        )
+
+
+def bench_write_recording(T: int) -> None:
+    import tempfile
+
+    from tracking.render import write_recording
+    from tracking.world import simulate_task
+
+    traj = simulate_task("SPRINKLE", 7)
+    traj.hand, traj.object_pose = traj.hand[:T], traj.object_pose[:T]
+    T = len(traj)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        folder = write_recording(Path(tmp) / "take", traj)
+        elapsed = time.perf_counter() - t0
+        size = sum(f.stat().st_size for f in folder.rglob("*.png"))
+    print(
+        f"write_recording: {T} frames at 320x240 in {elapsed:.1f} s "
+        f"({T / elapsed:.0f} fps, {size / 2**20:.0f} MB of PNGs)"
+    )
+
+
 def bench_objects(T: int) -> None:
     print("object tracking (MUG lifted and tilted; segmentation + ICP, frames in memory)")
     for width in (320, 640):
@@ -79,14 +129,15 @@ def bench_objects(T: int) -> None:
 
 
 def bench_hand(T: int) -> None:
-    print("hand tracking (model 6% larger than the rendered hand; 320x240, camera at 0.6 m)")
+    print("hand tracking (320x240, camera at 0.6 m; the fitted model is off in size)")
     intr = KINECT.scaled(320)
     pose = default_camera(target=(0.45, 0.08, 0.12), distance=0.6)
     table = TableFrame(pose)
     traj = hand_motion(T)
     frames = _frames(traj, intr, pose)
-    for name in ("fast", "default", "accurate"):
-        trk = HandTracker(HandGeometry(scale=1.06), **HAND_BUDGETS[name])
+    runs = [("fast", 1.06), ("default", 1.06), ("accurate", 1.06), ("fast", 1.08), ("fast", 0.94)]
+    for name, scale in runs:
+        trk = HandTracker(HandGeometry(scale=scale), **HAND_BUDGETS[name])
         trk.reset(traj.hand[0])
         est, elapsed = [traj.hand[0]], 0.0
         for f in frames[1:]:
@@ -102,9 +153,9 @@ def bench_hand(T: int) -> None:
         palm = np.linalg.norm(est[:, :3] - traj.hand[:, :3], axis=1)
         ang = np.degrees(np.abs(est[:, REPORTED_COLUMNS] - traj.hand[:, REPORTED_COLUMNS]))
         print(
-            f"  {name:8s} {HAND_BUDGETS[name]}: {(T - 1) / elapsed:5.1f} fps   mean joint error "
-            f"{np.mean(je) * 1000:.1f} mm, palm median {np.median(palm) * 1000:.1f} mm, "
-            f"index/middle/ring angles median {np.median(ang):.1f} deg"
+            f"  {name:8s} model {scale - 1:+4.0%} {HAND_BUDGETS[name]}: {(T - 1) / elapsed:5.1f} fps"
+            f"   mean joint error {np.mean(je) * 1000:.1f} mm, palm median "
+            f"{np.median(palm) * 1000:.1f} mm, index/middle/ring angles median {np.median(ang):.1f} deg"
         )
 
 
@@ -156,6 +207,8 @@ def main() -> None:
     ap.add_argument("--no-tasks", action="store_true", help="skip the per-task pipeline runs")
     ap.add_argument("--task-width", type=int, default=640, help="image width for the tasks")
     args = ap.parse_args()
+    bench_chessboard()
+    bench_write_recording(60 if args.quick else 240)
     bench_objects(40 if args.quick else 120)
     bench_hand(16 if args.quick else 40)
     if not args.no_tasks:

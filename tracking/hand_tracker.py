@@ -18,6 +18,12 @@ et al., BMVC 2011):
   occluder), seeded around the previous solution; ``"lm+pso"`` runs the swarm after
   the local fit, which rescues frames where the local fit is caught in a wrong basin.
 
+Each frame's fit starts from the best (lowest data cost) of a few seeds: the
+constant-velocity prediction of the palm's position and rotation, the last pose,
+and, given the object's motion, the last pose carried rigidly with the object (the
+object's ICP is more accurate than any motion model of a hand that shakes or turns
+it over; a hand that does not hold it scores worse from that seed).
+
 Budgets (LM iterations, particles x generations, tile size) are arguments.
 """
 

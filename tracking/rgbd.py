@@ -6,9 +6,12 @@ Pipeline per recording (DATA_FORMAT.md, "RGB-D recordings"):
 2. the table frame from the chessboard in the first frames (the detection with the
    lowest reprojection error of the first ``calibration_frames``; if the board is
    covered in all of them, of a dozen frames spread over the rest, with a warning);
-3. per frame: blue-object and skin masks gated to points above the table; the object
-   by ICP (:class:`tracking.objects.ObjectTracker`), the hand by the model-based fit
-   (:class:`tracking.hand_tracker.HandTracker`) with the object as an occluder;
+3. per frame: blue-object and skin masks gated to points above the table (skin by a
+   colour model of the user's hand fitted to the first frame that shows it,
+   :class:`tracking.segmentation.SkinModel`); the object by ICP
+   (:class:`tracking.objects.ObjectTracker`), then the hand by the model-based fit
+   (:class:`tracking.hand_tracker.HandTracker`) with the object as an occluder and
+   the object's motion since the last frame as a prediction of a holding hand's;
 4. the columns: palm position and quaternion, the index/middle/ring angles, object
    position and quaternion, all in the table frame, NaN where lost, quaternions made
    sign-continuous over time.
