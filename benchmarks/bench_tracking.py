@@ -7,7 +7,8 @@ Prints, on one core:
 - object tracking (segmentation + back-projection + ICP) frames per second at
   320 x 240 and 640 x 480, with the pose errors;
 - hand tracking frames per second and mean joint error at three budgets, fitting a
-  hand model 6% larger than the rendered one (and 8% larger, 6% smaller);
+  hand model 6% larger than the rendered one (and 8% larger, 6% smaller, and 6%
+  smaller with the size fitted on the first frame);
 - per task of tracking.world (one performance each): object position / orientation,
   palm position and index/middle/ring angle errors through the whole pipeline.
 
@@ -135,25 +136,36 @@ def bench_hand(T: int) -> None:
     table = TableFrame(pose)
     traj = hand_motion(T)
     frames = _frames(traj, intr, pose)
-    runs = [("fast", 1.06), ("default", 1.06), ("accurate", 1.06), ("fast", 1.08), ("fast", 0.94)]
-    for name, scale in runs:
+    runs = [("fast", 1.06, False), ("default", 1.06, False), ("accurate", 1.06, False)]
+    runs += [("fast", 1.08, False), ("fast", 0.94, False), ("fast", 0.94, True)]
+
+    def observe(f):
+        depth = f.depth * 0.001
+        gate = depth_gate(depth, intr, table)
+        skin = largest_blobs(skin_mask(f.color) & gate)
+        return observe_hand(depth, skin, blue_mask(f.color) & gate, intr, table)
+
+    for name, scale, search in runs:
         trk = HandTracker(HandGeometry(scale=scale), **HAND_BUDGETS[name])
         trk.reset(traj.hand[0])
+        size = f"model {scale - 1:+4.0%}"
+        if search:  # the size chosen on the first frame (as track_recording does)
+            t0 = time.perf_counter()
+            trk.fit_size(observe(frames[0]))
+            fitted = trk.geometry.scale - 1
+            size += f" -> {fitted:+4.0%} fitted in {time.perf_counter() - t0:.1f} s"
+            trk.reset(traj.hand[0])
         est, elapsed = [traj.hand[0]], 0.0
         for f in frames[1:]:
             t0 = time.perf_counter()
-            depth = f.depth * 0.001
-            gate = depth_gate(depth, intr, table)
-            skin = largest_blobs(skin_mask(f.color) & gate)
-            obs = observe_hand(depth, skin, blue_mask(f.color) & gate, intr, table)
-            est.append(trk.update(obs).params)
+            est.append(trk.update(observe(f)).params)
             elapsed += time.perf_counter() - t0
         est = np.array(est)
         je = joint_error(est, traj.hand)
         palm = np.linalg.norm(est[:, :3] - traj.hand[:, :3], axis=1)
         ang = np.degrees(np.abs(est[:, REPORTED_COLUMNS] - traj.hand[:, REPORTED_COLUMNS]))
         print(
-            f"  {name:8s} model {scale - 1:+4.0%} {HAND_BUDGETS[name]}: {(T - 1) / elapsed:5.1f} fps"
+            f"  {name:8s} {size} {HAND_BUDGETS[name]}: {(T - 1) / elapsed:5.1f} fps"
             f"   mean joint error {np.mean(je) * 1000:.1f} mm, palm median "
             f"{np.median(palm) * 1000:.1f} mm, index/middle/ring angles median {np.median(ang):.1f} deg"
         )

@@ -23,8 +23,8 @@ POSE = default_camera(target=(0.45, 0.08, 0.12), distance=0.6)
 TABLE = TableFrame(POSE)
 
 
-def _observations(traj, seed=0):
-    r = Renderer(KINECT_QVGA, POSE)
+def _observations(traj, seed=0, drawn=None):
+    r = Renderer(KINECT_QVGA, POSE, hand_geometry=drawn)
     rng = np.random.default_rng(seed)
     out = []
     for t in range(len(traj)):
@@ -148,6 +148,25 @@ def test_follows_a_held_object_through_turns_and_shakes():
     )
     assert np.median(palm) <= 0.005 and np.max(palm) <= 0.010
     assert np.max(turn) <= 8.0
+
+
+def test_fits_the_hand_size():
+    """A model 8% smaller than the hand loses the closing fist (the shorter fingers
+    straighten to reach the points); the size fitted to the first frame errs on the
+    large side and tracks it (the cost's minimum lies a few % above the true size)."""
+    traj = hand_motion(24)
+    obs = _observations(traj, drawn=HandGeometry(scale=1.08))
+    errors = {}
+    for search in (False, True):
+        trk = HandTracker(HandGeometry())
+        trk.reset(traj.hand[0])
+        if search:
+            assert 1.06 <= trk.fit_size(obs[0]) <= 1.15
+        est = np.array([traj.hand[0]] + [trk.update(o).params for o in obs[1:]])
+        errors[search] = np.mean(joint_error(est, traj.hand))
+    assert errors[True] <= 0.006 and errors[False] > errors[True] + 0.002
+    with pytest.raises(ValueError, match="current pose"):
+        HandTracker().fit_size(obs[0])
 
 
 def test_initialises_without_known_pose(motion):

@@ -29,10 +29,13 @@ def _copy(folder, tmp_path):
     return dst
 
 
-def test_tracks_recording(recording, tmp_path):
+@pytest.mark.parametrize("hand_scale", [1.06, "auto"])
+def test_tracks_recording(recording, tmp_path, hand_scale):
+    """With a model 6% larger than the drawn hand, and with the size fitted to the
+    first frame (the default)."""
     traj, folder = recording
     done = []
-    f = track_recording(folder, progress=lambda i, n: done.append((i, n)), hand_scale=1.06)
+    f = track_recording(folder, progress=lambda i, n: done.append((i, n)), hand_scale=hand_scale)
     assert done[-1] == (24, 24)
     assert set(FEATURE_COLUMNS) <= set(f) and len(f["frame"]) == 24
     assert list(f["object"][:1]) == ["MUG"]
@@ -44,6 +47,8 @@ def test_tracks_recording(recording, tmp_path):
     # quaternions are sign-continuous
     q = np.stack([f[c] for c in ("object_qw", "object_qx", "object_qy", "object_qz")], 1)
     assert np.all(np.sum(q[1:] * q[:-1], axis=1) > 0)
+    with pytest.raises(ValueError, match="hand_scale"):
+        track_recording(folder, hand_scale="large")
     out = write_features_csv(f, tmp_path / "take.csv")
     assert out.read_text().splitlines()[0].count(",") >= len(FEATURE_COLUMNS)
     with pytest.raises(FileExistsError):

@@ -29,7 +29,7 @@ Budgets (LM iterations, particles x generations, tile size) are arguments.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -47,9 +47,13 @@ __all__ = [
     "render_tiles",
     "tile_objective",
     "initial_guesses",
+    "SIZE_FACTORS",
 ]
 
 _N_DOF = N_PARAMS - 1  # 26: the quaternion's 4 numbers are 3 degrees of freedom
+
+#: Relative model sizes :meth:`HandTracker.fit_size` tries by default (then refines).
+SIZE_FACTORS = np.array([0.88, 0.94, 1.0, 1.06, 1.12, 1.18])
 
 
 @dataclass(frozen=True)
@@ -354,6 +358,9 @@ class HandTracker:
         A fit whose RMS residual (metres) exceeds this is a lost hand (the track is
         reset and re-initialised next frame).
     seed : int
+    size_search : bool
+        When the track first starts from the observed points (not from a known pose),
+        also choose the model's size (:meth:`fit_size`) and keep it from then on.
     """
 
     def __init__(
@@ -367,6 +374,7 @@ class HandTracker:
         min_points: int = 40,
         max_rms: float = 0.012,
         seed: int = 0,
+        size_search: bool = False,
     ):
         if method not in ("lm", "pso", "lm+pso"):
             raise ValueError(f"method must be 'lm', 'pso' or 'lm+pso', got {method!r}")
@@ -379,6 +387,8 @@ class HandTracker:
         self.min_points = min_points
         self.max_rms = max_rms
         self.rng = np.random.default_rng(seed)
+        self.size_search = size_search
+        self._size_fitted = False
         self.params: np.ndarray | None = None
         self._prev: np.ndarray | None = None
         # weights: silhouette residuals vs point distances, prior on angles (per point)
@@ -390,6 +400,68 @@ class HandTracker:
         """Forget the track; with ``params`` (27,) start from that known pose."""
         self.params = None if params is None else clamp_params(np.array(params, float))
         self._prev = None
+
+    def fit_size(self, obs: HandObservation, factors: np.ndarray = SIZE_FACTORS) -> float:
+        """Rescale the model to the size that best explains one frame.
+
+        From the current pose, the model at each size ``factor * geometry.scale`` is
+        fitted by LM (the per-frame iterations), the grid's best is refined by a
+        parabola through it and its neighbours, and the size of the lowest cost is
+        kept, together with its fit.  The cost's minimum lies 3-8% above the
+        observed hand's size (the sphere model is slimmer than a real hand), which is
+        the side a model may err on: a model 6% smaller than the hand straightens its
+        shorter fingers to reach the points and loses the closing fist (TRACKING.md,
+        benchmarks/bench_tracking.py).
+
+        Parameters
+        ----------
+        obs : HandObservation
+        factors : ndarray, shape (K,)
+            Relative sizes to try.
+
+        Returns
+        -------
+        float
+            The chosen factor.
+
+        References
+        ----------
+        Tkach, Tagliasacchi, Remelli, Pauly, Fitzgibbon, "Online generative model
+        personalization for hand tracking", SIGGRAPH Asia 2017 (the model's shape
+        fitted to the user; here only its overall size).
+        """
+        if self.params is None:
+            raise ValueError("fit_size needs a current pose: call reset(params) or update first")
+        self.params, _, factor = self._fit_size(self.params, obs, factors)
+        self._prev = None
+        return factor
+
+    def _fit_size(self, params, obs, factors=SIZE_FACTORS):
+        """(params, cost, factor) of the best size; sets the geometry to it.
+
+        The cost is smooth in the size: after the grid, the vertex of the parabola
+        through the best factor and its two neighbours is fitted too (a finer grid
+        would cost one LM fit per point).
+        """
+        base, sil = self.geometry, self._allowed(obs)
+
+        def fit(f):
+            self.geometry = replace(base, scale=base.scale * float(f))
+            return (*self._lm(params, obs, self.iterations, sil), float(f))
+
+        fits = [fit(f) for f in factors]
+        k = int(np.argmin([c for _, c, _ in fits]))
+        if 0 < k < len(fits) - 1:
+            (_, c0, f0), (_, c1, f1), (_, c2, f2) = fits[k - 1 : k + 2]
+            denom = (f0 - f1) * (f0 - f2) * (f1 - f2)
+            a = (f2 * (c1 - c0) + f1 * (c0 - c2) + f0 * (c2 - c1)) / denom
+            b = (f2 * f2 * (c0 - c1) + f1 * f1 * (c2 - c0) + f0 * f0 * (c1 - c2)) / denom
+            if a > 0:
+                fits.append(fit(np.clip(-b / (2 * a), f0, f2)))
+        best = min(fits, key=lambda fit: fit[1])
+        self.geometry = replace(base, scale=base.scale * best[2])
+        self._size_fitted = True
+        return best
 
     # ------------------------------------------------------------ LM pieces
     def _allowed(self, obs: HandObservation):
@@ -575,6 +647,8 @@ class HandTracker:
                 if best is None or cost < best[1]:
                     best = (p, cost)
             params, cost = best
+            if self.size_search and not self._size_fitted and cost <= self.max_rms**2:
+                params, cost, _ = self._fit_size(params, obs)
         else:
             seeds = self._seeds(object_motion)
             sil = self._allowed(obs)

@@ -328,7 +328,7 @@ def track_recording(
     folder: str | os.PathLike,
     progress: Callable[[int, int], None] | None = None,
     hand_budget: str | dict = "default",
-    hand_scale: float = 1.0,
+    hand_scale: float | str = "auto",
     calibration_frames: int = 5,
     track_hand: bool = True,
 ) -> dict[str, np.ndarray]:
@@ -342,8 +342,9 @@ def track_recording(
         Called after each frame.
     hand_budget : str or dict
         A name of :data:`HAND_BUDGETS` or keyword arguments of :class:`HandTracker`.
-    hand_scale : float
-        Size of the fitted hand relative to the built-in model.
+    hand_scale : float or "auto"
+        Size of the fitted hand relative to the built-in model; ``"auto"`` (default)
+        chooses it when the hand is first found (:meth:`HandTracker.fit_size`).
     calibration_frames : int
         How many first frames may show the chessboard (later frames are searched,
         with a warning, when none of these does).
@@ -370,6 +371,7 @@ def track_recording(
                 f"hand_budget must be one of {list(HAND_BUDGETS)}, got {hand_budget!r}"
             )
         hand_budget = HAND_BUDGETS[hand_budget]
+    _check_hand_scale(hand_scale)
     table = _calibrate(rec, calibration_frames)
     tracker = FrameTracker(
         rec.intr, table, rec.object_class, rec.hand, hand_budget, hand_scale, track_hand
@@ -395,7 +397,9 @@ class FrameTracker:
     hand_side : {"right", "left"}
     hand_budget : dict
         Keyword arguments of :class:`HandTracker`.
-    hand_scale : float
+    hand_scale : float or "auto"
+        Size of the fitted hand relative to the built-in model; ``"auto"`` chooses it
+        when the hand is first found (:meth:`HandTracker.fit_size`).
     track_hand : bool
     adapt_skin : bool
         Fit a colour model of the user's skin (:class:`SkinModel`) to the first frame
@@ -410,14 +414,17 @@ class FrameTracker:
         object_class: str,
         hand_side: str = "right",
         hand_budget: dict | None = None,
-        hand_scale: float = 1.0,
+        hand_scale: float | str = 1.0,
         track_hand: bool = True,
         adapt_skin: bool = True,
     ):
         self.intr, self.table = intr, table
         self.objects = ObjectTracker(surface_model(object_class))
+        _check_hand_scale(hand_scale)
+        auto = hand_scale == "auto"
         self.hands = HandTracker(
-            HandGeometry(scale=hand_scale, side=hand_side), **(hand_budget or {})
+            HandGeometry(scale=1.0 if auto else float(hand_scale), side=hand_side),
+            **{"size_search": auto, **(hand_budget or {})},
         )
         self.track_hand = track_hand
         self.rng = np.random.default_rng(0)
@@ -461,6 +468,15 @@ class FrameTracker:
             hand = self.hands.update(obs, arm, _rigid_motion(self._last_object, obj)).params
         self._last_object = obj
         return hand, obj
+
+
+def _check_hand_scale(hand_scale) -> None:
+    if hand_scale != "auto" and (
+        isinstance(hand_scale, bool | str)
+        or not isinstance(hand_scale, int | float)
+        or not 0.5 <= hand_scale <= 2.0
+    ):
+        raise ValueError(f"hand_scale must be 'auto' or a number in [0.5, 2], got {hand_scale!r}")
 
 
 def _rigid_motion(before: np.ndarray | None, after: np.ndarray):
