@@ -7,11 +7,13 @@ What an HHMM spec's observation node may ask of its columns (docs/hhmm_spec.md):
   made continuous through time (each frame on the side of the last valid one) and the
   whole sequence is then put on the hemisphere of its first valid frame (w >= 0).
   The rule is causal, so the online recogniser computes the same features.
-* ``transform: up | norm | planar``: a per-frame function of the (relative) columns.
-  ``up`` turns a quaternion into the world's up axis in the body frame (the vertical
-  component of each body axis; the z-component is the cosine of the tilt), which is
-  the same for q and -q and for any heading of the scene, unlike raw quaternion
-  components; ``norm`` is the Euclidean length (a distance, 1 dim); ``planar`` maps a
+* ``transform: up | tilt | norm | planar``: a per-frame function of the (relative)
+  columns.  ``up`` turns a quaternion into the world's up axis in the body frame (the
+  vertical component of each body axis; the z-component is the cosine of the tilt),
+  which is the same for q and -q and for any heading of the scene, unlike raw
+  quaternion components; ``tilt`` is that z-component alone (for bodies symmetric
+  about their z axis, whose other two components depend on how they are turned);
+  ``norm`` is the Euclidean length (a distance, 1 dim); ``planar`` maps a
   3-vector to (horizontal length, vertical component), the same whatever the azimuth
   at which the object stands.
 * ``origin: start``: subtract the first frame in which every column is observed
@@ -51,6 +53,7 @@ __all__ = [
     "DERIVED",
     "quaternion_hemisphere",
     "quaternion_up",
+    "quaternion_tilt",
     "planar",
     "norm",
     "backward_difference",
@@ -122,6 +125,16 @@ def quaternion_up(q: np.ndarray) -> np.ndarray:
     return np.column_stack([s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)])
 
 
+def quaternion_tilt(q: np.ndarray) -> np.ndarray:
+    """Cosine of the angle between the body's z axis and the world's up, shape (T, 1).
+
+    The last component of :func:`quaternion_up`: for a body that is symmetric about its
+    z axis (a mug, a bottle) the other two depend on how it happens to be turned, the
+    tilt does not.
+    """
+    return quaternion_up(q)[:, 2:]
+
+
 def planar(v: np.ndarray) -> np.ndarray:
     """(Horizontal length, vertical component) of 3-vectors: ``(hypot(x, y), z)``.
 
@@ -150,6 +163,7 @@ def norm(v: np.ndarray) -> np.ndarray:
 #: None, required input dim or None)
 TRANSFORMS: dict[str, tuple] = {
     "up": (quaternion_up, lambda d: 3, 4),
+    "tilt": (quaternion_tilt, lambda d: 1, 4),
     "planar": (planar, lambda d: 2, 3),
     "norm": (norm, lambda d: 1, None),
 }
@@ -242,7 +256,7 @@ class ObservationFeatures:
         For a discrete node: its states (then no transform applies).
     relative_to : sequence of str, optional
         Columns subtracted from ``columns`` (same count) before anything else.
-    transform : {'up', 'planar', 'norm'}, optional
+    transform : {'up', 'tilt', 'planar', 'norm'}, optional
         A per-frame function applied before the velocities (see :data:`TRANSFORMS`).
     origin : {'start'}, optional
         Subtract the first frame in which every column is observed.

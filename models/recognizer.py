@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 import re
 import time
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,7 @@ from typing import Any
 import numpy as np
 
 import dbn
+import dbn.cpds
 
 from ._sequence_obs import (
     SequenceObservation,
@@ -274,7 +276,6 @@ class Recognizer:
         ('peak': with one task per sequence, max_t P(Q_t = k | y) is P(task = k | y)
         wherever the task surely runs), or the largest posterior mass summed over the
         frames ('mass', which favours long tasks).
-
     Attributes
     ----------
     model : HHMM
@@ -290,6 +291,8 @@ class Recognizer:
         bottom_level: str | None = None,
         decode: str = "frame",
         sequence_rule: str = "peak",
+        backoff: bool = True,
+        backoff_min_count: float = 0.5,
     ):
         if top not in ("unsupervised", "supervised"):
             raise dbn.errors.ParameterError(
@@ -307,6 +310,8 @@ class Recognizer:
         self.top = top
         self.decode = decode
         self.sequence_rule = sequence_rule
+        self.backoff = bool(backoff)
+        self.backoff_min_count = float(backoff_min_count)
         self.top_level = top_level or self.model.levels[0]
         self.bottom_level = bottom_level or self.model.levels[-1]
         for name in (self.top_level, self.bottom_level):
@@ -355,11 +360,94 @@ class Recognizer:
             raise dbn.errors.EvidenceError("no training sequences")
         start = time.perf_counter()
         evidence = [self._evidence(s, True) for s in seqs]
-        self.model.fit(evidence, max_iter=max_iter, tol=tol, seed=seed, **kwargs)
+        backoff = self.backoff and self._context_nodes()
+        with warnings.catch_warnings():
+            if backoff:  # the backoff below fills the configurations EM had no data for
+                warnings.filterwarnings(
+                    "ignore", ".*: no expected data for parent", dbn.cpds.DegenerateEMWarning
+                )
+            self.model.fit(evidence, max_iter=max_iter, tol=tol, seed=seed, **kwargs)
+            if backoff:
+                self._back_off(evidence, max_iter, tol, seed)
         if self.sequence_observations:
             self._fit_sequence_observations(seqs, evidence)
         self.fit_time_ = time.perf_counter() - start
         return self
+
+    def _context_nodes(self) -> list:
+        """Continuous observation nodes that depend on the bottom level and on others
+        (context-dependent primitive models, e.g. ``depends_on: [task, primitive]``)."""
+        bottom = self.bottom_level
+        return [
+            ob
+            for ob in self.model.structure.observations
+            if ob.type != "discrete" and bottom in ob.depends_on and len(ob.depends_on) > 1
+        ]
+
+    def _back_off(self, evidence, max_iter, tol, seed) -> None:
+        """Give every parent configuration of a context-dependent node that had no
+        training frames the node's context-independent model.
+
+        A model of the primitive given the task (``depends_on: [task, primitive]``) has
+        no data for a pair the training sequences never showed (a grasp a task was not
+        performed with), and EM leaves such a configuration at its arbitrary starting
+        point.  Here the node is also fitted on the bottom level alone (the primitive
+        labels observed), and configurations whose expected count is below
+        ``backoff_min_count`` frames take that shared model: backing off, as speech
+        recognisers back off from context-dependent to context-independent phone
+        models.  Configurations with data keep their EM estimates.  The expected count
+        of a configuration is sum_t prod_d P(Q^d_t = k_d | y, labels) over the node's
+        levels, exact where all but one of them are observed (the primitive labels).
+        """
+        nodes = self._context_nodes()
+        bottom = self.bottom_level
+        states = list(self.model.states(bottom))
+        spec: dict[str, Any] = {
+            "kind": "dbn",
+            "nodes": {bottom: {"type": "discrete", "states": states}},
+        }
+        for ob in nodes:
+            decl = {k: v for k, v in ob.node.items() if k not in ("cpd", "weight")}
+            spec["nodes"][ob.name] = {**decl, "parents": [bottom]}
+        node_evidence = [self.model.evidence(e) for e in evidence]
+        batch = [
+            {k: ev[k] for k in [bottom, *(ob.name for ob in nodes)] if k in ev}
+            for ev in node_evidence
+        ]
+        batch = [b for b in batch if bottom in b and (b[bottom] >= 0).any()]
+        if not batch:
+            return  # no labels of the bottom level: nothing to back off to
+        shared = dbn.load(spec)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", dbn.cpds.DegenerateEMWarning)
+            shared.fit(batch, max_iter=max_iter, tol=tol, seed=seed)
+        posterior = self.model.predict_proba(evidence)
+        cards = {lv.name: lv.card for lv in self.model.structure.levels}
+        net = self.model.dbn
+        for ob in nodes:
+            axes = [cards[d] for d in ob.depends_on]
+            counts = np.zeros(axes)
+            for p in posterior:
+                joint = p[ob.depends_on[0]]
+                for d in ob.depends_on[1:]:
+                    joint = np.einsum("t...,tk->t...k", joint, p[d])
+                counts += joint.sum(axis=0)
+            empty = counts.reshape(-1) < self.backoff_min_count
+            if not empty.any():
+                continue
+            # the bottom level's state in every configuration (row-major, last fastest)
+            rows = np.indices(axes).reshape(len(axes), -1)[list(ob.depends_on).index(bottom)]
+            cpd, fallback = net.cpds[ob.name], shared.cpds[ob.name]
+            data: dict[str, Any] = {"covariance": cpd.covariance, "frozen": cpd.frozen}
+            for key in type(cpd)._ARRAYS:
+                arr = np.array(getattr(cpd, key), dtype=float)
+                if not (key == "cov" and cpd.covariance == "tied"):
+                    arr[empty] = np.asarray(getattr(fallback, key))[rows[empty]]
+                data[key] = arr
+            net.cpds[ob.name] = type(cpd).from_dict(
+                data, ob.name, list(ob.depends_on), axes, prior=ob.node.get("prior")
+            )
+        self.model._read_back()  # to_spec / save carry the backed-off parameters
 
     def _choice_weights(self, seqs, evidence) -> np.ndarray:
         """Each training sequence's top-level choice, shape (n, K): the labels with
