@@ -336,3 +336,46 @@ def test_paper_protocol_on_the_simulator(tmp_path):
     assert ev.task_accuracy > 0.3
     assert ev.task_confusion.shape == (8, 8)
     assert ev.primitive_confusion.shape == (19, 19)
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::dbn.cpds.DegenerateEMWarning")
+def test_hhmm_beats_both_baselines_on_the_reduced_paper_protocol():
+    """The paper's protocol at reduced size (EM 3 iterations instead of 10; two
+    simulated datasets, seeds 1 and 2): train on repetitions 1-2 of every task, test on
+    3-4.  The HHMM must beat the per-task flat HMMs on task accuracy and the frame-wise
+    GMM on primitive accuracy, frames pooled over both datasets (specs/activity.yaml's
+    features for all three).  Where the flat HMMs get every sequence right they score
+    1.0 (they give every frame the sequence's task, and APPRH / RETRT frames do not
+    count), so the margin comes from sequences the HHMM gets right and they do not."""
+    pytest.importorskip("tracking.world")
+    from models._paper_protocol import evaluate_split, simulate
+    from models.hhmm import load_spec
+
+    spec = load_spec(DEFAULT_SPEC)
+    totals = {"hhmm_task": 0.0, "hmm_task": 0.0, "hhmm_prim": 0.0, "gmm_prim": 0.0}
+    weights = {"task": 0, "prim": 0}
+    for seed in (1, 2):
+        res = evaluate_split(spec, simulate(4, seed), max_iter=3)
+        hhmm, gmm, hmm = res["hhmm_unsupervised"], res["gmm"], res["hmm"]
+        # the flat HMMs name a task in every frame, so their counts cover every task
+        # frame (the HHMM's leave out task frames it calls APPRH or RETRT)
+        n_task, n_prim = int(hmm.task_counts.sum()), int(hhmm.primitive_counts.sum())
+        totals["hhmm_task"] += hhmm.task_accuracy * n_task
+        totals["hmm_task"] += hmm.task_accuracy * n_task
+        totals["hhmm_prim"] += hhmm.primitive_accuracy * n_prim
+        totals["gmm_prim"] += gmm.primitive_accuracy * n_prim
+        weights["task"] += n_task
+        weights["prim"] += n_prim
+        assert hhmm.sequence_accuracy == 1.0
+    hhmm_task, hmm_task = (
+        totals["hhmm_task"] / weights["task"],
+        totals["hmm_task"] / weights["task"],
+    )
+    hhmm_prim, gmm_prim = (
+        totals["hhmm_prim"] / weights["prim"],
+        totals["gmm_prim"] / weights["prim"],
+    )
+    assert hhmm_task > hmm_task + 0.02, (hhmm_task, hmm_task)
+    assert hhmm_prim > gmm_prim + 0.05, (hhmm_prim, gmm_prim)
+    assert hhmm_task > 0.91 and hhmm_prim > 0.85  # the paper: 0.91 / 0.88
