@@ -8,7 +8,13 @@ conventions of DATA_FORMAT.md and the evaluation protocol of the paper (sec. V):
   (``top="supervised"``);
 * prediction per frame is the marginal MAP of each level (the paper's "maximum
   likelihood estimator"), and also the Viterbi joint path; per sequence, the task
-  with the largest posterior mass over the frames;
+  whose posterior peaks highest (``sequence_rule``), and optionally that task in every
+  frame the top level gives to a task (``decode='sequence'``);
+* constant attributes of a sequence (the object class; the spec's
+  ``sequence_observations``) are entered once, on the top level's choice
+  (:mod:`models._sequence_obs`);
+* observation nodes that depend on the task and the primitive back off to a shared
+  primitive model for pairs the training data never showed (``backoff``);
 * evaluation gives Tables IV and V: row-normalised confusion matrices in percent,
   with the frame-level accuracies of DATA_FORMAT.md ("The hierarchy the labels
   imply": a frame's top-level truth is APPRH or RETRT where its primitive is one of
@@ -541,12 +547,11 @@ class Recognizer:
             frame_top = pt.argmax(axis=1)
             if self.decode == "sequence" and tasks:
                 # collapse the tasks into one "some task" state, then name it
-                indep = [i for i in range(len(top_states)) if i not in tasks]
+                indep = np.array([i for i in range(len(top_states)) if i not in tasks], int)
                 merged = np.column_stack([pt[:, indep], pt[:, tasks].sum(axis=1)])
                 pick = merged.argmax(axis=1)
-                frame_top = np.where(
-                    pick == len(indep), best, np.asarray(indep)[np.minimum(pick, len(indep) - 1)]
-                )
+                named = np.append(indep, best)  # the last column is "some task"
+                frame_top = named[pick]
             out.append(
                 {
                     "task": [top_states[i] for i in frame_top],

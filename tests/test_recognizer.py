@@ -273,6 +273,65 @@ def test_sequence_observation_errors():
         sequence_value({"object": ["cup", "box"]}, rec.sequence_observations[0])
 
 
+# ---------------------------------------------------------------------- backoff, decoding
+def _tiny_context_dependent() -> dict:
+    """TINY with a task-specific observation model and a pair (B, p2) that the grammar
+    allows but the training data never shows."""
+    spec = copy.deepcopy(TINY)
+    del spec["observations"]["thing"]
+    spec["observations"]["x"]["depends_on"] = ["task", "primitive"]
+    spec["levels"][1]["models"]["B"] = {
+        "children": ["p1", "p2", "p3"],
+        "grammar": {
+            "starts": ["p1"],
+            "successors": {"p1": ["p2", "p3"]},
+            "exits": ["p2", "p3"],
+            "duration": 8,
+        },
+    }
+    return spec
+
+
+@pytest.mark.filterwarnings("ignore::dbn.cpds.DegenerateEMWarning")
+def test_unseen_task_primitive_pair_backs_off_to_the_shared_model(tiny_data, tmp_path):
+    train, _ = split_by_repetition(tiny_data)
+    # the task level observed: A's sequences (p1, p2) would otherwise also be B's
+    rec = Recognizer(_tiny_context_dependent(), top="supervised").fit(train, max_iter=5)
+    cpd = rec.model.dbn.cpds["x"]
+    tasks, prims = rec.model.states("task"), rec.model.states("primitive")
+    config = lambda k, p: tasks.index(k) * len(prims) + prims.index(p)  # noqa: E731
+    scaler = rec.model.features.features["x"]
+    # (B, p2) had no frame: it takes the primitive-only fit of p2, which is A's p2 data
+    seen, unseen = cpd.mean[config("A", "p2")], cpd.mean[config("B", "p2")]
+    np.testing.assert_allclose(unseen * scaler.scale + scaler.mean, MEANS["p2"], atol=0.3)
+    np.testing.assert_allclose(unseen, seen, atol=0.2)
+    # and a B performed with p2 is recognised, with its primitives
+    rng = np.random.default_rng(5)
+    probe = tiny_sequence("A", 9, rng)
+    probe["task"] = ["B"] * len(probe["task"])
+    probe["object"] = ["box"] * len(probe["task"])
+    pred = rec.predict([probe])[0]
+    assert pred["sequence_task"] in ("A", "B")
+    assert np.mean(np.array(pred["primitive"]) == np.array(probe["primitive"])) > 0.85
+    rec.model.save(tmp_path / "m.npz")
+    back = Recognizer(dbn.load_model(tmp_path / "m.npz"))
+    np.testing.assert_allclose(back.model.dbn.cpds["x"].mean, cpd.mean)
+    plain = Recognizer(_tiny_context_dependent(), top="supervised", backoff=False)
+    plain.fit(train, max_iter=5)
+    assert not np.allclose(plain.model.dbn.cpds["x"].mean[config("B", "p2")], unseen, atol=0.2)
+
+
+def test_sequence_decode_gives_task_frames_the_sequence_task(tiny_data):
+    train, test = split_by_repetition(tiny_data)
+    rec = Recognizer(TINY, decode="sequence").fit(train, max_iter=5)
+    for p in rec.predict(test):
+        tasks_named = {t for t in p["task"] if t not in ("APPRH", "RETRT")}
+        assert tasks_named == {p["sequence_task"]}
+        assert sum(p["sequence_proba"].values()) == pytest.approx(1.0)
+    with pytest.raises(dbn.errors.ParameterError, match="decode"):
+        Recognizer(TINY, decode="viterbi")
+
+
 # ---------------------------------------------------------------------- the paper's spec
 def _grammar_accepts(model, tasks_prims: list[tuple[str, str]]) -> bool:
     """True if the spec's tables give a (task, primitive) label run positive probability:
