@@ -29,6 +29,7 @@ import numpy as np
 import yaml
 
 import dbn.cpds
+import dbn.errors
 
 from .baselines import FramewiseGMM, TaskHMMs
 from .recognizer import DEFAULT_SPEC, Recognizer, load_sequences, split_by_repetition
@@ -187,6 +188,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--ablation", action="store_true", help="undo one choice at a time")
     parser.add_argument("--n-jobs", type=int, default=1, help="EM processes per fit")
     parser.add_argument("--jobs", type=int, default=1, help="seeds evaluated in parallel")
+    parser.add_argument("--variants", type=int, nargs="+", help="ablation rows to run (indices)")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore", dbn.cpds.DegenerateEMWarning)
     spec = yaml.safe_load(open(args.spec))
@@ -199,11 +201,17 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"ablation over seeds {seeds} (HHMM, task level hidden in training)")
             print(f"{'':46s} {'task':>6s} {'prim':>6s} {'seq':>6s}")
             rows = []
-            for label, edit, kw in ABLATIONS:
+            chosen = args.variants if args.variants is not None else range(len(ABLATIONS))
+            for label, edit, kw in (ABLATIONS[i] for i in chosen):
                 variant = copy.deepcopy(spec)
                 if edit is not None:
                     edit(variant)
-                res = _over_seeds(pool, variant, args, seeds, ("unsupervised",), False, kw)
+                try:
+                    res = _over_seeds(pool, variant, args, seeds, ("unsupervised",), False, kw)
+                except dbn.errors.ZeroProbabilityError as exc:  # an engine underflow
+                    print(f"{label:46s} failed: {exc}", flush=True)
+                    rows.append((label, None, None, None))
+                    continue
                 row = tuple(
                     _mean(res, "hhmm_unsupervised", a)
                     for a in ("task_accuracy", "primitive_accuracy", "sequence_accuracy")

@@ -373,10 +373,14 @@ class Recognizer:
                     "ignore", ".*: no expected data for parent", dbn.cpds.DegenerateEMWarning
                 )
             self.model.fit(evidence, max_iter=max_iter, tol=tol, seed=seed, **kwargs)
+            posterior = None
+            if backoff or (self.sequence_observations and self.top == "unsupervised"):
+                # P(Q_t | y, labels) of the training sequences, for both steps below
+                posterior = self.model.predict_proba(evidence)
             if backoff:
-                self._back_off(evidence, max_iter, tol, seed)
+                self._back_off(evidence, posterior, max_iter, tol, seed)
         if self.sequence_observations:
-            self._fit_sequence_observations(seqs, evidence)
+            self._fit_sequence_observations(seqs, posterior)
         self.fit_time_ = time.perf_counter() - start
         return self
 
@@ -390,7 +394,7 @@ class Recognizer:
             if ob.type != "discrete" and bottom in ob.depends_on and len(ob.depends_on) > 1
         ]
 
-    def _back_off(self, evidence, max_iter, tol, seed) -> None:
+    def _back_off(self, evidence, posterior, max_iter, tol, seed) -> None:
         """Give every parent configuration of a context-dependent node that had no
         training frames the node's context-independent model.
 
@@ -427,7 +431,6 @@ class Recognizer:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", dbn.cpds.DegenerateEMWarning)
             shared.fit(batch, max_iter=max_iter, tol=tol, seed=seed)
-        posterior = self.model.predict_proba(evidence)
         cards = {lv.name: lv.card for lv in self.model.structure.levels}
         net = self.model.dbn
         for ob in nodes:
@@ -443,19 +446,22 @@ class Recognizer:
                 continue
             # the bottom level's state in every configuration (row-major, last fastest)
             rows = np.indices(axes).reshape(len(axes), -1)[list(ob.depends_on).index(bottom)]
-            cpd, fallback = net.cpds[ob.name], shared.cpds[ob.name]
-            data: dict[str, Any] = {"covariance": cpd.covariance, "frozen": cpd.frozen}
-            for key in type(cpd)._ARRAYS:
-                arr = np.array(getattr(cpd, key), dtype=float)
-                if not (key == "cov" and cpd.covariance == "tied"):
-                    arr[empty] = np.asarray(getattr(fallback, key))[rows[empty]]
+            cpd = net.cpds[ob.name]
+            data, fallback = cpd.to_dict(), shared.cpds[ob.name].to_dict()
+            for key, value in fallback.items():
+                if key in ("covariance", "prior", "frozen"):
+                    continue
+                if key == "cov" and data["covariance"] == "tied":
+                    continue  # one matrix for every configuration: nothing to back off
+                arr = np.array(data[key], dtype=float)
+                arr[empty] = np.asarray(value, dtype=float)[rows[empty]]
                 data[key] = arr
             net.cpds[ob.name] = type(cpd).from_dict(
                 data, ob.name, list(ob.depends_on), axes, prior=ob.node.get("prior")
             )
         self.model._read_back()  # to_spec / save carry the backed-off parameters
 
-    def _choice_weights(self, seqs, evidence) -> np.ndarray:
+    def _choice_weights(self, seqs, posterior) -> np.ndarray:
         """Each training sequence's top-level choice, shape (n, K): the labels with
         ``top='supervised'``, else the model's posterior (the peak over the frames of
         P(Q_t = k | y, labels): the task level stays hidden)."""
@@ -467,11 +473,10 @@ class Recognizer:
                 if task in states:
                     out[i, states.index(task)] = 1.0
             return out
-        proba = self.model.predict_proba(evidence)
-        return np.stack([p[self.top_level].max(axis=0) for p in proba])
+        return np.stack([p[self.top_level].max(axis=0) for p in posterior])
 
-    def _fit_sequence_observations(self, seqs, evidence) -> None:
-        weights = self._choice_weights(seqs, evidence)
+    def _fit_sequence_observations(self, seqs, posterior) -> None:
+        weights = self._choice_weights(seqs, posterior)
         states = list(self.model.states(self.top_level))
         section = self.model.structure.extra.setdefault("sequence_observations", {})
         for obs in self.sequence_observations:
