@@ -335,10 +335,7 @@ class DynamicBayesianNetwork:
                     prev[p] if (part == 1 and i < len(self.previous[node])) else now[p]
                     for i, p in enumerate(pa)
                 ]
-                config = (
-                    cpd.parent_config(np.stack(cols, axis=1)) if cols else np.zeros(n, np.int64)
-                )
-                now[node] = cpd.sample(config, rng)
+                now[node] = cpd.sample_given(cols, n, rng)
                 draws[node].append(now[node])
             prev = now
         out = []

@@ -398,14 +398,8 @@ class BayesianNetwork:
         rng = np.random.default_rng(seed)
         out: dict[str, np.ndarray] = {}
         for node in self.order:
-            cpd = self.cpds[node]
-            pa = self.parents[node]
-            config = (
-                cpd.parent_config(np.stack([out[p] for p in pa], axis=1))
-                if pa
-                else np.zeros(n, np.int64)
-            )
-            out[node] = cpd.sample(config, rng)
+            parents = [out[p] for p in self.parents[node]]
+            out[node] = self.cpds[node].sample_given(parents, n, rng)
         return out
 
     # -------------------------------------------------------------- learning

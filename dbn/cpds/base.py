@@ -149,6 +149,15 @@ class CPD(ABC):
     def sample(self, parent_config: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One draw per entry of ``parent_config`` (N,): shape (N,) or (N, dim)."""
 
+    def sample_given(
+        self, parent_values: Sequence[np.ndarray], n: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        """``n`` draws given the parents' sampled values (one (n,) int array per
+        parent, in the CPD's parent order): the step of ancestral sampling."""
+        if not parent_values:
+            return self.sample(np.zeros(n, np.int64), rng)
+        return self.sample(self.parent_config(np.stack(parent_values, axis=1)), rng)
+
     # ------------------------------------------------------------------ learning
     @abstractmethod
     def init_stats(self) -> dict[str, np.ndarray]:
