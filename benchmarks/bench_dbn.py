@@ -21,8 +21,9 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-import dbn  # noqa: E402
 from _hhmm_dbn import hhmm_dbn_spec  # noqa: E402
+
+import dbn  # noqa: E402
 
 
 def median_time(fn, repeat=5):

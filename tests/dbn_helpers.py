@@ -9,6 +9,27 @@ from dbn.dynamic import DynamicBayesianNetwork
 from dbn.network import BayesianNetwork
 from dbn.variables import Variable
 
+#: AIMA's umbrella world (Russell & Norvig, sec. 15.1), as a spec mapping
+UMBRELLA = {
+    "kind": "dbn",
+    "nodes": {
+        "Rain": {
+            "type": "discrete",
+            "states": ["no", "yes"],
+            "parents": [],
+            "previous": ["Rain"],
+            "initial": {"table": [0.5, 0.5]},
+            "cpd": {"table": [[0.7, 0.3], [0.3, 0.7]]},
+        },
+        "Umbrella": {
+            "type": "discrete",
+            "states": ["no", "yes"],
+            "parents": ["Rain"],
+            "cpd": {"table": [[0.8, 0.2], [0.1, 0.9]]},
+        },
+    },
+}
+
 
 def random_dbn(rng, n_hidden=3, max_card=3, gaussian=True, p_prev=0.6):
     """A random 2TBN: discrete hidden nodes H0..Hk (random intra/inter-slice arcs), a

@@ -5,33 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dbn_helpers import UMBRELLA, random_dbn, unroll, unrolled_evidence
 
 import dbn
 from dbn.errors import EvidenceError, SpecError, ZeroProbabilityError
 
-from dbn_helpers import random_dbn, unroll, unrolled_evidence
-
 GAUSSIAN = True
-
-UMBRELLA = {
-    "kind": "dbn",
-    "nodes": {
-        "Rain": {
-            "type": "discrete",
-            "states": ["no", "yes"],
-            "parents": [],
-            "previous": ["Rain"],
-            "initial": {"table": [0.5, 0.5]},
-            "cpd": {"table": [[0.7, 0.3], [0.3, 0.7]]},
-        },
-        "Umbrella": {
-            "type": "discrete",
-            "states": ["no", "yes"],
-            "parents": ["Rain"],
-            "cpd": {"table": [[0.8, 0.2], [0.1, 0.9]]},
-        },
-    },
-}
 
 
 def test_umbrella_textbook_values():

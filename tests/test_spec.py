@@ -5,35 +5,18 @@ from __future__ import annotations
 import copy
 
 import pytest
+from dbn_helpers import UMBRELLA
 
 import dbn
 from dbn.errors import DBNError, SpecError
 
-GOOD = {
-    "kind": "dbn",
-    "nodes": {
-        "Rain": {
-            "type": "discrete",
-            "states": ["no", "yes"],
-            "parents": [],
-            "previous": ["Rain"],
-            "initial": {"table": [0.5, 0.5]},
-            "cpd": {"table": [[0.7, 0.3], [0.3, 0.7]]},
-        },
-        "Umbrella": {
-            "type": "discrete",
-            "states": ["no", "yes"],
-            "parents": ["Rain"],
-            "cpd": {"table": [[0.8, 0.2], [0.1, 0.9]]},
-        },
-        "Reading": {
-            "type": "gaussian",
-            "dim": 2,
-            "parents": ["Rain"],
-            "covariance": "full",
-            "cpd": {"mean": [[0, 0], [1, 1]], "cov": [[[1, 0], [0, 1]], [[2, 0], [0, 2]]]},
-        },
-    },
+GOOD = copy.deepcopy(UMBRELLA)
+GOOD["nodes"]["Reading"] = {
+    "type": "gaussian",
+    "dim": 2,
+    "parents": ["Rain"],
+    "covariance": "full",
+    "cpd": {"mean": [[0, 0], [1, 1]], "cov": [[[1, 0], [0, 1]], [[2, 0], [0, 2]]]},
 }
 
 
