@@ -68,10 +68,20 @@ def bench_flat_hmm(B=40, T=300, K=190, D=26):
     spec = {
         "kind": "dbn",
         "nodes": {
-            "Q": {"type": "discrete", "states": [str(k) for k in range(K)], "previous": ["Q"],
-                  "initial": {"table": start.tolist()}, "cpd": {"table": trans.tolist()}},
-            "Y": {"type": "gaussian", "dim": D, "parents": ["Q"], "covariance": "diag",
-                  "cpd": {"mean": means.tolist(), "cov": var.tolist()}},
+            "Q": {
+                "type": "discrete",
+                "states": [str(k) for k in range(K)],
+                "previous": ["Q"],
+                "initial": {"table": start.tolist()},
+                "cpd": {"table": trans.tolist()},
+            },
+            "Y": {
+                "type": "gaussian",
+                "dim": D,
+                "parents": ["Q"],
+                "covariance": "diag",
+                "cpd": {"mean": means.tolist(), "cov": var.tolist()},
+            },
         },
     }
     model = dbn.load(spec)
@@ -89,8 +99,10 @@ def bench_flat_hmm(B=40, T=300, K=190, D=26):
     t_engine = median_time(lambda: model.predict_proba(seqs), 3)
     t_numpy = median_time(reference, 3)
     print(f"[1] 190-state HMM, {B} x {T} frames, 26-D diag Gaussian: smoothing")
-    print(f"    engine {t_engine * 1e3:8.1f} ms   numpy forward-backward {t_numpy * 1e3:8.1f} ms"
-          f"   ratio {t_engine / t_numpy:5.2f}x (target <= 2x)   max |diff| {err:.1e}")
+    print(
+        f"    engine {t_engine * 1e3:8.1f} ms   numpy forward-backward {t_numpy * 1e3:8.1f} ms"
+        f"   ratio {t_engine / t_numpy:5.2f}x (target <= 2x)   max |diff| {err:.1e}"
+    )
     try:
         from hmmlearn import hmm
     except ImportError:
@@ -101,8 +113,10 @@ def bench_flat_hmm(B=40, T=300, K=190, D=26):
     flatX = X.reshape(-1, D)
     lengths = [T] * B
     t_hmmlearn = median_time(lambda: ref.predict_proba(flatX, lengths), 3)
-    print(f"    hmmlearn {t_hmmlearn * 1e3:8.1f} ms   engine is {t_hmmlearn / t_engine:5.2f}x faster"
-          " (target > 1x)")
+    print(
+        f"    hmmlearn {t_hmmlearn * 1e3:8.1f} ms   engine is {t_hmmlearn / t_engine:5.2f}x faster"
+        " (target > 1x)"
+    )
 
 
 def flat_hhmm(model):
@@ -138,9 +152,11 @@ def bench_hhmm(B=40, T=300):
     t_engine = median_time(lambda: model.predict_proba(seqs), 3)
     t_flat = median_time(flat, 3)
     print(f"[2] HHMM 10 x 19 (+F2), GMM observations, {B} x {T} frames: smoothing")
-    print(f"    factored interface algorithm {t_engine * 1e3:8.1f} ms   flat 380-state chain"
-          f" {t_flat * 1e3:8.1f} ms   factored is {t_flat / t_engine:5.2f}x faster"
-          f"   max |loglik diff| {np.abs(ll - ll_ref).max():.1e}")
+    print(
+        f"    factored interface algorithm {t_engine * 1e3:8.1f} ms   flat 380-state chain"
+        f" {t_flat * 1e3:8.1f} ms   factored is {t_flat / t_engine:5.2f}x faster"
+        f"   max |loglik diff| {np.abs(ll - ll_ref).max():.1e}"
+    )
     online = model.online()
     frames = [{"O": f} for f in seqs[0]["O"]]
     for f in frames[:5]:
@@ -170,8 +186,10 @@ def bench_em_scaling():
     rows.append(("40 x 150", median_time(em_iter([{"O": s["O"][:150]} for s in data]), 3)))
     rows.append(("40 x 300", median_time(em_iter(data), 3)))
     for name, t in rows:
-        print(f"    {name} frames: {t * 1e3:8.1f} ms   ratio to 20 x 150: {t / t0:5.2f}"
-              f" (linear: {int(name.split()[0]) * int(name.split()[2]) / 3000:.0f})")
+        print(
+            f"    {name} frames: {t * 1e3:8.1f} ms   ratio to 20 x 150: {t / t0:5.2f}"
+            f" (linear: {int(name.split()[0]) * int(name.split()[2]) / 3000:.0f})"
+        )
 
 
 if __name__ == "__main__":

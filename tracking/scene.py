@@ -37,8 +37,25 @@ __all__ = [
 OBJECT_CLASSES = ("MUG", "BOTTLE", "HAMMER", "SPRAY_BOTTLE", "SALT_SHAKER", "BOX")
 TASKS = ("POUR", "HNDOVR", "TLUSE", "SPRAY", "DSHWSH", "DRINK", "SHIFT", "SPRINKLE")
 PRIMITIVES = (
-    "APPRH", "APTWH", "RETRT", "PUTBK", "GRTOP", "GRHDL", "GRMID", "GRTUE", "LIFT", "TILT",
-    "UNTLT", "LWRTL", "RAITL", "MVTOU", "RELSE", "GRBOT", "INVRT", "PERLTGR", "SHAKE",
+    "APPRH",
+    "APTWH",
+    "RETRT",
+    "PUTBK",
+    "GRTOP",
+    "GRHDL",
+    "GRMID",
+    "GRTUE",
+    "LIFT",
+    "TILT",
+    "UNTLT",
+    "LWRTL",
+    "RAITL",
+    "MVTOU",
+    "RELSE",
+    "GRBOT",
+    "INVRT",
+    "PERLTGR",
+    "SHAKE",
 )
 #: primitives that belong to no task: the top level of the hierarchy shows them too
 TASK_INDEPENDENT = ("APPRH", "RETRT")
@@ -66,9 +83,14 @@ LABEL_COLUMNS = ("object", "task", "primitive")
 #: with DATA_FORMAT's convention (0 = straight, pitch > 0 flexes towards the palm, yaw > 0
 #: spreads towards the thumb).  FORTH itself stores yaw with 1.57 = straight.
 HAND_PARAMETERS = (
-    ("palm_x", "palm_y", "palm_z", "palm_qw", "palm_qx", "palm_qy", "palm_qz")
-    + tuple(f"{f}_{j}" for f in FINGERS for j in JOINTS)
-)
+    "palm_x",
+    "palm_y",
+    "palm_z",
+    "palm_qw",
+    "palm_qx",
+    "palm_qy",
+    "palm_qz",
+) + tuple(f"{f}_{j}" for f in FINGERS for j in JOINTS)
 
 
 @dataclass(frozen=True)
