@@ -163,6 +163,7 @@ class InterfaceEngine:
         log_scale = np.zeros((T, B))
         valid = batch.valid()
         groups: dict = {}
+        alone: list = []
         for node in self.continuous:
             vals = batch.values.get(node)
             if vals is None:
@@ -192,11 +193,14 @@ class InterfaceEngine:
                 if mask.any():
                     ll[mask] = weight * cpd.log_likelihood(vals[mask])
             scope = self.dbn.family_parents(node, 1)
-            if scope in groups:
+            if (node, 0) in out:  # its own slice-0 factor: kept as a factor of its own
+                alone.append((node, ll))
+            elif scope in groups:
                 groups[scope][1][...] += ll
             else:
                 groups[scope] = (node, ll)
-        for node, ll in groups.values():
+        self._merge_sub_scopes(groups)
+        for node, ll in [*groups.values(), *alone]:
             peak = ll.max(axis=2)
             shape = (T, B, *self.dbn.cpd_at(node, 1).parent_cards)
             out[node] = np.exp(ll - peak[..., None]).reshape(shape)
@@ -204,6 +208,30 @@ class InterfaceEngine:
             out[("peak", node)] = peak
             log_scale += peak
         return out, log_scale
+
+    def _merge_sub_scopes(self, groups: dict) -> None:
+        """Add each group's log-likelihood (T, B, P) whose parent scope is contained in
+        another group's scope into the largest such group, in place.
+
+        One factor per step instead of several, and, above all, the rescue of
+        :meth:`_rescue` is exact only per factor: two factors that each peak where the
+        other is ~745 nats down underflow in their product however each is scaled.
+        """
+        cards = {v: self.dbn.variables[v].card for s in groups for v in s}
+        for small in sorted(groups, key=len):
+            bigger = [s for s in groups if set(small) < set(s)]
+            if not bigger:
+                continue
+            big = max(bigger, key=len)
+            _, ll = groups.pop(small)
+            T, B = ll.shape[:2]
+            src = ll.reshape((T, B) + tuple(cards[v] for v in small))
+            # the small scope's axes in the big scope's order, size 1 on the others
+            order = sorted(range(len(small)), key=lambda i: big.index(small[i]))
+            src = src.transpose((0, 1) + tuple(2 + i for i in order))
+            shape = (T, B) + tuple(cards[v] if v in small else 1 for v in big)
+            target = groups[big][1].reshape((T, B) + tuple(cards[v] for v in big))
+            target += src.reshape(shape)
 
     def _rescue(self, sl: _Slice, factors, inputs, t: int, n: int, rows: np.ndarray):
         """Re-scale the likelihood factors of rows whose step normaliser underflowed.

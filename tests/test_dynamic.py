@@ -207,6 +207,69 @@ def test_far_likelihoods_of_allowed_states_do_not_underflow():
     assert online.log_likelihood == pytest.approx(expected, rel=1e-12)
 
 
+def test_conflicting_likelihoods_on_nested_scopes_do_not_underflow():
+    """Y1 (parents A, B) and Y2 (parent B) each peak where the other is 2,000 nats down,
+    so every joint state lies >= 2,000 nats below the factors' own maxima: the two
+    likelihoods must meet in one factor before scaling.  Brute-force enumeration of the
+    4^3 paths is the reference."""
+    import itertools
+
+    from scipy.special import logsumexp
+    from scipy.stats import norm
+
+    far = float(np.sqrt(4000.0))  # -0.5 * far**2 = -2000
+    chain = {
+        "type": "discrete",
+        "states": ["0", "1"],
+        "previous": None,
+        "initial": {"table": [0.5, 0.5]},
+        "cpd": {"table": [[0.9, 0.1], [0.2, 0.8]]},
+    }
+    means1 = [[0.0], [far], [far], [far]]  # (A, B) row-major: only (0, 0) near
+    spec = {
+        "kind": "dbn",
+        "nodes": {
+            "A": {**chain, "previous": ["A"]},
+            "B": {**chain, "previous": ["B"]},
+            "Y1": {
+                "type": "gaussian",
+                "dim": 1,
+                "parents": ["A", "B"],
+                "cpd": {"mean": means1, "cov": [[[1.0]]] * 4},
+            },
+            "Y2": {
+                "type": "gaussian",
+                "dim": 1,
+                "parents": ["B"],
+                "cpd": {"mean": [[far], [0.0]], "cov": [[[1.0]]] * 2},
+            },
+        },
+    }
+    model = dbn.load(spec)
+    T = 3
+    y = {"Y1": np.zeros((T, 1)), "Y2": np.zeros((T, 1))}
+    init, trans = np.log([0.5, 0.5]), np.log([[0.9, 0.1], [0.2, 0.8]])
+    logs, a_marg = [], np.zeros((T, 2))
+    paths = list(itertools.product(range(4), repeat=T))
+    for path in paths:
+        a, b = [z // 2 for z in path], [z % 2 for z in path]
+        lp = init[a[0]] + init[b[0]]
+        lp += sum(trans[a[t - 1], a[t]] + trans[b[t - 1], b[t]] for t in range(1, T))
+        lp += sum(norm.logpdf(0.0, means1[2 * a[t] + b[t]][0]) for t in range(T))
+        lp += sum(norm.logpdf(0.0, [far, 0.0][b[t]]) for t in range(T))
+        logs.append(lp)
+    logs = np.array(logs)
+    expected = logsumexp(logs)
+    for path, lp in zip(paths, logs, strict=True):
+        for t, z in enumerate(path):
+            a_marg[t, z // 2] += np.exp(lp - expected)
+    assert expected < -5000  # far beyond what one scaled product can hold
+    assert model.log_probability(y) == pytest.approx(expected, rel=1e-12)
+    np.testing.assert_allclose(model.predict_proba(y)["A"], a_marg, atol=1e-10)
+    path, lp = model.viterbi(y, return_log_probability=True)
+    assert lp == pytest.approx(logs.max(), rel=1e-12)
+
+
 def test_emission_weight_tempers_the_log_likelihood():
     spec = {
         "kind": "dbn",
