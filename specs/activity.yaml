@@ -126,9 +126,9 @@ levels:
 #   object, symmetric about its own axis, only through its tilt.
 # * Task-specific primitive models: motion nodes depend on [task, primitive] (a POUR's
 #   lift rises higher than a SHIFT's; the paper's eq. 5 shares them between tasks:
-#   task accuracy 0.88 shared vs 0.97 task-specific).  A (task, primitive) pair that
+#   task accuracy 0.82 shared vs 0.99 task-specific).  A (task, primitive) pair that
 #   training never showed backs off to the shared primitive model (models.recognizer,
-#   `backoff`; +1.2 points, every test sequence right).
+#   `backoff`; task 0.975 -> 0.988, every test sequence right).
 # * Grasp posture (hand orientation, where the hand sits on the object, how closed it
 #   is) is constant from grasp to release and depends on the grasp and the object,
 #   not on the primitive; with two training repetitions per task it otherwise decides
@@ -137,7 +137,7 @@ levels:
 # * Emission weight 0.5 on the motion nodes: eleven nodes conditionally independent
 #   given the state, and frames that are far from independent, overcount evidence.
 # * Covariance prior 0.01 in standard units (the engine now rescues the likelihood
-#   underflow that 0.1 had worked around: 0.1 measured 4-6 points worse).
+#   underflow that 0.1 had worked around: 0.1 measured 1.4 points worse on primitives).
 observations:
   hand_height:         # hndMot: height of the palm and its rate
     type: gmm
