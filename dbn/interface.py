@@ -150,8 +150,10 @@ class InterfaceEngine:
     def likelihoods(self, batch: EncodedBatch) -> tuple[dict, np.ndarray]:
         """Scaled likelihood factors of the continuous nodes for every frame.
 
-        Nodes with the same parents are multiplied into one factor (kept under the first
-        node's name; the others get none), which saves work at every step.  Each node's
+        Nodes with the same parents, or parents contained in another node's, are
+        multiplied into one factor (kept under the first node of the largest scope; the
+        others get none; see :meth:`_merge_sub_scopes`), which saves work at every step
+        and keeps the underflow rescue exact.  Each node's
         log-likelihood is multiplied by its emission weight (tempering; 1 by default).
 
         Returns ({node: (T, B, *parent_cards)}, log scales (T, B)); the dict also holds

@@ -376,18 +376,17 @@ class JunctionTree:
         present = tuple(f is not None for f in factors)
         steps, root = self._program(present, full)
         messages: dict = {}
-        want_z = log_z
-        log_z = np.zeros(batch)
+        log_total = np.zeros(batch)  # sum of the upward normalisers, then log Z
         for key, plan, upward in steps:
             msg, log_norm = _normalise(plan(factors, messages, batch))
             if upward:
-                log_z += log_norm
+                log_total += log_norm
             messages[key] = msg
-        if want_z:
+        if log_z:
             total = root(factors, messages, batch)
             with np.errstate(divide="ignore"):
-                log_z += np.log(total)
-        return Calibration(log_z, messages, list(factors), self)
+                log_total += np.log(total)
+        return Calibration(log_total, messages, list(factors), self)
 
     def _belief(self, cal: Calibration, variables, exclude) -> np.ndarray:
         present = tuple(f is not None for f in cal.factors)

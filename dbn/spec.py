@@ -276,8 +276,7 @@ def build_cpd(
     if mapping is None:
         return None
     cls = cpd_class(decl.cpd_type)
-    node = {"states": list(decl.var.states) if decl.var.states else None, "dim": decl.var.dim}
-    node.update({k: v for k, v in decl.extra.items() if k != "weight"})
+    node = _cpd_arguments(decl)
     data = dict(mapping)
     for key in ("prior", "frozen", "covariance"):
         if key in decl.extra and key not in data:
@@ -293,9 +292,17 @@ def build_cpd(
 def initial_cpd(decl: NodeDecl, parents, parent_cards, rng, values=None) -> CPD:
     """A starting CPD for a node the spec left without parameters."""
     cls = cpd_class(decl.cpd_type)
+    return cls.initialize(
+        decl.var.name, parents, parent_cards, rng, values=values, **_cpd_arguments(decl)
+    )
+
+
+def _cpd_arguments(decl: NodeDecl) -> dict[str, Any]:
+    """The node keywords a CPD class takes: states, dim and the declaration's extra keys
+    except ``weight`` (an inference setting of the network, not a CPD parameter)."""
     node = {"states": list(decl.var.states) if decl.var.states else None, "dim": decl.var.dim}
     node.update({k: v for k, v in decl.extra.items() if k != "weight"})
-    return cls.initialize(decl.var.name, parents, parent_cards, rng, values=values, **node)
+    return node
 
 
 def node_spec(

@@ -26,7 +26,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import yaml
 
 import dbn.cpds
 import dbn.errors
@@ -191,7 +190,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--variants", type=int, nargs="+", help="ablation rows to run (indices)")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore", dbn.cpds.DegenerateEMWarning)
-    spec = yaml.safe_load(open(args.spec))
+    spec = dbn.read_spec(args.spec)
     seeds = args.seeds or [args.seed]
     tops = ("unsupervised", "supervised") if args.top == "both" else (args.top,)
     pool = cf.ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None

@@ -30,7 +30,7 @@ import numpy as np
 
 import dbn
 
-from .features import ObservationFeatures
+from .features import FEATURE_OPTIONS, ObservationFeatures
 
 __all__ = [
     "Level",
@@ -647,20 +647,7 @@ def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]
     for key in ("cpd", "prior", "frozen"):
         if key in ob:
             node[key] = ob[key]
-    feats = {
-        k: ob[k]
-        for k in (
-            "derive",
-            "lag",
-            "quaternion",
-            "scaler",
-            "every",
-            "relative_to",
-            "transform",
-            "origin",
-        )
-        if k in ob
-    }
+    feats = {k: ob[k] for k in FEATURE_OPTIONS if k != "standardize" and k in ob}
     if "standardise" in ob or "standardize" in ob:
         feats["standardize"] = ob.get("standardize", ob.get("standardise"))
     if typ == "discrete" and (

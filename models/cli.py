@@ -59,6 +59,10 @@ log = logging.getLogger("hhmm")
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 #: the spec every command uses unless ``--spec`` names another
 DEFAULT_SPEC_NAME = "activity"
+#: EM iterations of train and demo: on the simulator more iterations fit the two
+#: training repetitions of a task closer and test worse (demo, seed 0: task 99.0 %,
+#: primitive 88.8 % at 10; 97.5 % / 87.9 % at 30)
+EM_ITERATIONS = 10
 
 
 class BadInput(Exception):
@@ -207,9 +211,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--reps", type=_positive_int, default=4, help="repetitions per task (4)")
     p.add_argument("--seed", type=_seed, default=0, help="simulation and EM seed (0)")
-    # 10: on the simulator more iterations fit the two training repetitions of a task
-    # closer and test worse (seed 0: 99.0 / 88.8 % at 10, 97.5 / 87.9 % at 30)
-    p.add_argument("--max-iter", type=_positive_int, default=10, help="EM iterations (10)")
+    p.add_argument(
+        "--max-iter",
+        type=_positive_int,
+        default=EM_ITERATIONS,
+        help=f"EM iterations ({EM_ITERATIONS})",
+    )
     p.add_argument("--jobs", type=_jobs, default=min(2, os.cpu_count() or 1), help="processes")
     p.set_defaults(run=_cmd_demo)
 
@@ -250,9 +257,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="task labels hidden from EM (the paper) or given (default: unsupervised)",
     )
     p.add_argument("--seed", type=_seed, default=0, help="EM initialisation seed (0)")
-    # 10: on the simulator more iterations fit the two training repetitions of a task
-    # closer and test worse (seed 0: 99.0 / 88.8 % at 10, 97.5 / 87.9 % at 30)
-    p.add_argument("--max-iter", type=_positive_int, default=10, help="EM iterations (10)")
+    p.add_argument(
+        "--max-iter",
+        type=_positive_int,
+        default=EM_ITERATIONS,
+        help=f"EM iterations ({EM_ITERATIONS})",
+    )
     p.add_argument("--tol", type=_positive_float, default=1e-4, help="EM relative tolerance")
     p.add_argument("--jobs", type=_jobs, default=1, help="processes for the E-step (1)")
     p.set_defaults(run=_cmd_train)

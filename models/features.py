@@ -49,6 +49,7 @@ import numpy as np
 import dbn
 
 __all__ = [
+    "FEATURE_OPTIONS",
     "TRANSFORMS",
     "DERIVED",
     "quaternion_hemisphere",
@@ -64,6 +65,19 @@ __all__ = [
 ]
 
 _QUAT_SUFFIXES = ("_qw", "_qx", "_qy", "_qz")
+#: spec keys of an observation node that configure its features (ObservationFeatures'
+#: keyword arguments, minus ``states``)
+FEATURE_OPTIONS = (
+    "derive",
+    "lag",
+    "quaternion",
+    "standardize",
+    "scaler",
+    "every",
+    "relative_to",
+    "transform",
+    "origin",
+)
 #: the outputs ``derive`` may list (``both`` is raw then velocity)
 DERIVED = ("raw", "velocity", "speed")
 _DERIVE_ALIASES = {"raw": ("raw",), "velocity": ("velocity",), "both": ("raw", "velocity")}
@@ -334,18 +348,7 @@ class ObservationFeatures:
     ) -> ObservationFeatures:
         """Build from a parsed spec's feature options (the keys of this class's
         parameters; unknown keys are ignored: they belong to the node)."""
-        keys = (
-            "derive",
-            "lag",
-            "quaternion",
-            "standardize",
-            "scaler",
-            "every",
-            "relative_to",
-            "transform",
-            "origin",
-        )
-        kw = {k: options[k] for k in keys if k in options}
+        kw = {k: options[k] for k in FEATURE_OPTIONS if k in options}
         if "standardize" in kw:
             kw["standardize"] = bool(kw["standardize"])
         return cls(name, columns, states=states, **kw)

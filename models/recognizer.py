@@ -366,7 +366,7 @@ class Recognizer:
             raise dbn.errors.EvidenceError("no training sequences")
         start = time.perf_counter()
         evidence = [self._evidence(s, True) for s in seqs]
-        backoff = self.backoff and self._context_nodes()
+        backoff = self._context_nodes() if self.backoff else []
         with warnings.catch_warnings():
             if backoff:  # the backoff below fills the configurations EM had no data for
                 warnings.filterwarnings(
@@ -378,7 +378,7 @@ class Recognizer:
                 # P(Q_t | y, labels) of the training sequences, for both steps below
                 posterior = self.model.predict_proba(evidence)
             if backoff:
-                self._back_off(evidence, posterior, max_iter, tol, seed)
+                self._back_off(backoff, evidence, posterior, max_iter, tol, seed)
         if self.sequence_observations:
             self._fit_sequence_observations(seqs, posterior)
         self.fit_time_ = time.perf_counter() - start
@@ -394,7 +394,7 @@ class Recognizer:
             if ob.type != "discrete" and bottom in ob.depends_on and len(ob.depends_on) > 1
         ]
 
-    def _back_off(self, evidence, posterior, max_iter, tol, seed) -> None:
+    def _back_off(self, nodes, evidence, posterior, max_iter, tol, seed) -> None:
         """Give every parent configuration of a context-dependent node that had no
         training frames the node's context-independent model.
 
@@ -409,7 +409,6 @@ class Recognizer:
         of a configuration is sum_t prod_d P(Q^d_t = k_d | y, labels) over the node's
         levels, exact where all but one of them are observed (the primitive labels).
         """
-        nodes = self._context_nodes()
         bottom = self.bottom_level
         states = list(self.model.states(bottom))
         spec: dict[str, Any] = {
@@ -435,12 +434,11 @@ class Recognizer:
         net = self.model.dbn
         for ob in nodes:
             axes = [cards[d] for d in ob.depends_on]
-            counts = np.zeros(axes)
-            for p in posterior:
-                joint = p[ob.depends_on[0]]
-                for d in ob.depends_on[1:]:
-                    joint = np.einsum("t...,tk->t...k", joint, p[d])
-                counts += joint.sum(axis=0)
+            frames = {d: np.concatenate([p[d] for p in posterior]) for d in ob.depends_on}
+            joint = frames[ob.depends_on[0]]
+            for d in ob.depends_on[1:]:
+                joint = np.einsum("t...,tk->t...k", joint, frames[d])
+            counts = joint.sum(axis=0)
             empty = counts.reshape(-1) < self.backoff_min_count
             if not empty.any():
                 continue
