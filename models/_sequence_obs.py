@@ -10,7 +10,7 @@ P(o | k); states it does not depend on (APPRH, RETRT) contribute nothing.  With
 P(o | k) learned from one count per training sequence and Dirichlet smoothing, an
 unseen pair costs a bounded factor (a few nats), not ~100 x log P per frame.
 
-Entering o "at each entry into k" is done exactly, without new nodes, by an
+Entering o "at each entry into k" is done without new nodes, by an
 h-transform of the top level's tables (Doob's h-transform of a Markov chain): with
 l(k) = P(o | k) (1 for independent states) and h(i) the expected product of the
 factors still to come from state i,
@@ -21,10 +21,17 @@ the tables become A'(i, j) = A(i, j) l(j) h(j) / h(i) (j != i; self transitions 
 no new entry and keep A(i, i)), and every start or restart row
 pi'(j) ~ pi(j) l(j) h(j).  The path probabilities are then P(path) times the product
 of the factors of its entries, normalised: the posteriors of every level, the
-Viterbi path and the sequence's task are those of the model with o observed.  The
-only approximation is for sequences cut before a task is entered (the factor of a
-future entry is averaged in).  Sequences are grouped by value, one inference per
-group, because the engine shares its tables over a batch.
+Viterbi path and the sequence's task are those of the model with o observed, up to
+the factor of entries still to come for sequences cut before a task is entered (it is
+averaged in); tests/test_recognizer.py checks this where the task is chosen at the
+first frame.  That holds when h solves its equation, so that every row sums to one
+after the transform: the case of specs/activity.yaml (a grammar that ends in an
+absorbing RETRT, no finish flag, no ``restart_after_child``).  With a finish flag or
+``restart_after_child`` the rows are renormalised below, which divides each path by
+a factor per entry: an approximation, not checked against a reference (an exact
+alternative would enter the entry factor as a likelihood on (Q^1_t, Q^1_{t-1},
+F^2_{t-1}) in the engine).  Sequences are grouped by value, one
+inference per group, because the engine shares its tables over a batch.
 """
 
 from __future__ import annotations

@@ -256,6 +256,49 @@ def test_sequence_observation_is_exact_when_the_task_is_chosen_first(tiny_data):
     assert pred["sequence_proba"]["A"] == pytest.approx(w[0], abs=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore::dbn.cpds.DegenerateEMWarning")
+def test_sequence_observation_is_exact_when_the_task_is_entered_after_the_approach(tiny_data):
+    """The shipped case (specs/activity.yaml): APPRH first, then one task, entered by a
+    transition (the h-transform at work).  Reference: a copy of the model per task k
+    whose APPRH exit goes to k only gives P(y, k) = P_k(y) a_k / (a_A + a_B) (a the
+    exit row); the posterior with the object observed is the mixture of the P_k(Q | y)
+    with weights P(y, k) P(o | k)."""
+    train, _ = split_by_repetition(tiny_data)
+    rec = Recognizer(_tiny_with_sequence_object()).fit(train, max_iter=3)
+    rec.sequence_observations[0].table = {"A": [0.7, 0.3], "B": [0.2, 0.8]}
+    # cut after the primitive both tasks share, so that the frames leave the task open
+    # (whole sequences name it with certainty and the object could not matter)
+    prims = tiny_data[1]["primitive"]
+    cut = max(i for i, p in enumerate(prims) if p == "p1") + 1
+    seq = {k: v[:cut] for k, v in tiny_data[1].items() if k in ("x0", "x1")}
+    seq["object"] = ["box"] * cut
+    got = rec.predict_proba([seq])[0]
+    net = rec.model.dbn
+    cpd = net.cpds["task"]
+    assert cpd.parents == ("task", "F_primitive")  # row 1: APPRH whose child finished
+    exit_row = np.asarray(cpd.table[1], dtype=float)  # over APPRH, A, B, RETRT
+    weights, parts = [], []
+    try:
+        for k, l in ((1, 0.3), (2, 0.8)):
+            table = np.array(cpd.table, dtype=float)
+            table[1, [1, 2]] = 0.0
+            table[1, k] = exit_row[1] + exit_row[2]
+            net.cpds["task"] = dbn.cpds.TabularCPD("task", table, cpd.parents, cpd.parent_cards)
+            share = exit_row[k] / (exit_row[1] + exit_row[2])
+            weights.append(rec.model.log_probability(seq) + np.log(share * l))
+            parts.append(rec.model.predict_proba(seq))
+    finally:
+        net.cpds["task"] = cpd
+    w = np.exp(np.array(weights) - max(weights))
+    w /= w.sum()
+    for level in ("task", "primitive"):
+        ref = w[0] * parts[0][level] + w[1] * parts[1][level]
+        np.testing.assert_allclose(got[level], ref, atol=1e-6)
+    assert 0.6 < w[1] < 0.8  # the object moved the task (without it: B 0.48)
+    pred = rec.predict([seq])[0]
+    assert pred["sequence_proba"]["B"] == pytest.approx(w[1], abs=1e-6)
+
+
 def test_sequence_observation_errors():
     spec = _tiny_with_sequence_object()
     spec["sequence_observations"]["thing"]["informs"] = "primitive"
