@@ -216,6 +216,16 @@ def _tiny_with_sequence_object(starts=("APPRH",)) -> dict:
     return spec
 
 
+def _cut_where_the_task_is_open(seq: dict) -> dict:
+    """The features of ``seq`` up to the end of p1, the primitive both tasks share, with
+    a box as the object: a whole sequence names its task with certainty (the other at
+    ~1e-27), so that the object could not matter."""
+    cut = max(i for i, p in enumerate(seq["primitive"]) if p == "p1") + 1
+    out = {k: seq[k][:cut] for k in ("x0", "x1")}
+    out["object"] = ["box"] * cut
+    return out
+
+
 def test_sequence_observation_table_from_one_count_per_sequence(tiny_data, tmp_path):
     train, _ = split_by_repetition(tiny_data)
     rec = Recognizer(_tiny_with_sequence_object()).fit(train, max_iter=3)
@@ -238,8 +248,7 @@ def test_sequence_observation_is_exact_when_the_task_is_chosen_first(tiny_data):
         s["primitive"] = [None if p == "APPRH" else p for p in s["primitive"]]
     rec = Recognizer(_tiny_with_sequence_object(starts=("A", "B"))).fit(train, max_iter=3)
     rec.sequence_observations[0].table = {"A": [0.7, 0.3], "B": [0.2, 0.8]}
-    seq = {k: v for k, v in tiny_data[1].items() if k in ("x0", "x1", "object")}
-    seq["object"] = ["box"] * len(seq["x0"])
+    seq = _cut_where_the_task_is_open(tiny_data[1])
     got = rec.predict_proba([seq])[0]
     T = len(seq["x0"])
     weights, parts = [], []
@@ -266,12 +275,7 @@ def test_sequence_observation_is_exact_when_the_task_is_entered_after_the_approa
     train, _ = split_by_repetition(tiny_data)
     rec = Recognizer(_tiny_with_sequence_object()).fit(train, max_iter=3)
     rec.sequence_observations[0].table = {"A": [0.7, 0.3], "B": [0.2, 0.8]}
-    # cut after the primitive both tasks share, so that the frames leave the task open
-    # (whole sequences name it with certainty and the object could not matter)
-    prims = tiny_data[1]["primitive"]
-    cut = max(i for i, p in enumerate(prims) if p == "p1") + 1
-    seq = {k: v[:cut] for k, v in tiny_data[1].items() if k in ("x0", "x1")}
-    seq["object"] = ["box"] * cut
+    seq = _cut_where_the_task_is_open(tiny_data[1])
     got = rec.predict_proba([seq])[0]
     net = rec.model.dbn
     cpd = net.cpds["task"]
