@@ -20,7 +20,7 @@ import numpy as np
 from .cpds import CPD
 from .em import run_em
 from .errors import EvidenceError, ParameterError, SpecError
-from .interface import InterfaceEngine, encode_batch, marginal_of
+from .interface import InterfaceEngine, StepInputs, encode_batch, marginal_of_log
 from .variables import Variable
 
 __all__ = ["DynamicBayesianNetwork", "OnlineFilter"]
@@ -262,23 +262,22 @@ class DynamicBayesianNetwork:
         """log P(y_{1:T}) per sequence: an array (n,) for a batch, a float for one."""
         seqs, single = self._as_batch(sequences)
         batch = encode_batch(self, seqs)
-        _, log_c, _ = self.engine.forward(batch)
         ll = np.empty(batch.B)
-        ll[batch.order] = log_c.sum(axis=0)
+        ll[batch.order] = self.engine.forward(batch).log_c.sum(axis=0)
         return float(ll[0]) if single else ll
 
     def filter(self, sequences):
         """Filtered marginals P(X_t | y_{1:t}) of every discrete node: {node: (T, card)}."""
         seqs, single = self._as_batch(sequences)
         batch = encode_batch(self, seqs)
-        _, _, filtered = self.engine.forward(batch, beliefs=self.hidden_nodes)
+        filtered = self.engine.forward(batch, beliefs=self.hidden_nodes).filtered
         return self._unsort(batch, filtered, single)
 
     def predict_proba(self, sequences):
         """Smoothed marginals P(X_t | y_{1:T}) of every discrete node: {node: (T, card)}."""
         seqs, single = self._as_batch(sequences)
         batch = encode_batch(self, seqs)
-        _, smoothed, _ = self.engine.smooth(batch, beliefs=self.hidden_nodes)
+        smoothed = self.engine.smooth(batch, beliefs=self.hidden_nodes).smoothed
         return self._unsort(batch, smoothed, single)
 
     def predict(self, sequences):
@@ -431,7 +430,8 @@ class DynamicBayesianNetwork:
     def _e_step(self, sequences) -> tuple[dict, float]:
         """Expected sufficient statistics of every CPD over a list of sequences."""
         batch = encode_batch(self, sequences)
-        log_lik, _, counts = self.engine.smooth(batch, stats=True)
+        result = self.engine.smooth(batch, stats=True)
+        counts, posteriors = result.counts, result.posteriors
         stats: dict = {}
         for node in self.variables:
             for part in (0, 1):
@@ -449,8 +449,8 @@ class DynamicBayesianNetwork:
                         stats[key] = self.cpd_at(node, part).accumulate(
                             stats[key], counts[(node, part)]
                         )
-            elif ("posterior", node) in counts:
-                post = counts[("posterior", node)]
+            elif node in posteriors:
+                post = posteriors[node]
                 vals = batch.values[node]
                 for part in (0, 1):
                     mask = valid.copy()
@@ -466,7 +466,7 @@ class DynamicBayesianNetwork:
                         key = f"{self.stats_slice(node, part)}:{node}"
                         cpd = self.cpd_at(node, part)
                         stats[key] = cpd.accumulate(stats[key], post[mask], vals[mask])
-        return stats, float(log_lik.sum())
+        return stats, float(result.log_lik.sum())
 
     def _m_step(self, stats) -> None:
         self.cpds = {
@@ -497,7 +497,7 @@ class OnlineFilter:
 
     def reset(self) -> None:
         self.t = 0
-        self.alpha = None
+        self.log_alpha = None
         self.log_likelihood = 0.0
         self._tables = self.engine.tables()
 
@@ -520,16 +520,16 @@ class OnlineFilter:
         # a frame after the first is encoded as slice 1 of a two-frame batch, so that the
         # transition CPDs evaluate it
         batch = encode_batch(self.dbn, [seq])
-        inputs = (*self._tables, *eng.likelihoods(batch), eng.evidence(batch))
-        sl, factors = eng._factors(inputs, t_local, 1, self.alpha)
+        inputs = StepInputs(*self._tables, eng.likelihoods(batch), eng.evidence(batch))
         beliefs = self.dbn.hidden_nodes
         full = any(v not in eng.interface for v in beliefs)
-        cal, log_c = eng._step(sl, factors, inputs, t_local, 1, batch, full=full)
+        # the log domain throughout: one sequence, and no later pass to certify it
+        cal, self.log_alpha, log_c = eng.log_step(inputs, t_local, 1, self.log_alpha, full)
+        eng._check(log_c, t_local, batch)
         self.log_likelihood += float(log_c[0])
-        self.alpha = cal.belief(eng.interface)
         out = {
-            v: (
-                marginal_of(self.alpha, eng.interface, v)
+            v: np.exp(
+                marginal_of_log(self.log_alpha, eng.interface, v)
                 if v in eng.interface
                 else cal.belief((v,))
             )[0]

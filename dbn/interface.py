@@ -16,6 +16,21 @@ memory is O(T x |I|): clique potentials are recomputed on the way back.
 Viterbi: the same recursion in max-product, with a traceback that re-solves J_t with
 I_t clamped to the already decoded value.
 
+Exactness under underflow.  The scaled pass (one scale per sequence and message) flushes
+to zero any configuration more than ~745 nats below the best one, which is harmless
+unless later evidence brings it back (two long runs that favour different states; a
+tracker glitch that makes the right task look impossible for a while).  Every scaled
+forward pass therefore carries a bound on the mass it may have lost: with the factors
+scaled to maximum 1 the step operator never increases the L1 norm, so the relative
+error r_t of alpha_t obeys r_t <= (r_{t-1} + delta) / c~_t, where c~_t <= 1 is the
+scaled step normaliser and delta (1e-300) bounds what one step can flush.  Smoothing
+also checks that log P(y) computed through every time step agrees (sum_I alpha_t
+beta_t against the step normalisers).  A sequence whose bound exceeds 1e-9 or whose
+check fails is recomputed in the log domain (:meth:`JunctionTree.calibrate_log`),
+exact however far apart the hypotheses are, so probability zero is only ever said of
+evidence that is truly impossible.  Viterbi and the online filter run in the log
+domain throughout.
+
 References
 ----------
 .. [1] K. P. Murphy (2002). Dynamic Bayesian Networks: Representation, Inference and
@@ -27,7 +42,8 @@ References
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,7 +51,25 @@ from .errors import ZeroProbabilityError
 from .junction_tree import JunctionTree
 from .network import indicator, layout_families
 
-__all__ = ["InterfaceEngine", "EncodedBatch", "prev_name", "encode_batch", "marginal_of"]
+__all__ = [
+    "InterfaceEngine",
+    "EncodedBatch",
+    "Likelihoods",
+    "StepInputs",
+    "ForwardResult",
+    "SmoothResult",
+    "prev_name",
+    "encode_batch",
+    "marginal_of",
+]
+
+#: what one scaled step can flush to zero, relative to the message's total (generous:
+#: a flushed entry loses at most the smallest subnormal, 5e-324, per entry and factor)
+_LOG_FLUSH = np.log(1e-300)
+#: relative L1 error of alpha (or disagreement of log P(y) in nats) above which a
+#: sequence is recomputed in the log domain
+_LOG_TOLERANCE = np.log(1e-9)
+_CHECK_TOLERANCE = 1e-9
 
 
 def prev_name(node: str) -> str:
@@ -80,6 +114,121 @@ class EncodedBatch:
         """(T, B) mask of real frames."""
         return np.arange(self.T)[:, None] < self.lengths[None, :]
 
+    def subset(self, rows: np.ndarray) -> EncodedBatch:
+        """The sequences ``rows`` (increasing indices of the sorted order)."""
+        lengths = self.lengths[rows]
+        T = int(lengths[0]) if len(lengths) else 0
+        codes = {k: v[:T, rows] for k, v in self.codes.items()}
+        values = {k: v[:T, rows] for k, v in self.values.items()}
+        return EncodedBatch(lengths, self.order[rows], codes, values)
+
+
+class Likelihoods(NamedTuple):
+    """The continuous nodes' likelihood factors of a batch (see
+    :meth:`InterfaceEngine.likelihoods`).
+
+    Attributes
+    ----------
+    log : dict node -> ndarray (T, B, *parent cards)
+        log-likelihoods (emission weight applied), one factor per merged group.
+    scaled : dict node -> ndarray (T, B, *parent cards)
+        ``exp(log - peak)``: the factor the scaled pass uses.
+    log0, scaled0 : dict node -> ndarray (B, *slice-0 parent cards)
+        The same for nodes whose slice-0 CPD has other parents (their own factor).
+    log_scale : ndarray (T, B)
+        Sum of the peaks subtracted at every frame.
+    """
+
+    log: dict
+    scaled: dict
+    log0: dict
+    scaled0: dict
+    log_scale: np.ndarray
+
+    def subset(self, rows: np.ndarray, T: int) -> Likelihoods:
+        return Likelihoods(
+            {k: v[:T, rows] for k, v in self.log.items()},
+            {k: v[:T, rows] for k, v in self.scaled.items()},
+            {k: v[rows] for k, v in self.log0.items()},
+            {k: v[rows] for k, v in self.scaled0.items()},
+            self.log_scale[:T, rows],
+        )
+
+
+@dataclass
+class StepInputs:
+    """Everything a pass needs that does not change over time steps: the CPD tables of
+    both slices (and their logs), the likelihood factors and the discrete evidence
+    indicators ``{node: (T, B, card)}``."""
+
+    tables0: list
+    tables1: list
+    lik: Likelihoods
+    evidence: dict
+    _log_tables: tuple | None = field(default=None, repr=False)
+
+    def log_tables(self) -> tuple[list, list]:
+        if self._log_tables is None:
+            with np.errstate(divide="ignore"):
+                self._log_tables = tuple(
+                    [None if f is None else np.log(f) for f in tables]
+                    for tables in (self.tables0, self.tables1)
+                )
+        return self._log_tables
+
+    def subset(self, rows: np.ndarray, T: int) -> StepInputs:
+        return StepInputs(
+            self.tables0,
+            self.tables1,
+            self.lik.subset(rows, T),
+            {k: v[:T, rows] for k, v in self.evidence.items()},
+            self._log_tables,
+        )
+
+
+class ForwardResult(NamedTuple):
+    """Filtering (:meth:`InterfaceEngine.forward`).
+
+    Attributes
+    ----------
+    alpha : ndarray (T, B, *I_shape)
+        P(I_t | y_{1:t}) (zero beyond a sequence's end).
+    log_c : ndarray (T, B)
+        log P(y_t | y_{1:t-1}) (zero beyond the end).
+    filtered : dict node -> ndarray (T, B, card)
+        P(X_t | y_{1:t}) for the requested nodes.
+    uncertain : ndarray (B,) bool
+        Sequences the scaled pass could not certify (recomputed in the log domain
+        unless the caller asked for the scaled pass only).
+    """
+
+    alpha: np.ndarray
+    log_c: np.ndarray
+    filtered: dict
+    uncertain: np.ndarray
+
+
+class SmoothResult(NamedTuple):
+    """Forward-backward (:meth:`InterfaceEngine.smooth`).
+
+    Attributes
+    ----------
+    log_lik : ndarray (B,)
+        log P(y_{1:T}) per sequence (sorted order).
+    smoothed : dict node -> ndarray (T, B, card)
+        P(X_t | y_{1:T}) for the requested nodes.
+    counts : dict (node, 0 | 1) -> ndarray (P, card)
+        Expected family counts of discrete nodes (slice 0 and slices t >= 1, summed
+        over time and batch), when statistics were requested.
+    posteriors : dict node -> ndarray (T, B, P)
+        Parent posteriors of continuous nodes in every frame, when requested.
+    """
+
+    log_lik: np.ndarray
+    smoothed: dict
+    counts: dict
+    posteriors: dict
+
 
 class _Slice:
     """One compiled junction tree (slice 0, or the 1.5-slice network) and its layout."""
@@ -123,7 +272,7 @@ class InterfaceEngine:
     """Compiled inference for a :class:`~dbn.dynamic.DynamicBayesianNetwork`.
 
     The junction trees depend only on the structure; parameters are read from the
-    network's CPDs at every call (``prepare``), so one engine serves all EM iterations.
+    network's CPDs at every call (:meth:`inputs`), so one engine serves all EM iterations.
     """
 
     def __init__(self, dbn, heuristic: str = "min_fill"):
@@ -147,21 +296,17 @@ class InterfaceEngine:
             out.append(factors)
         return out[0], out[1]
 
-    def likelihoods(self, batch: EncodedBatch) -> tuple[dict, np.ndarray]:
-        """Scaled likelihood factors of the continuous nodes for every frame.
+    def likelihoods(self, batch: EncodedBatch) -> Likelihoods:
+        """Likelihood factors of the continuous nodes for every frame.
 
         Nodes with the same parents, or parents contained in another node's, are
         multiplied into one factor (kept under the first node of the largest scope; the
-        others get none; see :meth:`_merge_sub_scopes`), which saves work at every step
-        and keeps the underflow rescue exact.  Each node's
-        log-likelihood is multiplied by its emission weight (tempering; 1 by default).
-
-        Returns ({node: (T, B, *parent_cards)}, log scales (T, B)); the dict also holds
-        ``("log", node)``, the unscaled log-likelihoods, and ``("peak", node)``, the
-        scale of each factor, for :meth:`_rescue`.
+        others get none; see :meth:`_merge_sub_scopes`), which saves work at every step.
+        Each node's log-likelihood is multiplied by its emission weight (tempering; 1
+        by default).
         """
         T, B = batch.T, batch.B
-        out: dict = {}
+        log, scaled, log0, scaled0 = {}, {}, {}, {}
         log_scale = np.zeros((T, B))
         valid = batch.valid()
         groups: dict = {}
@@ -180,7 +325,8 @@ class InterfaceEngine:
                 if rows.size:
                     ll0[rows] = weight * cpd0.log_likelihood(vals[0, rows])
                 peak0 = ll0.max(axis=1)
-                out[(node, 0)] = np.exp(ll0 - peak0[:, None]).reshape(B, *cpd0.parent_cards)
+                log0[node] = ll0.reshape(B, *cpd0.parent_cards)
+                scaled0[node] = np.exp(ll0 - peak0[:, None]).reshape(B, *cpd0.parent_cards)
                 log_scale[0] += peak0
                 observed = observed.copy()
                 observed[0] = False
@@ -195,7 +341,7 @@ class InterfaceEngine:
                 if mask.any():
                     ll[mask] = weight * cpd.log_likelihood(vals[mask])
             scope = self.dbn.family_parents(node, 1)
-            if (node, 0) in out:  # its own slice-0 factor: kept as a factor of its own
+            if node in log0:  # its own slice-0 factor: kept as a factor of its own
                 alone.append((node, ll))
             elif scope in groups:
                 groups[scope][1][...] += ll
@@ -205,20 +351,15 @@ class InterfaceEngine:
         for node, ll in [*groups.values(), *alone]:
             peak = ll.max(axis=2)
             shape = (T, B, *self.dbn.cpd_at(node, 1).parent_cards)
-            out[node] = np.exp(ll - peak[..., None]).reshape(shape)
-            out[("log", node)] = ll.reshape(shape)
-            out[("peak", node)] = peak
+            scaled[node] = np.exp(ll - peak[..., None]).reshape(shape)
+            log[node] = ll.reshape(shape)
             log_scale += peak
-        return out, log_scale
+        return Likelihoods(log, scaled, log0, scaled0, log_scale)
 
     def _merge_sub_scopes(self, groups: dict) -> None:
         """Add each group's log-likelihood (T, B, P) whose parent scope is contained in
-        another group's scope into the largest such group, in place.
-
-        One factor per step instead of several, and, above all, the rescue of
-        :meth:`_rescue` is exact only per factor: two factors that each peak where the
-        other is ~745 nats down underflow in their product however each is scaled.
-        """
+        another group's scope into the largest such group, in place (one factor per
+        step instead of several)."""
         cards = {v: self.dbn.variables[v].card for s in groups for v in s}
         for small in sorted(groups, key=len):
             bigger = [s for s in groups if set(small) < set(s)]
@@ -235,55 +376,10 @@ class InterfaceEngine:
             target = groups[big][1].reshape((T, B) + tuple(cards[v] for v in big))
             target += src.reshape(shape)
 
-    def _rescue(self, sl: _Slice, factors, inputs, t: int, n: int, rows: np.ndarray):
-        """Re-scale the likelihood factors of rows whose step normaliser underflowed.
-
-        A factor is scaled by its maximum over all parent configurations; when every
-        configuration the propagated belief still allows lies ~745 nats below that
-        maximum, the product underflows although the probability is positive.  For those
-        rows each factor is re-scaled by its maximum over the configurations its
-        predicted belief (all other factors of the step) allows, and set to zero
-        outside them (they have probability zero anyway).  Updates ``inputs`` in place,
-        so the backward pass sees the same factors.  Returns the new factor list.
-        """
-        lik, lik_scale = inputs[2], inputs[3]
-        cal = sl.tree.calibrate(factors, n, full=True, log_z=False)
-        factors = list(factors)
-        for node, k in sl.layout.likelihood_of.items():
-            if factors[k] is None or ("log", node) not in lik or (sl.first and (node, 0) in lik):
-                continue
-            pred = cal.belief(sl.layout.scopes[k], exclude=(k,))[rows]
-            ll = lik[("log", node)][t, rows]
-            support = pred > 0
-            axes = tuple(range(1, ll.ndim))
-            best = np.where(support, ll, -np.inf).max(axis=axes)
-            best = np.where(np.isfinite(best), best, lik[("peak", node)][t, rows])
-            shaped = best.reshape((-1,) + (1,) * (ll.ndim - 1))
-            new = np.where(support, np.exp(np.minimum(ll - shaped, 0.0)), 0.0)
-            lik[node][t, rows] = new
-            lik_scale[t, rows] += best - lik[("peak", node)][t, rows]
-            lik[("peak", node)][t, rows] = best
-            factors[k] = lik[node][t, :n]
-        return factors
-
-    def _step(self, sl, factors, inputs, t, n, batch, full=False):
-        """One forward calibration with the underflow rescue; returns (cal, log c_t)."""
-        cal = sl.tree.calibrate(factors, n, full=full)
-        log_c = cal.log_z + inputs[3][t, :n]
-        bad = np.flatnonzero(~np.isfinite(log_c))
-        if bad.size and self.continuous:
-            factors = self._rescue(sl, factors, inputs, t, n, bad)
-            cal = sl.tree.calibrate(factors, n, full=full)
-            log_c = cal.log_z + inputs[3][t, :n]
-        self._check(log_c, t, batch)
-        return cal, log_c
-
-    def inputs(self, batch: EncodedBatch) -> tuple:
-        """Everything a pass needs that does not change over time steps: the CPD tables
-        of both slices, the continuous likelihoods and the discrete evidence factors."""
+    def inputs(self, batch: EncodedBatch) -> StepInputs:
+        """The CPD tables of both slices, the likelihoods and the discrete evidence."""
         tables0, tables1 = self.tables()
-        lik, lik_scale = self.likelihoods(batch)
-        return tables0, tables1, lik, lik_scale, self.evidence(batch)
+        return StepInputs(tables0, tables1, self.likelihoods(batch), self.evidence(batch))
 
     def evidence(self, batch: EncodedBatch) -> dict:
         """Indicator factors (T, B, card) of discrete nodes observed in some frame."""
@@ -296,23 +392,31 @@ class InterfaceEngine:
             out[node] = indicator(codes.reshape(-1), card).reshape(codes.shape + (card,))
         return out
 
-    def _factors(self, inputs, t: int, n: int, carried=None, beta=None):
+    def factors(self, inputs: StepInputs, t: int, n: int, carried=None, beta=None, log=False):
         """The slice and the factor list of step ``t`` for the first ``n`` sequences.
 
         ``carried`` is the message from step t-1 over I_{t-1} (alpha or delta), ``beta``
-        the message from the future over I_t (or a clamp); both None when absent.
+        the message from the future over I_t (or a clamp); both None when absent.  With
+        ``log`` every factor is a log factor (and so must ``carried`` and ``beta`` be).
         """
-        tables0, tables1, lik, _, ev = inputs
         sl = self.slice0 if t == 0 else self.slice1
-        factors = list(tables0 if t == 0 else tables1)
+        if log:
+            factors = list(inputs.log_tables()[0 if t == 0 else 1])
+        else:
+            factors = list(inputs.tables0 if t == 0 else inputs.tables1)
+        ev, lik = inputs.evidence, inputs.lik
         for node, k in sl.layout.evidence_of.items():
             if node in ev:
-                factors[k] = ev[node][t, :n]
+                if log:
+                    with np.errstate(divide="ignore"):
+                        factors[k] = np.log(ev[node][t, :n])
+                else:
+                    factors[k] = ev[node][t, :n]
         for node, k in sl.layout.likelihood_of.items():
-            if sl.first and (node, 0) in lik:
-                factors[k] = lik[(node, 0)][:n]
-            elif node in lik:
-                factors[k] = lik[node][t, :n]
+            if sl.first and node in lik.log0:
+                factors[k] = (lik.log0 if log else lik.scaled0)[node][:n]
+            elif node in lik.log:
+                factors[k] = (lik.log if log else lik.scaled)[node][t, :n]
         if sl.alpha_index is not None:
             factors[sl.alpha_index] = carried
         factors[sl.beta_index] = beta
@@ -333,31 +437,97 @@ class InterfaceEngine:
                 sequence=seq,
             )
 
-    # -------------------------------------------------------------- forward
-    def forward(self, batch: EncodedBatch, beliefs: Sequence[str] = (), _inputs=None):
-        """Filtering.
+    # -------------------------------------------------------------- the log domain
+    def log_step(self, inputs: StepInputs, t: int, n: int, carried=None, full=False):
+        """One exact forward step: (log calibration, normalised log alpha_t, log c_t).
 
-        Returns
-        -------
-        alpha : ndarray (T, B, *I_shape)
-            P(I_t | y_{1:t}) (zero beyond a sequence's end).
-        log_c : ndarray (T, B)
-            log P(y_t | y_{1:t-1}) (zero beyond the end).
-        filtered : dict node -> ndarray (T, B, card)
-            P(X_t | y_{1:t}) for the nodes in ``beliefs``.
-        """
+        ``carried`` is log alpha_{t-1} (B, *I_shape) normalised, None at t = 0."""
+        sl, factors = self.factors(inputs, t, n, carried, log=True)
+        cal = sl.tree.calibrate_log(factors, n, full=full)
+        return cal, cal.belief(self.interface), cal.log_z
+
+    def _exact_forward(self, batch, inputs, beliefs):
+        """Filtering in the log domain: (log alpha (T, B, *I), log_c (T, B), filtered)."""
         T, B = batch.T, batch.B
-        inputs = _inputs or self.inputs(batch)
-        alpha = np.zeros((T, B, *self.I_shape))
+        log_alpha = np.full((T, B, *self.I_shape), -np.inf)
         log_c = np.zeros((T, B))
         filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
-        out_of_interface = [v for v in beliefs if v not in self.interface]
+        full = any(v not in self.interface for v in beliefs)
         for t in range(T):
             n = batch.active(t)
-            sl, factors = self._factors(inputs, t, n, alpha[t - 1, :n] if t else None)
-            cal, log_c[t, :n] = self._step(
-                sl, factors, inputs, t, n, batch, full=bool(out_of_interface)
+            prev = log_alpha[t - 1, :n] if t else None
+            cal, log_alpha[t, :n], log_c[t, :n] = self.log_step(inputs, t, n, prev, full)
+            self._check(log_c[t, :n], t, batch)
+            for v in beliefs:
+                filtered[v][t, :n] = np.exp(
+                    marginal_of_log(log_alpha[t, :n], self.interface, v)
+                    if v in self.interface
+                    else cal.belief((v,))
+                )
+        return log_alpha, log_c, filtered
+
+    def _exact_smooth(self, batch, inputs, beliefs, stats):
+        """Forward-backward in the log domain; returns a :class:`SmoothResult` whose
+        counts are per sequence, {key: (B, P, card)}."""
+        T, B = batch.T, batch.B
+        log_alpha, log_c, _ = self._exact_forward(batch, inputs, ())
+        smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        counts: dict = {}
+        posteriors = self._posterior_arrays(batch) if stats else {}
+        log_beta = np.zeros((B, *self.I_shape))
+        for t in range(T - 1, -1, -1):
+            n = batch.active(t)
+            prev = log_alpha[t - 1, :n] if t else None
+            sl, factors = self.factors(inputs, t, n, prev, log_beta[:n], log=True)
+            cal = sl.tree.calibrate_log(factors, n, full=True)
+            for v in beliefs:
+                smoothed[v][t, :n] = np.exp(cal.belief((v,)))
+            if stats:
+                self._accumulate(sl, t, n, B, _exp_of(cal.belief), counts, posteriors)
+            if t:
+                log_beta = np.zeros((B, *self.I_shape))
+                log_beta[:n] = cal.belief(sl.I_prev, exclude=(sl.alpha_index,))
+        return SmoothResult(log_c.sum(axis=0), smoothed, counts, posteriors)
+
+    # -------------------------------------------------------------- forward
+    def forward(self, batch: EncodedBatch, beliefs: Sequence[str] = (), _inputs=None):
+        """Filtering: a scaled pass, with the sequences it cannot certify recomputed in
+        the log domain.  Returns a :class:`ForwardResult` (``alpha`` holds the scaled
+        pass's alphas)."""
+        inputs = _inputs or self.inputs(batch)
+        res = self._scaled_forward(batch, inputs, beliefs)
+        rows = np.flatnonzero(res.uncertain)
+        if rows.size:
+            sub = batch.subset(rows)
+            log_alpha, log_c, filtered = self._exact_forward(
+                sub, inputs.subset(rows, sub.T), beliefs
             )
+            T = sub.T
+            res.log_c[:, rows] = 0.0
+            res.log_c[:T, rows] = log_c
+            res.alpha[:, rows] = 0.0
+            res.alpha[:T, rows] = np.exp(log_alpha)
+            for v in beliefs:
+                res.filtered[v][:, rows] = 0.0
+                res.filtered[v][:T, rows] = filtered[v]
+        return res
+
+    def _scaled_forward(self, batch, inputs, beliefs=()) -> ForwardResult:
+        """The scaled pass with its error bound (see the module docstring)."""
+        T, B = batch.T, batch.B
+        alpha = np.zeros((T, B, *self.I_shape))
+        log_c = np.zeros((T, B))
+        log_bound = np.full(B, -np.inf)
+        filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        full = any(v not in self.interface for v in beliefs)
+        lik_scale = inputs.lik.log_scale
+        for t in range(T):
+            n = batch.active(t)
+            sl, factors = self.factors(inputs, t, n, alpha[t - 1, :n] if t else None)
+            cal = sl.tree.calibrate(factors, n, full=full)
+            log_c[t, :n] = cal.log_z + lik_scale[t, :n]
+            with np.errstate(invalid="ignore"):
+                log_bound[:n] = np.logaddexp(log_bound[:n], _LOG_FLUSH) - cal.log_z
             alpha[t, :n] = cal.belief(self.interface)
             for v in beliefs:
                 filtered[v][t, :n] = (
@@ -365,86 +535,107 @@ class InterfaceEngine:
                     if v in self.interface
                     else cal.belief((v,))
                 )
-        return alpha, log_c, filtered
+        uncertain = ~(np.isfinite(log_c).all(axis=0) & (log_bound <= _LOG_TOLERANCE))
+        return ForwardResult(alpha, log_c, filtered, uncertain)
 
     # -------------------------------------------------------------- backward
-    def smooth(self, batch: EncodedBatch, beliefs: Sequence[str] = (), stats: bool = False):
-        """Forward-backward.
+    def _posterior_arrays(self, batch) -> dict:
+        out = {}
+        for node in self.continuous:
+            if node in batch.values:
+                cpd = self.dbn.cpd_at(node, 1)
+                out[node] = np.zeros((batch.T, batch.B, cpd.n_parent_configs))
+        return out
 
-        Returns
-        -------
-        log_lik : ndarray (B,)
-            log P(y_{1:T}) per sequence (sorted order).
-        smoothed : dict node -> (T, B, card)
-            P(X_t | y_{1:T}) for ``beliefs``.
-        counts : dict
-            If ``stats``: expected family counts, ``{(node, 0 | 1): (P, card)}`` for
-            discrete nodes (slice 0 and slices t >= 1 summed over time and batch), and
-            ``{(node, 0 | 1): (N, P)}`` parent posteriors of continuous nodes for every
-            frame where they are observed (in the order of ``frame_index``).
-        """
+    def _accumulate(self, sl, t, n, B, belief, counts, posteriors) -> None:
+        """Add step ``t``'s family marginals to per-sequence ``counts`` {key: (B, P,
+        card)} and parent posteriors; ``belief(family) -> (n, *cards)``."""
+        part = 0 if t == 0 else 1
+        for node, fam in sl.layout.family.items():
+            if self.dbn.variables[node].discrete:
+                key = (node, self.dbn.stats_slice(node, part))
+                c = belief(fam).reshape(n, -1, self.dbn.variables[node].card)
+                if key not in counts:
+                    counts[key] = np.zeros((B,) + c.shape[1:])
+                counts[key][:n] += c
+            elif node in posteriors:
+                posteriors[node][t, :n] = belief(fam).reshape(n, -1)
+
+    def smooth(self, batch: EncodedBatch, beliefs: Sequence[str] = (), stats: bool = False):
+        """Forward-backward: a scaled pass, with the sequences it cannot certify (error
+        bound, or disagreement of log P(y) across time steps) recomputed in the log
+        domain.  Returns a :class:`SmoothResult`."""
         T, B = batch.T, batch.B
         inputs = self.inputs(batch)
-        alpha, log_c, _ = self.forward(batch, _inputs=inputs)
+        fwd = self._scaled_forward(batch, inputs)
+        alpha = fwd.alpha
         smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
         counts: dict = {}
-        parent_post: dict = {}
-        if stats:
-            for node in self.continuous:
-                if node in batch.values:
-                    cpd = self.dbn.cpd_at(node, 1)
-                    parent_post[node] = np.zeros((T, B, cpd.n_parent_configs))
+        posteriors = self._posterior_arrays(batch) if stats else {}
+        lik_scale = inputs.lik.log_scale
+        drift = np.zeros(B)  # log P(y) through step t minus through the last step
+        worst = np.zeros(B)
         beta = np.ones((B, *self.I_shape))
         for t in range(T - 1, -1, -1):
             n = batch.active(t)
-            sl, factors = self._factors(inputs, t, n, alpha[t - 1, :n] if t else None, beta[:n])
-            cal = sl.tree.calibrate(factors, n, full=True, log_z=False)
+            sl, factors = self.factors(inputs, t, n, alpha[t - 1, :n] if t else None, beta[:n])
+            cal = sl.tree.calibrate(factors, n, full=True, log_z=True)
+            # log P(y) through step t minus through step t+1: the scaled total of step t
+            # against alpha_t . beta_t times the step normaliser (see the docstring)
+            step = (alpha[t, :n] * beta[:n]).reshape(n, -1).sum(axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                drift[:n] += cal.log_z + lik_scale[t, :n] - fwd.log_c[t, :n] - np.log(step)
+                worst[:n] = np.where(
+                    np.isfinite(drift[:n]), np.maximum(worst[:n], abs(drift[:n])), np.inf
+                )
             for v in beliefs:
                 if v in self.interface:
                     smoothed[v][t, :n] = marginal_of(alpha[t, :n] * beta[:n], self.interface, v)
                 else:
                     smoothed[v][t, :n] = cal.belief((v,))
             if stats:
-                part = 0 if t == 0 else 1
-                for node, fam in sl.layout.family.items():
-                    if self.dbn.variables[node].discrete:
-                        key = (node, self.dbn.stats_slice(node, part))
-                        c = cal.belief(fam).sum(axis=0).reshape(-1, self.dbn.variables[node].card)
-                        counts[key] = counts.get(key, 0.0) + c
-                    elif node in parent_post:
-                        parent_post[node][t, :n] = cal.belief(fam).reshape(n, -1)
+                self._accumulate(sl, t, n, B, cal.belief, counts, posteriors)
             if t:
-                beta_prev = cal.belief(sl.I_prev, exclude=(sl.alpha_index,))
                 beta = np.ones((B, *self.I_shape))
-                beta[:n] = beta_prev
-        log_lik = log_c.sum(axis=0)
-        if stats:
-            for node, post in parent_post.items():
-                counts[("posterior", node)] = post
-        return log_lik, smoothed, counts
+                beta[:n] = cal.belief(sl.I_prev, exclude=(sl.alpha_index,))
+        log_lik = fwd.log_c.sum(axis=0)
+        redo = fwd.uncertain | ~(worst <= _CHECK_TOLERANCE)
+        rows = np.flatnonzero(redo)
+        if rows.size:
+            sub = batch.subset(rows)
+            exact = self._exact_smooth(sub, inputs.subset(rows, sub.T), beliefs, stats)
+            log_lik[rows] = exact.log_lik
+            for v in beliefs:
+                smoothed[v][:, rows] = 0.0
+                smoothed[v][: sub.T, rows] = exact.smoothed[v]
+            for node, post in exact.posteriors.items():
+                posteriors[node][:, rows] = 0.0
+                posteriors[node][: sub.T, rows] = post
+        keep = ~redo
+        totals = {}
+        for key, c in counts.items():
+            totals[key] = c[keep].sum(axis=0)
+        if rows.size and stats:
+            for key, c in exact.counts.items():
+                totals[key] = totals[key] + c.sum(axis=0) if key in totals else c.sum(axis=0)
+        return SmoothResult(log_lik, smoothed, totals, posteriors)
 
     # -------------------------------------------------------------- viterbi
     def viterbi(self, batch: EncodedBatch):
-        """The most probable joint path of every hidden discrete node.
+        """The most probable joint path of every hidden discrete node, by max-product in
+        the log domain (exact however far apart the paths' probabilities are).
 
         Returns ({node: (T, B) int}, log P(path, y) (B,)).
         """
         T, B = batch.T, batch.B
         inputs = self.inputs(batch)
-        lik_scale = inputs[3]
         delta = np.zeros((T, B, *self.I_shape))
         log_m = np.zeros((T, B))
         for t in range(T):
             n = batch.active(t)
-            sl, factors = self._factors(inputs, t, n, delta[t - 1, :n] if t else None)
-            table, log_scale = sl.tree.max_marginal(factors, n, self.interface)
-            bad = np.flatnonzero(~np.isfinite(log_scale + lik_scale[t, :n]))
-            if bad.size and self.continuous:
-                factors = self._rescue(sl, factors, inputs, t, n, bad)
-                table, log_scale = sl.tree.max_marginal(factors, n, self.interface)
-            log_m[t, :n] = log_scale + lik_scale[t, :n]
+            sl, factors = self.factors(inputs, t, n, delta[t - 1, :n] if t else None, log=True)
+            delta[t, :n], log_m[t, :n] = sl.tree.max_marginal(factors, n, self.interface, log=True)
             self._check(log_m[t, :n], t, batch)
-            delta[t, :n] = table
         path = {v: np.full((T, B), -1, dtype=np.int64) for v in self.hidden}
         current = np.zeros((B, len(self.interface)), dtype=np.int64)
         ends = batch.lengths - 1
@@ -454,15 +645,32 @@ class InterfaceEngine:
             if ending.size:
                 flat = delta[t, ending].reshape(ending.size, -1).argmax(axis=1)
                 current[ending] = np.stack(np.unravel_index(flat, self.I_shape), axis=1)
-            clamp = np.zeros((n, *self.I_shape))
-            clamp[(np.arange(n), *current[:n].T)] = 1.0
-            sl, factors = self._factors(inputs, t, n, delta[t - 1, :n] if t else None, clamp)
-            assignment, _ = sl.tree.mpe(factors, n)
+            clamp = np.full((n, *self.I_shape), -np.inf)
+            clamp[(np.arange(n), *current[:n].T)] = 0.0
+            prev = delta[t - 1, :n] if t else None
+            sl, factors = self.factors(inputs, t, n, prev, clamp, log=True)
+            assignment, _ = sl.tree.mpe(factors, n, log=True)
             for v in self.hidden:
                 path[v][t, :n] = assignment[v]
             if t:
                 current[:n] = np.stack([assignment[prev_name(v)] for v in self.interface], axis=1)
         return path, log_m.sum(axis=0)
+
+
+def _exp_of(log_belief):
+    """A belief function returning probabilities from one returning logs."""
+    return lambda variables: np.exp(log_belief(variables))
+
+
+def marginal_of_log(log_table: np.ndarray, interface: Sequence[str], node: str) -> np.ndarray:
+    """Normalised log marginal of ``node`` from a (B, *I) log table over the interface."""
+    from .junction_tree import _logsumexp
+
+    axis = 1 + list(interface).index(node)
+    other = tuple(a for a in range(1, log_table.ndim) if a != axis)
+    m = _logsumexp(log_table, other)
+    total = _logsumexp(m, (1,))
+    return m - np.where(np.isfinite(total), total, 0.0)[:, None]
 
 
 def marginal_of(table: np.ndarray, interface: Sequence[str], node: str) -> np.ndarray:

@@ -41,6 +41,7 @@ __all__ = [
     "triangulate",
     "JunctionTree",
     "Calibration",
+    "LogCalibration",
 ]
 
 
@@ -163,6 +164,43 @@ class Calibration:
         "towards" a factor: used by the interface algorithm to pass beta backwards).
         """
         return self.tree._belief(self, tuple(variables), frozenset(exclude))
+
+
+@dataclass(frozen=True)
+class LogCalibration:
+    """The result of a sum-product pass in the log domain (see
+    :meth:`JunctionTree.calibrate_log`): exact where the scaled pass would flush a
+    possible configuration to zero.
+
+    Attributes
+    ----------
+    log_z : ndarray, shape (B,)
+        log of the sum over all variables of the product of the factors.
+    messages : dict
+        (src, dst) -> log message array, shape (B, *sep cards) (not normalised).
+    factors : list of ndarray
+        The log factor arrays the pass used.
+    """
+
+    log_z: np.ndarray
+    messages: dict
+    factors: list
+    tree: JunctionTree = field(repr=False)
+
+    def belief(self, variables: Sequence[str], exclude: Iterable[int] = ()) -> np.ndarray:
+        """Normalised log marginal over ``variables`` (all within one clique), shape
+        (B, *cards); ``exclude`` as in :meth:`Calibration.belief`."""
+        tree = self.tree
+        variables = tuple(variables)
+        clique = tree.clique_of(variables)
+        table = tree._log_table(clique, self.factors, self.messages, len(self.log_z), None, exclude)
+        scope = tree.cliques[clique]
+        out = _logsumexp(table, tuple(1 + k for k, v in enumerate(scope) if v not in variables))
+        kept = [v for v in scope if v in variables]
+        out = out.transpose([0, *(1 + kept.index(v) for v in variables)])
+        total = _logsumexp(out, tuple(range(1, out.ndim)))
+        finite = np.isfinite(total)
+        return out - np.where(finite, total, 0.0).reshape((-1,) + (1,) * (out.ndim - 1))
 
 
 class JunctionTree:
@@ -399,14 +437,68 @@ class JunctionTree:
             self._belief_plans[key] = plan
         return _normalise(plan(cal.factors, cal.messages, len(cal.log_z)))[0]
 
+    # -------------------------------------------------------------- log domain
+    def calibrate_log(
+        self, log_factors: Sequence[np.ndarray | None], batch: int, full: bool = True
+    ) -> LogCalibration:
+        """Shafer-Shenoy propagation with every factor and message in the log domain.
+
+        The exact counterpart of :meth:`calibrate` for factors whose entries span more
+        than the ~745 nats a float64 can scale into one array: each message is a
+        log-sum-exp over the clique table (the sum of the aligned log factors), so a
+        configuration has log probability -inf only if some factor gives it zero.  It
+        materialises every clique table, so it costs more than the scaled pass; the
+        interface algorithm calls it only where the scaled pass cannot be certified.
+
+        Parameters
+        ----------
+        log_factors : list of ndarray or None
+            log of the factors of :meth:`calibrate` (-inf for zeros), same shapes;
+            None for an absent factor.
+        batch : int
+            B, the number of batch rows.
+        full : bool
+            If False only messages towards the root are computed.
+        """
+        messages: dict = {}
+        for m in self.upward:
+            messages[(m.src, m.dst)] = self._log_message(m, log_factors, messages, batch)
+        root = self._log_table(self.root, log_factors, messages, batch)
+        log_z = _logsumexp(root, tuple(range(1, root.ndim)))
+        if full:
+            for m in self.downward:
+                messages[(m.src, m.dst)] = self._log_message(m, log_factors, messages, batch)
+        return LogCalibration(log_z, messages, list(log_factors), self)
+
+    def _log_table(self, clique, log_factors, messages, batch, skip_from=None, exclude=()):
+        """Sum of clique ``clique``'s log factors and incoming log messages, (B, *cards)."""
+        scope = self.cliques[clique]
+        table = np.zeros((batch,) + tuple(self.cards[v] for v in scope))
+        for arr, fscope, is_batched in self._operands(
+            clique, log_factors, messages, skip_from=skip_from, exclude=frozenset(exclude)
+        ):
+            table = table + _align(arr, fscope, scope, is_batched)
+        return table
+
+    def _log_message(self, m: _Message, log_factors, messages, batch) -> np.ndarray:
+        table = self._log_table(m.src, log_factors, messages, batch, skip_from=m.dst)
+        axes = tuple(1 + k for k, v in enumerate(self.cliques[m.src]) if v not in m.sep)
+        return _logsumexp(table, axes)
+
     # -------------------------------------------------------------- max-product
-    def _max_upward(self, factors, batch):
-        """Max-product messages towards the root; returns (clique tables, log scale)."""
+    def _max_upward(self, factors, batch, log=False):
+        """Max-product messages towards the root; returns (clique tables, log scale).
+
+        With ``log`` the factors are log factors and the tables sums of them (exact
+        however far apart the entries are; the log scale is then zero)."""
         tables: dict[int, np.ndarray] = {}
         messages: dict = {}
         log_max = np.zeros(batch)
         for i in reversed(self.preorder):
-            table = self._clique_table(i, factors, messages, batch)
+            if log:
+                table = self._log_table(i, factors, messages, batch, skip_from=self.parent[i])
+            else:
+                table = self._clique_table(i, factors, messages, batch)
             tables[i] = table
             p = self.parent[i]
             if p is None:
@@ -414,28 +506,37 @@ class JunctionTree:
             sep = self.separator(i, p)
             axes = tuple(1 + k for k, v in enumerate(self.cliques[i]) if v not in sep)
             msg = table.max(axis=axes) if axes else table
-            msg, log_norm = _normalise(msg, np.maximum.reduce)
-            log_max += log_norm
+            if not log:
+                msg, log_norm = _normalise(msg, np.maximum.reduce)
+                log_max += log_norm
             messages[(i, p)] = msg
         return tables, log_max
 
-    def max_marginal(self, factors: Sequence[np.ndarray], batch: int, target: Sequence[str]):
+    def max_marginal(
+        self, factors: Sequence[np.ndarray], batch: int, target: Sequence[str], log=False
+    ):
         """max over every variable not in ``target`` (a subset of the root clique) of the
         product of the factors.
 
-        Returns (table (B, *target cards) scaled to maximum 1, log scale (B,)).
+        Returns (table (B, *target cards) scaled to maximum 1, log scale (B,)); with
+        ``log``, the factors are log factors and the table is returned as a log table
+        shifted to maximum 0.
         """
-        tables, log_max = self._max_upward(factors, batch)
+        tables, log_max = self._max_upward(factors, batch, log=log)
         root = tables[self.root]
         scope = self.cliques[self.root]
         axes = tuple(1 + k for k, v in enumerate(scope) if v not in target)
         table = root.max(axis=axes) if axes else root
         kept = [v for v in scope if v in target]
         table = table.transpose([0, *(1 + kept.index(v) for v in target)])
+        if log:
+            peak = table.reshape(batch, -1).max(axis=1)
+            safe = np.where(np.isfinite(peak), peak, 0.0)
+            return table - safe.reshape((-1,) + (1,) * (table.ndim - 1)), peak
         table, log_norm = _normalise(table, np.maximum.reduce)
         return table, log_max + log_norm
 
-    def mpe(self, factors: Sequence[np.ndarray], batch: int):
+    def mpe(self, factors: Sequence[np.ndarray], batch: int, log=False):
         """Max-product propagation towards the root with traceback.
 
         Returns
@@ -446,7 +547,7 @@ class JunctionTree:
             log of the product of the factors at that configuration (factors' own log
             scales not included).
         """
-        tables, log_max = self._max_upward(factors, batch)
+        tables, log_max = self._max_upward(factors, batch, log=log)
         assignment: dict[str, np.ndarray] = {}
         rows = np.arange(batch)
         for i in self.preorder:
@@ -459,8 +560,11 @@ class JunctionTree:
             flat = sub.reshape(batch, -1)
             best = flat.argmax(axis=1)
             if i == self.root:
-                with np.errstate(divide="ignore"):
-                    log_max += np.log(flat[rows, best])
+                if log:
+                    log_max += flat[rows, best]
+                else:
+                    with np.errstate(divide="ignore"):
+                        log_max += np.log(flat[rows, best])
             if free:
                 idx = np.unravel_index(best, [self.cards[scope[k]] for k in free])
                 for k, v in zip(free, idx, strict=True):
@@ -528,3 +632,14 @@ def _normalise(msg: np.ndarray, reduce=np.add.reduce) -> tuple[np.ndarray, np.nd
     scaled = msg / safe.reshape((-1,) + (1,) * (msg.ndim - 1))
     with np.errstate(divide="ignore"):
         return scaled, np.log(total)
+
+
+def _logsumexp(a: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
+    """log of the sum of exp(a) over ``axes`` (-inf where every term is -inf)."""
+    if not axes:
+        return a
+    peak = np.max(a, axis=axes, keepdims=True)
+    peak = np.where(np.isfinite(peak), peak, 0.0)
+    with np.errstate(divide="ignore"):
+        out = np.log(np.sum(np.exp(a - peak), axis=axes, keepdims=True)) + peak
+    return np.squeeze(out, axis=axes)
