@@ -96,6 +96,7 @@ class DynamicBayesianNetwork:
             n: self._check(n, initial_cpds.get(n), 0) for n in self.variables if self.previous[n]
         }
         self._engine = None
+        self._path = "auto"
         #: emission weights (tempering) of continuous nodes: their log-likelihoods are
         #: multiplied by the weight in inference (not in sampling nor in the M-step)
         self.weights: dict[str, float] = {}
@@ -149,8 +150,21 @@ class DynamicBayesianNetwork:
     @property
     def engine(self) -> InterfaceEngine:
         if self._engine is None:
-            self._engine = InterfaceEngine(self)
+            self._engine = InterfaceEngine(self, path=self._path)
         return self._engine
+
+    @property
+    def inference_path(self) -> str:
+        """How each time step is computed: ``"auto"`` (default: the flattened chain when
+        the slice's discrete configurations are few, else the junction trees),
+        ``"chain"`` or ``"tree"``.  Every path gives the same numbers; tests run both."""
+        return self._path
+
+    @inference_path.setter
+    def inference_path(self, path: str) -> None:
+        if path not in ("auto", "chain", "tree"):
+            raise ParameterError(f"inference_path must be 'auto', 'chain' or 'tree' (got {path!r})")
+        self._path, self._engine = path, None
 
     @property
     def hidden_nodes(self) -> list[str]:

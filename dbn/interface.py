@@ -47,7 +47,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .errors import ZeroProbabilityError
+from ._chain import Chain, _logsumexp_rows, log_matmul
+from .errors import ParameterError, ZeroProbabilityError
 from .junction_tree import JunctionTree
 from .network import indicator, layout_families
 
@@ -110,6 +111,10 @@ class EncodedBatch:
         """Number of sequences with a frame at time ``t`` (a prefix of the batch)."""
         return int(np.searchsorted(-self.lengths, -t, side="left"))
 
+    def active_counts(self) -> list[int]:
+        """:meth:`active` for every t, as a list."""
+        return np.searchsorted(-self.lengths, -np.arange(self.T), side="left").tolist()
+
     def valid(self) -> np.ndarray:
         """(T, B) mask of real frames."""
         return np.arange(self.T)[:, None] < self.lengths[None, :]
@@ -165,6 +170,8 @@ class StepInputs:
     tables1: list
     lik: Likelihoods
     evidence: dict
+    #: (K0, K) of the flattened chain, when the engine uses it
+    chain: tuple | None = None
     _log_tables: tuple | None = field(default=None, repr=False)
 
     def log_tables(self) -> tuple[list, list]:
@@ -182,6 +189,7 @@ class StepInputs:
             self.tables1,
             self.lik.subset(rows, T),
             {k: v[:T, rows] for k, v in self.evidence.items()},
+            self.chain,
             self._log_tables,
         )
 
@@ -275,7 +283,7 @@ class InterfaceEngine:
     network's CPDs at every call (:meth:`inputs`), so one engine serves all EM iterations.
     """
 
-    def __init__(self, dbn, heuristic: str = "min_fill"):
+    def __init__(self, dbn, heuristic: str = "min_fill", path: str = "auto"):
         self.dbn = dbn
         self.interface = tuple(dbn.interface)
         self.I_shape = tuple(dbn.variables[v].card for v in self.interface)
@@ -283,6 +291,12 @@ class InterfaceEngine:
         self.slice1 = _Slice(dbn, False, heuristic)
         self.hidden = [n for n in dbn.order if dbn.variables[n].discrete]
         self.continuous = [n for n in dbn.order if not dbn.variables[n].discrete]
+        #: the flattened 1.5-slice network when it is small (one matrix product per
+        #: step); None: the junction trees are used
+        eligible = Chain.eligible(self)
+        if path == "chain" and not eligible:
+            raise ParameterError("this network cannot be flattened into a chain (see dbn._chain)")
+        self.chain = Chain(self) if eligible and path != "tree" else None
 
     # -------------------------------------------------------------- parameters
     def tables(self) -> tuple[list, list]:
@@ -379,7 +393,8 @@ class InterfaceEngine:
     def inputs(self, batch: EncodedBatch) -> StepInputs:
         """The CPD tables of both slices, the likelihoods and the discrete evidence."""
         tables0, tables1 = self.tables()
-        return StepInputs(tables0, tables1, self.likelihoods(batch), self.evidence(batch))
+        chain = self.chain.matrices(tables0, tables1) if self.chain is not None else None
+        return StepInputs(tables0, tables1, self.likelihoods(batch), self.evidence(batch), chain)
 
     def evidence(self, batch: EncodedBatch) -> dict:
         """Indicator factors (T, B, card) of discrete nodes observed in some frame."""
@@ -448,6 +463,8 @@ class InterfaceEngine:
 
     def _exact_forward(self, batch, inputs, beliefs):
         """Filtering in the log domain: (log alpha (T, B, *I), log_c (T, B), filtered)."""
+        if self.chain is not None:
+            return self._chain_exact_forward(batch, inputs, beliefs)
         T, B = batch.T, batch.B
         log_alpha = np.full((T, B, *self.I_shape), -np.inf)
         log_c = np.zeros((T, B))
@@ -468,7 +485,9 @@ class InterfaceEngine:
 
     def _exact_smooth(self, batch, inputs, beliefs, stats):
         """Forward-backward in the log domain; returns a :class:`SmoothResult` whose
-        counts are per sequence, {key: (B, P, card)}."""
+        counts are summed, {key: (P, card)}."""
+        if self.chain is not None:
+            return self._chain_exact_smooth(batch, inputs, beliefs, stats)
         T, B = batch.T, batch.B
         log_alpha, log_c, _ = self._exact_forward(batch, inputs, ())
         smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
@@ -483,7 +502,7 @@ class InterfaceEngine:
             for v in beliefs:
                 smoothed[v][t, :n] = np.exp(cal.belief((v,)))
             if stats:
-                self._accumulate(sl, t, n, B, _exp_of(cal.belief), counts, posteriors)
+                self._accumulate(sl, t, n, np.ones(n), _exp_of(cal.belief), counts, posteriors)
             if t:
                 log_beta = np.zeros((B, *self.I_shape))
                 log_beta[:n] = cal.belief(sl.I_prev, exclude=(sl.alpha_index,))
@@ -514,6 +533,8 @@ class InterfaceEngine:
 
     def _scaled_forward(self, batch, inputs, beliefs=()) -> ForwardResult:
         """The scaled pass with its error bound (see the module docstring)."""
+        if self.chain is not None:
+            return self._chain_forward(batch, inputs, beliefs)
         T, B = batch.T, batch.B
         alpha = np.zeros((T, B, *self.I_shape))
         log_c = np.zeros((T, B))
@@ -547,41 +568,37 @@ class InterfaceEngine:
                 out[node] = np.zeros((batch.T, batch.B, cpd.n_parent_configs))
         return out
 
-    def _accumulate(self, sl, t, n, B, belief, counts, posteriors) -> None:
-        """Add step ``t``'s family marginals to per-sequence ``counts`` {key: (B, P,
-        card)} and parent posteriors; ``belief(family) -> (n, *cards)``."""
+    def _accumulate(self, sl, t, n, weight, belief, counts, posteriors) -> None:
+        """Add step ``t``'s family marginals, weighted per sequence by ``weight`` (n,),
+        to ``counts`` {key: (P, card)}, and store the parent posteriors of continuous
+        nodes; ``belief(family) -> (n, *cards)``."""
         part = 0 if t == 0 else 1
         for node, fam in sl.layout.family.items():
             if self.dbn.variables[node].discrete:
                 key = (node, self.dbn.stats_slice(node, part))
-                c = belief(fam).reshape(n, -1, self.dbn.variables[node].card)
-                if key not in counts:
-                    counts[key] = np.zeros((B,) + c.shape[1:])
-                counts[key][:n] += c
+                c = weight @ belief(fam).reshape(n, -1)
+                c = c.reshape(-1, self.dbn.variables[node].card)
+                counts[key] = counts[key] + c if key in counts else c
             elif node in posteriors:
                 posteriors[node][t, :n] = belief(fam).reshape(n, -1)
 
-    def smooth(self, batch: EncodedBatch, beliefs: Sequence[str] = (), stats: bool = False):
-        """Forward-backward: a scaled pass, with the sequences it cannot certify (error
-        bound, or disagreement of log P(y) across time steps) recomputed in the log
-        domain.  Returns a :class:`SmoothResult`."""
+    def _tree_backward(self, batch, inputs, fwd, beliefs, stats, weight):
+        """The scaled backward pass over the junction trees: (smoothed, counts,
+        posteriors, worst drift per sequence); see :meth:`_chain_backward`."""
         T, B = batch.T, batch.B
-        inputs = self.inputs(batch)
-        fwd = self._scaled_forward(batch, inputs)
         alpha = fwd.alpha
         smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
         counts: dict = {}
         posteriors = self._posterior_arrays(batch) if stats else {}
         lik_scale = inputs.lik.log_scale
-        drift = np.zeros(B)  # log P(y) through step t minus through the last step
-        worst = np.zeros(B)
+        drift, worst = np.zeros(B), np.zeros(B)
         beta = np.ones((B, *self.I_shape))
         for t in range(T - 1, -1, -1):
             n = batch.active(t)
             sl, factors = self.factors(inputs, t, n, alpha[t - 1, :n] if t else None, beta[:n])
             cal = sl.tree.calibrate(factors, n, full=True, log_z=True)
             # log P(y) through step t minus through step t+1: the scaled total of step t
-            # against alpha_t . beta_t times the step normaliser (see the docstring)
+            # against alpha_t . beta_t times the step normaliser (see the module docstring)
             step = (alpha[t, :n] * beta[:n]).reshape(n, -1).sum(axis=1)
             with np.errstate(divide="ignore", invalid="ignore"):
                 drift[:n] += cal.log_z + lik_scale[t, :n] - fwd.log_c[t, :n] - np.log(step)
@@ -594,12 +611,37 @@ class InterfaceEngine:
                 else:
                     smoothed[v][t, :n] = cal.belief((v,))
             if stats:
-                self._accumulate(sl, t, n, B, cal.belief, counts, posteriors)
+                self._accumulate(sl, t, n, weight[:n], cal.belief, counts, posteriors)
             if t:
                 beta = np.ones((B, *self.I_shape))
                 beta[:n] = cal.belief(sl.I_prev, exclude=(sl.alpha_index,))
-        log_lik = fwd.log_c.sum(axis=0)
+        return smoothed, counts, posteriors, worst
+
+    def _backward(self, batch, inputs, fwd, beliefs, stats, weight):
+        """(smoothed, counts, posteriors, worst drift) by the chain or the trees."""
+        if self.chain is None:
+            return self._tree_backward(batch, inputs, fwd, beliefs, stats, weight)
+        smoothed, xi, xi0, posteriors, worst = self._chain_backward(
+            batch, inputs, fwd, beliefs, stats, weight
+        )
+        return smoothed, self._chain_counts(xi, xi0) if stats else {}, posteriors, worst
+
+    def smooth(self, batch: EncodedBatch, beliefs: Sequence[str] = (), stats: bool = False):
+        """Forward-backward: a scaled pass, with the sequences it cannot certify (error
+        bound, or disagreement of log P(y) across time steps) recomputed in the log
+        domain.  Returns a :class:`SmoothResult`."""
+        inputs = self.inputs(batch)
+        fwd = self._scaled_forward(batch, inputs)
+        weight = (~fwd.uncertain).astype(float)
+        smoothed, counts, posteriors, worst = self._backward(
+            batch, inputs, fwd, beliefs, stats, weight
+        )
         redo = fwd.uncertain | ~(worst <= _CHECK_TOLERANCE)
+        if stats and (redo & ~fwd.uncertain).any():
+            # a sequence failed the check after its statistics were added: add again
+            # without it (rare: the check almost always fails with the bound)
+            _, counts, _, _ = self._backward(batch, inputs, fwd, (), stats, (~redo).astype(float))
+        log_lik = fwd.log_c.sum(axis=0)
         rows = np.flatnonzero(redo)
         if rows.size:
             sub = batch.subset(rows)
@@ -611,14 +653,146 @@ class InterfaceEngine:
             for node, post in exact.posteriors.items():
                 posteriors[node][:, rows] = 0.0
                 posteriors[node][: sub.T, rows] = post
-        keep = ~redo
-        totals = {}
-        for key, c in counts.items():
-            totals[key] = c[keep].sum(axis=0)
-        if rows.size and stats:
             for key, c in exact.counts.items():
-                totals[key] = totals[key] + c.sum(axis=0) if key in totals else c.sum(axis=0)
-        return SmoothResult(log_lik, smoothed, totals, posteriors)
+                counts[key] = counts[key] + c if key in counts else c
+        return SmoothResult(log_lik, smoothed, counts, posteriors)
+
+    # -------------------------------------------------------------- the chain
+    def _chain_forward(self, batch, inputs, beliefs) -> ForwardResult:
+        """The scaled pass over the flattened chain (see :mod:`dbn._chain`)."""
+        chain, (K0, K) = self.chain, inputs.chain
+        T, B = batch.T, batch.B
+        e = chain.frame_factors(inputs, batch, log=False)
+        alpha = np.zeros((T, B, chain.n_I))
+        z = np.ones((T, B))
+        filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        a = None
+        for t, n in enumerate(batch.active_counts()):
+            a = (a[:n] @ K) * e[t, :n] if t else K0 * e[0, :n]
+            z[t, :n] = total = a.sum(axis=1)
+            a /= np.where(total > 0, total, 1.0)[:, None]
+            for v in beliefs:
+                filtered[v][t, :n] = chain.marginal(a, v)
+            if chain.n_H > 1:
+                a = chain.interface_of(a)
+            alpha[t, :n] = a
+        # a step can flush only if its smallest positive product underflows
+        floor = _log_min_positive(e, axis=2) + np.where(
+            np.arange(T)[:, None] > 0,
+            np.concatenate([[np.zeros(B)], _log_min_positive(alpha[:-1], axis=2)]),
+            0.0,
+        )
+        floor += np.where(np.arange(T)[:, None] > 0, chain.log_min_K, chain.log_min_K0)
+        log_c, uncertain = _certify(z, batch, inputs.lik.log_scale, floor < _LOG_FLUSH)
+        return ForwardResult(alpha.reshape(T, B, *self.I_shape), log_c, filtered, uncertain)
+
+    def _chain_backward(self, batch, inputs, fwd, beliefs, stats, weight):
+        """The scaled backward pass over the chain: (smoothed, xi, xi0, posteriors,
+        worst drift per sequence); ``weight`` (B,) selects the sequences whose
+        statistics are summed."""
+        chain, (K0, K) = self.chain, inputs.chain
+        T, B = batch.T, batch.B
+        e = chain.frame_factors(inputs, batch, log=False)
+        smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        posteriors = self._posterior_arrays(batch) if stats else {}
+        scopes = {node: self.dbn.family_parents(node, 1) for node in posteriors}
+        xi, xi0 = np.zeros((chain.n_I, chain.n_J)), np.zeros(chain.n_J)
+        z, dot = np.ones((T, B)), np.ones((T, B))
+        beta = np.ones((B, chain.n_I))
+        alpha = fwd.alpha.reshape(T, B, -1)
+        counts = batch.active_counts()
+        for t in range(T - 1, -1, -1):
+            n = counts[t]
+            b = beta[:n]
+            dot[t, :n] = np.einsum("ij,ij->i", alpha[t, :n], b)
+            w = e[t, :n] * (np.repeat(b, chain.n_H, axis=1) if chain.n_H > 1 else b)
+            g = (alpha[t - 1, :n] @ K if t else K0) * w
+            z[t, :n] = total = g.sum(axis=1)
+            scale = np.where(total > 0, total, 1.0)
+            if beliefs or stats:
+                gamma = g / scale[:, None]
+                for v in beliefs:
+                    smoothed[v][t, :n] = chain.marginal(gamma, v)
+                for node, scope in scopes.items():
+                    posteriors[node][t, :n] = chain.scope_marginal(gamma, scope)
+            if stats:
+                if t:
+                    xi += (alpha[t - 1, :n] * (weight[:n] / scale)[:, None]).T @ w
+                else:
+                    xi0 += weight[:n] @ gamma
+            if t:  # sequences that end at t - 1 keep beta = 1
+                nb = w @ K.T
+                beta[:n] = nb / np.where((s := nb.sum(axis=1)) > 0, s, 1.0)[:, None]
+        worst = _drift(z, dot, fwd, batch, inputs.lik.log_scale)
+        return smoothed, xi * K, xi0, posteriors, worst
+
+    def _chain_counts(self, xi, xi0) -> dict:
+        counts: dict = {}
+        for node in self.chain.slice_vars:
+            for part, x in ((0, xi0), (1, xi)):
+                key = (node, self.dbn.stats_slice(node, part))
+                c = self.chain.family(x, node, part)
+                counts[key] = counts[key] + c if key in counts else c
+        return counts
+
+    def _chain_exact_forward(self, batch, inputs, beliefs):
+        """Filtering over the chain in the log domain."""
+        chain, (K0, K) = self.chain, inputs.chain
+        T, B = batch.T, batch.B
+        le = chain.frame_factors(inputs, batch, log=True)
+        log_alpha = np.full((T, B, chain.n_I), -np.inf)
+        log_c = np.zeros((T, B))
+        filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        for t in range(T):
+            n = batch.active(t)
+            la, log_c[t, :n] = chain.log_step(K0, K, le[t, :n], log_alpha[t - 1, :n] if t else None)
+            self._check(log_c[t, :n], t, batch)
+            log_alpha[t, :n] = chain.log_interface(la)
+            for v in beliefs:
+                filtered[v][t, :n] = chain.marginal(np.exp(la), v)
+        return log_alpha.reshape(T, B, *self.I_shape), log_c, filtered
+
+    def _chain_exact_smooth(self, batch, inputs, beliefs, stats) -> SmoothResult:
+        """Forward-backward over the chain in the log domain (counts summed)."""
+        chain, (K0, K) = self.chain, inputs.chain
+        T, B = batch.T, batch.B
+        log_alpha, log_c, _ = self._chain_exact_forward(batch, inputs, ())
+        log_alpha = log_alpha.reshape(T, B, -1)
+        le = chain.frame_factors(inputs, batch, log=True)
+        with np.errstate(divide="ignore"):
+            log_K, log_K0 = np.log(K), np.log(K0)
+        smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        posteriors = self._posterior_arrays(batch) if stats else {}
+        xi, xi0 = np.zeros((chain.n_I, chain.n_J)), np.zeros(chain.n_J)
+        log_beta = np.zeros((B, chain.n_I))
+        rows = max(1, (1 << 22) // (chain.n_I * chain.n_J))  # rows per block of xi
+        for t in range(T - 1, -1, -1):
+            n = batch.active(t)
+            lw = le[t, :n] + np.repeat(log_beta[:n], chain.n_H, axis=1)
+            lpred = log_matmul(log_alpha[t - 1, :n], K) if t else log_K0[None]
+            lg = lpred + lw
+            lz = _logsumexp_rows(lg)
+            gamma = np.exp(lg - lz[:, None])
+            for v in beliefs:
+                smoothed[v][t, :n] = chain.marginal(gamma, v)
+            if stats:
+                if t:
+                    for s in range(0, n, rows):
+                        r = slice(s, min(n, s + rows))
+                        x = log_alpha[t - 1, r][:, :, None] + log_K[None] + lw[r][:, None, :]
+                        xi += np.exp(x - lz[r][:, None, None]).sum(axis=0)
+                else:
+                    xi0 += gamma.sum(axis=0)
+                for node in posteriors:
+                    scope = self.dbn.family_parents(node, 1)
+                    posteriors[node][t, :n] = chain.scope_marginal(gamma, scope)
+            if t:
+                lb = log_matmul(lw, K.T)
+                total = _logsumexp_rows(lb)
+                log_beta = np.zeros((B, chain.n_I))
+                log_beta[:n] = lb - np.where(np.isfinite(total), total, 0.0)[:, None]
+        counts = self._chain_counts(xi, xi0) if stats else {}
+        return SmoothResult(log_c.sum(axis=0), smoothed, counts, posteriors)
 
     # -------------------------------------------------------------- viterbi
     def viterbi(self, batch: EncodedBatch):
@@ -655,6 +829,45 @@ class InterfaceEngine:
             if t:
                 current[:n] = np.stack([assignment[prev_name(v)] for v in self.interface], axis=1)
         return path, log_m.sum(axis=0)
+
+
+def _certify(z: np.ndarray, batch: EncodedBatch, lik_scale: np.ndarray, flush=None):
+    """log c_t (T, B) from the scaled step normalisers z (T, B) (1 beyond a sequence's
+    end), and which sequences the bound of the module docstring cannot certify: with
+    S_s = sum_{u >= s} log z_u, r_T = delta * sum_s [step s may flush] exp(-S_s).
+
+    ``flush`` (T, B) bool marks the steps that may have flushed an entry (None: all)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_z = np.log(z)
+        log_c = np.where(batch.valid(), log_z + lik_scale, 0.0)
+        tail = np.cumsum(log_z[::-1], axis=0)[::-1]
+        if flush is not None:
+            tail = np.where(flush, tail, np.inf)
+        peak = (-tail).max(axis=0)
+        safe = np.where(np.isfinite(peak), peak, 0.0)
+        log_bound = _LOG_FLUSH + peak + np.log(np.exp(-tail - safe).sum(axis=0))
+        log_bound = np.where(np.isnan(log_bound), -np.inf, log_bound)
+    uncertain = ~(np.isfinite(log_c).all(axis=0) & (log_bound <= _LOG_TOLERANCE))
+    return log_c, uncertain
+
+
+def _log_min_positive(a: np.ndarray, axis: int) -> np.ndarray:
+    """log of the smallest positive entry along ``axis`` (0 where there is none)."""
+    with np.errstate(divide="ignore"):
+        m = np.log(np.where(a > 0, a, np.inf).min(axis=axis))
+    return np.where(np.isinf(m) & (m > 0), 0.0, m)
+
+
+def _drift(z, dot, fwd: ForwardResult, batch, lik_scale) -> np.ndarray:
+    """Largest disagreement (B,) between log P(y) through step t and through the last
+    step, from the backward pass's scaled totals z (T, B) and alpha_t . beta_t (T, B)
+    (see the module docstring); inf where a total vanished."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.log(z) + lik_scale - fwd.log_c - np.log(dot)
+        d = np.where(batch.valid(), d, 0.0)
+        drift = np.cumsum(d[::-1], axis=0)[::-1]
+        worst = np.abs(drift).max(axis=0)
+    return np.where(np.isfinite(worst), worst, np.inf)
 
 
 def _exp_of(log_belief):

@@ -49,10 +49,12 @@ def _random_case(seed, T, hidden_evidence=True):
     return model, seq
 
 
+@pytest.mark.parametrize("path", ["chain", "tree"])
 @pytest.mark.parametrize("seed", range(40))
-def test_interface_algorithm_equals_unrolled_junction_tree(seed):
+def test_interface_algorithm_equals_unrolled_junction_tree(seed, path):
     T = 1 + seed % 6
     model, seq = _random_case(seed, T)
+    model.inference_path = path
     static = unroll(model, T)
     ev = unrolled_evidence(seq, T)
     ref = static.marginals(ev)
