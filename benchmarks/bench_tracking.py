@@ -3,7 +3,9 @@
 Prints, on one core:
 - the table frame from the chessboard over 16 camera poses all round the table at
   320 x 240 and 640 x 480: rotation and origin errors, and time per detection;
-- writing a recording folder of up to 240 frames (rendering + lossless PNGs);
+- simulating the paper's dataset (8 tasks x 4 repetitions) in memory and as a folder;
+- rendering alone, and writing a recording folder of up to 240 frames (rendering +
+  lossless PNGs);
 - object tracking (segmentation + back-projection + ICP) frames per second at
   320 x 240 and 640 x 480, with the pose errors;
 - hand tracking frames per second and mean joint error at three budgets, fitting a
@@ -83,6 +85,32 @@ def bench_chessboard() -> None:
             f" deg, origin median {np.median(pos) * 1000:.2f} / max {np.max(pos) * 1000:.2f} mm, "
             f"work-area point max {np.max(work) * 1000:.2f} mm, {np.median(times) * 1000:.1f} ms"
         )
+
+
+def bench_simulate() -> None:
+    import tempfile
+
+    from tracking.world import simulate_dataset, simulate_trajectories
+
+    t0 = time.perf_counter()
+    simulate_trajectories(reps=4, seed=1)
+    mem = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        simulate_dataset(Path(tmp) / "ds", reps=4, seed=0)
+        disk = time.perf_counter() - t0
+    print(f"simulate 8 tasks x 4 reps: {mem:.2f} s in memory, {disk:.2f} s written as CSV")
+
+
+def bench_render(T: int) -> None:
+    traj = object_lift_tilt("MUG", T)
+    r = Renderer(KINECT.scaled(320), default_camera())
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for t in range(T):
+        r.render(traj.hand[t], "MUG", traj.object_pose[t], rng)
+    elapsed = time.perf_counter() - t0
+    print(f"render: {T} frames at 320x240, {elapsed / T * 1000:.1f} ms a frame")
 
 
 def bench_write_recording(T: int) -> None:
@@ -220,6 +248,8 @@ def main() -> None:
     ap.add_argument("--task-width", type=int, default=640, help="image width for the tasks")
     args = ap.parse_args()
     bench_chessboard()
+    bench_simulate()
+    bench_render(30)
     bench_write_recording(60 if args.quick else 240)
     bench_objects(40 if args.quick else 120)
     bench_hand(16 if args.quick else 40)

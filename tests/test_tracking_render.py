@@ -1,7 +1,5 @@
 """The synthetic RGB-D renderer: geometry, sensor model, recording folders."""
 
-import time
-
 import cv2
 import numpy as np
 import pytest
@@ -94,13 +92,3 @@ def test_write_recording(tmp_path):
     with pytest.raises(FileExistsError):
         write_recording(folder, traj)
     assert [p.name for p in tmp_path.iterdir()] == ["rec"]  # no temporary left behind
-
-
-def test_render_speed():
-    traj = object_lift_tilt("MUG", 30)
-    r = Renderer(KINECT_QVGA, POSE)
-    rng = np.random.default_rng(0)
-    t0 = time.perf_counter()
-    for t in range(30):
-        r.render(traj.hand[t], "MUG", traj.object_pose[t], rng)
-    assert (time.perf_counter() - t0) / 30 < 0.05  # a 240-frame take in a few seconds

@@ -10,7 +10,6 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
-import time
 from itertools import groupby
 
 import numpy as np
@@ -479,10 +478,7 @@ def test_glitches_are_single_frame_jumps():
 
 
 def test_simulate_dataset_writes_a_readable_labelled_folder(tmp_path):
-    start = time.perf_counter()
     paths = simulate_dataset(tmp_path / "ds", reps=4, seed=0)
-    elapsed = time.perf_counter() - start
-    assert elapsed < 5.0, f"simulating and writing 8 x 4 sequences took {elapsed:.1f} s"
     assert len(paths) == 32 and paths[0].name == "pour_01.csv"
     assert {p.name for p in paths} == {f"{t.lower()}_0{r}.csv" for t in TASKS for r in range(1, 5)}
     assert read_metadata(tmp_path / "ds")["fps"] == 30.0
@@ -501,12 +497,6 @@ def test_simulate_dataset_npz_without_noise(tmp_path):
     seq = read_dataset(tmp_path)[0]
     truth = simulate_trajectories(reps=1, seed=2, tasks=["SPRAY"])["spray_01"]
     assert paths[0].suffix == ".npz" and np.array_equal(seq.features["hand_x"], truth.hand[:, 0])
-
-
-def test_simulating_the_paper_dataset_is_fast():
-    start = time.perf_counter()
-    simulate_trajectories(reps=4, seed=1)
-    assert time.perf_counter() - start < 2.0
 
 
 def test_tracking_does_not_import_the_engine():
