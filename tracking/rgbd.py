@@ -23,15 +23,12 @@ frame); a frame where the hand or the object cannot be found is not an error.
 from __future__ import annotations
 
 import os
-import re
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 
 from ._geom import quat_to_matrix, sign_continuous
 from .calibration import CalibrationError, TableFrame, calibrate_table
@@ -39,11 +36,11 @@ from .camera import Intrinsics, backproject
 from .hand_model import HandGeometry, finger_slice
 from .hand_tracker import HandTracker, observe_hand
 from .objects import ObjectTracker, surface_model
+from .recording import Recording, RecordingError, load_frame, read_recording
 from .scene import (
     FINGER_COLUMNS,
     HAND_ORIENTATION,
     HAND_POSITION,
-    OBJECT_CLASSES,
     OBJECT_ORIENTATION,
     OBJECT_POSITION,
     REPORTED_FINGERS,
@@ -70,10 +67,6 @@ __all__ = [
 ]
 
 
-class RecordingError(ValueError):
-    """A recording folder breaks DATA_FORMAT.md; the message names the file and frame."""
-
-
 #: Hand-fit budgets by name (keyword arguments of :class:`HandTracker`).
 HAND_BUDGETS: dict[str, dict] = {
     "fast": {"method": "lm", "iterations": 6},
@@ -81,196 +74,10 @@ HAND_BUDGETS: dict[str, dict] = {
     "accurate": {"method": "lm+pso", "iterations": 12, "particles": 24, "generations": 10},
 }
 
-_FRAME_NAME = re.compile(r"^(\d+)\.(png|jpg|jpeg)$", re.IGNORECASE)
 
-
-@dataclass(frozen=True)
-class Recording:
-    """A validated recording folder.
-
-    Attributes
-    ----------
-    folder : Path
-    fps : float
-    intr : Intrinsics
-    depth_scale : float
-        Metres per depth unit.
-    inner_corners : (int, int)
-    square : float
-    object_class : str
-    hand : str
-        ``right`` or ``left``.
-    color, depth : list of Path
-        Frame files, index = frame number.
-    """
-
-    folder: Path
-    fps: float
-    intr: Intrinsics
-    depth_scale: float
-    inner_corners: tuple[int, int]
-    square: float
-    object_class: str
-    hand: str
-    color: list[Path]
-    depth: list[Path]
-
-    def __len__(self) -> int:
-        return len(self.color)
-
-
-def _meta_error(path: Path, key: str, what: str) -> RecordingError:
-    return RecordingError(f"{path}: '{key}': {what}")
-
-
-def _number(d: dict, key: str, path: Path, where: str, positive: bool = True) -> float:
-    v = d.get(key)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
-        raise _meta_error(path, f"{where}{key}", f"expected a number, got {v!r}")
-    if positive and v <= 0:
-        raise _meta_error(path, f"{where}{key}", f"must be positive, got {v!r}")
-    return float(v)
-
-
-def _frame_files(folder: Path, sub: str) -> list[Path]:
-    d = folder / sub
-    if not d.is_dir():
-        raise RecordingError(f"{d}: missing folder of {sub} frames")
-    found = {}
-    for p in d.iterdir():
-        m = _FRAME_NAME.match(p.name)
-        if m:
-            found[int(m.group(1))] = p
-    if not found:
-        raise RecordingError(f"{d}: no frames (expected 000000.png, 000001.png, ...)")
-    missing = sorted(set(range(max(found) + 1)) - set(found))
-    if missing:
-        raise RecordingError(
-            f"{d / f'{missing[0]:06d}.png'}: frame {missing[0]} is missing "
-            f"(frames are numbered from 0 without gaps; {len(missing)} missing)"
-        )
-    return [found[i] for i in range(len(found))]
-
-
-def read_recording(folder: str | os.PathLike) -> Recording:
-    """Read and validate a recording folder's metadata and frame lists.
-
-    Parameters
-    ----------
-    folder : path
-
-    Returns
-    -------
-    Recording
-
-    Raises
-    ------
-    RecordingError
-        Missing folder or file, malformed ``recording.yaml``, gaps in the frame
-        numbering or different colour and depth frame counts.
-    """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise RecordingError(f"{folder}: not a recording folder")
-    path = folder / "recording.yaml"
-    try:
-        meta = yaml.safe_load(path.read_text())
-    except OSError as e:
-        raise RecordingError(f"{path}: cannot read ({e.strerror or e})") from None
-    except yaml.YAMLError as e:
-        raise RecordingError(f"{path}: not valid YAML ({e})") from None
-    if not isinstance(meta, dict):
-        raise RecordingError(f"{path}: expected a mapping of settings")
-    cam = meta.get("camera")
-    if not isinstance(cam, dict):
-        raise _meta_error(path, "camera", "expected {fx, fy, cx, cy, width, height}")
-    fx, fy = (_number(cam, k, path, "camera.") for k in ("fx", "fy"))
-    cx, cy = (_number(cam, k, path, "camera.", positive=False) for k in ("cx", "cy"))
-    width, height = (int(_number(cam, k, path, "camera.")) for k in ("width", "height"))
-    fps = _number(meta, "fps", path, "") if "fps" in meta else 30.0
-    scale = _number(meta, "depth_scale", path, "") if "depth_scale" in meta else 0.001
-    board = meta.get("chessboard", {"inner_corners": [9, 6], "square": 0.025})
-    corners = board.get("inner_corners") if isinstance(board, dict) else None
-    if (
-        not isinstance(corners, list)
-        or len(corners) != 2
-        or not all(isinstance(c, int) and c > 1 for c in corners)
-    ):
-        raise _meta_error(
-            path, "chessboard.inner_corners", f"expected [columns, rows], got {corners!r}"
-        )
-    square = _number(board, "square", path, "chessboard.")
-    obj = meta.get("object")
-    if obj not in OBJECT_CLASSES:
-        raise _meta_error(path, "object", f"expected one of {list(OBJECT_CLASSES)}, got {obj!r}")
-    hand = meta.get("hand", "right")
-    if hand not in ("right", "left"):
-        raise _meta_error(path, "hand", f"expected 'right' or 'left', got {hand!r}")
-    color, depth = _frame_files(folder, "color"), _frame_files(folder, "depth")
-    if len(color) != len(depth):
-        short, n = ("depth", len(depth)) if len(depth) < len(color) else ("color", len(color))
-        raise RecordingError(
-            f"{folder / short / f'{n:06d}.png'}: frame {n} is missing "
-            f"(color has {len(color)} frames, depth {len(depth)})"
-        )
-    if (folder / "object.ply").exists():
-        warnings.warn(
-            f"{folder / 'object.ply'}: meshes are not supported yet; using the built-in "
-            f"{obj} model",
-            stacklevel=2,
-        )
-    return Recording(
-        folder,
-        fps,
-        Intrinsics(fx, fy, cx, cy, width, height),
-        scale,
-        (int(corners[0]), int(corners[1])),
-        square,
-        obj,
-        hand,
-        color,
-        depth,
-    )
-
-
-def load_frame(rec: Recording, t: int) -> tuple[np.ndarray, np.ndarray]:
-    """Frame ``t``'s colour and depth, validated.
-
-    Returns
-    -------
-    rgb : ndarray, shape (H, W, 3), uint8
-    depth : ndarray, shape (H, W), float
-        Metres, 0 = no reading.
-
-    Raises
-    ------
-    RecordingError
-        Unreadable image, depth not 16-bit, or a size other than the camera's.
-    """
-    cpath, dpath = rec.color[t], rec.depth[t]
-    bgr = cv2.imread(str(cpath), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise RecordingError(f"{cpath} (frame {t}): unreadable image")
-    raw = cv2.imread(str(dpath), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise RecordingError(f"{dpath} (frame {t}): unreadable image")
-    if raw.dtype != np.uint16 or raw.ndim != 2:
-        kind = f"{raw.dtype}" + (f" with {raw.shape[2]} channels" if raw.ndim == 3 else "")
-        raise RecordingError(
-            f"{dpath} (frame {t}): depth must be a 16-bit one-channel PNG, got {kind}"
-        )
-    want = (rec.intr.height, rec.intr.width)
-    for path, img in ((cpath, bgr), (dpath, raw)):
-        if img.shape[:2] != want:
-            raise RecordingError(
-                f"{path} (frame {t}): {img.shape[1]}x{img.shape[0]} pixels, but recording.yaml's "
-                f"camera is {want[1]}x{want[0]}"
-            )
-    return np.ascontiguousarray(bgr[..., ::-1]), raw.astype(np.float64) * rec.depth_scale
-
-
-def _best_board(rec: Recording, frames) -> TableFrame | None:
-    """The chessboard detection with the lowest reprojection error among ``frames``."""
+def _best_board(rec: Recording, frames) -> tuple[TableFrame, int] | None:
+    """The chessboard detection with the lowest reprojection error among ``frames``,
+    and its frame."""
     best = None
     for t in frames:
         rgb, _ = load_frame(rec, t)
@@ -278,8 +85,8 @@ def _best_board(rec: Recording, frames) -> TableFrame | None:
             tf = calibrate_table(rgb, rec.intr, rec.inner_corners, rec.square, rec.color[t])
         except CalibrationError:
             continue
-        if best is None or tf.reprojection_error < best.reprojection_error:
-            best = tf
+        if best is None or tf.reprojection_error < best[0].reprojection_error:
+            best = (tf, t)
     return best
 
 
@@ -305,7 +112,41 @@ def _calibrate(rec: Recording, frames: int, later_frames: int = 12) -> TableFram
             f"found in the first {first} frame(s) nor in {later_frames} later ones; the board "
             "must be fully visible at the start"
         )
-    return best
+    table, t = best
+    _check_board_distance(rec, table, load_frame(rec, t)[1], rec.color[t])
+    return table
+
+
+def _check_board_distance(
+    rec: Recording, table: TableFrame, depth: np.ndarray, source: Path
+) -> None:
+    """Warn when the board's distance by its corners (which scales with ``camera.fx``
+    and ``chessboard.square``) and by its depth pixels (``depth_scale``) disagree by
+    more than 15 %: one of those fields is wrong and every frame would be lost."""
+    long, short = table.inner_corners
+    grid = np.zeros((short * long, 3))
+    grid[:, 0] = np.tile(np.arange(long), short) * table.square
+    grid[:, 1] = np.repeat(np.arange(short), long) * table.square
+    cam = table.to_camera(grid)
+    u = np.round(cam[:, 0] / cam[:, 2] * rec.intr.fx + rec.intr.cx).astype(int)
+    v = np.round(cam[:, 1] / cam[:, 2] * rec.intr.fy + rec.intr.cy).astype(int)
+    inside = (u >= 0) & (u < rec.intr.width) & (v >= 0) & (v < rec.intr.height)
+    measured = depth[v[inside], u[inside]]
+    ok = measured > 0
+    if ok.sum() < 5:
+        return
+    ratio = float(np.median(measured[ok] / cam[inside][ok, 2]))
+    if 1 / 1.15 <= ratio <= 1.15:
+        return
+    warnings.warn(
+        f"{rec.folder / 'recording.yaml'}: the chessboard in {source} is "
+        f"{np.median(measured[ok]):.3g} m from the camera by its depth pixels but "
+        f"{np.median(cam[inside][ok, 2]):.3g} m by its corners (a factor of {ratio:.3g}); one of "
+        f"'camera.fx' = {rec.intr.fx:g}, 'camera.fy' = {rec.intr.fy:g}, 'chessboard.square' = "
+        f"{rec.square:g} or 'depth_scale' = {rec.depth_scale:g} is wrong, and the hand and the "
+        "object will be lost",
+        stacklevel=4,
+    )
 
 
 def _arm_direction(depth, rgb_fg, skin, intr, table) -> np.ndarray | None:
@@ -383,6 +224,18 @@ def track_recording(
         hand[t], obj[t] = tracker.step(*load_frame(rec, t))
         if progress is not None:
             progress(t + 1, T)
+    lost = [
+        name
+        for name, cols, tracked in (("object", obj, True), ("hand", hand, track_hand))
+        if tracked and np.isnan(cols[:, 0]).all()
+    ]
+    if lost:
+        warnings.warn(
+            f"{rec.folder}: the {' and the '.join(lost)} lost in every frame; check "
+            f"recording.yaml's 'camera' (fx = {rec.intr.fx:g}, fy = {rec.intr.fy:g}), "
+            f"'depth_scale' ({rec.depth_scale:g}) and 'object' ({rec.object_class})",
+            stacklevel=2,
+        )
     return features_from_poses(hand, obj, rec.object_class)
 
 
