@@ -8,12 +8,15 @@ through :mod:`tracking.rgbd`, the tracker's public entry point.
 import shutil
 import warnings
 
+import cv2
 import numpy as np
 import pytest
 import yaml
 
 from tests.tracking_scenes import object_lift_tilt
-from tracking.render import write_recording
+from tracking.calibration import CalibrationError
+from tracking.camera import CameraPose
+from tracking.render import default_camera, write_recording
 from tracking.rgbd import RecordingError, read_recording, track_recording
 
 
@@ -149,3 +152,83 @@ def test_good_recording_reads_without_warnings(folder):
         warnings.simplefilter("error")
         rec = read_recording(folder)
     assert len(rec) == 4 and rec.table_to_camera is None
+
+
+# ------------------------------------------------------- table_to_camera (no board)
+
+
+def _matrix(pose: CameraPose) -> list:
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = pose.R, pose.t
+    return M.round(6).tolist()
+
+
+def _hide_board(folder):
+    for p in (folder / "color").glob("*.png"):
+        cv2.imwrite(str(p), cv2.GaussianBlur(cv2.imread(str(p)), (0, 0), 6))
+
+
+def test_given_extrinsics_replace_the_board(folder):
+    """DATA_FORMAT.md: ``table_to_camera`` (4 x 4, metres) when there is no board."""
+    _hide_board(folder)
+    with pytest.raises(CalibrationError, match="table_to_camera"):
+        track_recording(folder, track_hand=False)
+    _edit(folder, _set(None, "table_to_camera", _matrix(default_camera())))
+    rec = read_recording(folder)
+    assert np.allclose(rec.table_to_camera.R, default_camera().R, atol=1e-5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        f = track_recording(folder, track_hand=False)
+    truth = object_lift_tilt("MUG", 4).object_pose
+    pos = np.stack([f["object_x"], f["object_y"], f["object_z"]], 1)
+    assert np.median(np.linalg.norm(pos - truth[:, :3], axis=1)) <= 0.005
+
+
+def test_given_extrinsics_that_put_the_table_too_high_warn(folder):
+    pose = default_camera()
+    lowered = CameraPose(pose.R, pose.t + pose.R @ np.array([0.0, 0.0, 0.3]))  # camera 30 cm lower
+    _edit(folder, _set(None, "table_to_camera", _matrix(lowered)))
+    with pytest.warns(
+        UserWarning,
+        match=r"'table_to_camera' puts the table where only \d+% of .*depth pixels are \(within 2 cm\);",
+    ):
+        track_recording(folder, track_hand=False)
+
+
+def test_inverted_extrinsics_warn_with_a_hint(folder):
+    pose = default_camera()
+    _edit(folder, _set(None, "table_to_camera", _matrix(CameraPose(pose.R.T, -pose.R.T @ pose.t))))
+    with pytest.warns(UserWarning, match="its inverse fits: camera_to_table given"):
+        track_recording(folder, track_hand=False)
+
+
+@pytest.mark.parametrize(
+    "value,message",
+    [
+        ([[1, 0, 0], [0, 1, 0], [0, 0, 1]], "4 x 4 matrix"),
+        ([[1, 0, 0, 0], [1, 0, 0, 0], [0, 0, 1, 1], [0, 0, 0, 1]], "rotation"),
+        ("identity", "4 x 4 matrix"),
+        ([["a"] * 4] * 4, "4 x 4 matrix"),
+        ([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]], "last row"),
+        ([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 800], [0, 0, 0, 1]], "over 100 m"),
+        ([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.5], [0, 0, 0, 1]], "camera below the table"),
+    ],
+)
+def test_malformed_extrinsics_are_refused(folder, value, message):
+    _edit(folder, _set(None, "table_to_camera", value))
+    with pytest.raises(RecordingError, match=rf"recording\.yaml: 'table_to_camera'.*{message}"):
+        read_recording(folder)
+
+
+# ------------------------------------------------------------- small board, end to end
+
+
+def test_small_board_recording_is_calibrated(tmp_path):
+    """320 x 240 with the camera 1 m from the work area, 40 degrees up: the board is
+    ~50 px wide, which findChessboardCorners alone did not find."""
+    pose = default_camera(target=(0.40, 0.10, 0.12), distance=1.0, elevation_deg=40, azimuth_deg=60)
+    traj = object_lift_tilt("MUG", 3)
+    folder = write_recording(tmp_path / "take", traj, pose=pose)
+    f = track_recording(folder, track_hand=False)
+    pos = np.stack([f["object_x"], f["object_y"], f["object_z"]], 1)
+    assert np.nanmedian(np.linalg.norm(pos - traj.object_pose[:, :3], axis=1)) <= 0.01

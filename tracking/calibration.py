@@ -30,9 +30,13 @@ from .camera import CameraPose, Intrinsics
 __all__ = [
     "CalibrationError",
     "TableFrame",
+    "DETECTION_ATTEMPTS",
+    "Detection",
+    "detect_chessboard",
     "find_chessboard",
     "normalise_corner_order",
     "calibrate_table",
+    "calibrate_from_frames",
     "save_table_frame",
     "load_table_frame",
 ]
@@ -115,16 +119,117 @@ def _gray(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
 
 
-def find_chessboard(
-    image: np.ndarray, inner_corners: tuple[int, int] = (9, 6)
-) -> np.ndarray | None:
-    """Detect the chessboard's inner corners with sub-pixel refinement.
+#: What :func:`detect_chessboard` tries, in order, until one finds the board:
+#: (detector, upscale factor). ``classic`` is ``cv2.findChessboardCorners`` (fast when
+#: it succeeds) with ``cornerSubPix``; ``sector`` is ``cv2.findChessboardCornersSB``
+#: (slower, finds small and low-contrast boards the classic one misses). Upscaling
+#: helps both on small images: squares of ~5 px are too small for either.
+DETECTION_ATTEMPTS: tuple[tuple[str, int], ...] = (
+    ("classic", 1),
+    ("sector", 1),
+    ("sector", 2),
+    ("classic", 2),
+)
+#: Images are upscaled only while the result stays below this width (px).
+_MAX_UPSCALED_WIDTH = 1400
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Chessboard corners found in one image.
+
+    Attributes
+    ----------
+    corners : ndarray, shape (short, long, 2)
+        Corner pixels (column, row) in the detector's order, in the input image's
+        pixel grid.
+    method : str
+        The attempt that found them, e.g. ``"sector 2x"``.
+    """
+
+    corners: np.ndarray
+    method: str
+
+
+def _describe(attempts) -> str:
+    return ", ".join(f"{d} {s}x" for d, s in attempts)
+
+
+def _detect_once(gray: np.ndarray, size: tuple[int, int], detector: str) -> np.ndarray | None:
+    long, short = size
+    if detector == "classic":
+        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        found, corners = cv2.findChessboardCorners(gray, size, flags=flags)
+    elif detector == "sector":
+        # without CALIB_CB_EXHAUSTIVE / CALIB_CB_ACCURACY: 5x faster (a failed search
+        # at 320 x 240 ~0.2 s instead of ~1 s), and cornerSubPix below is as accurate
+        found, corners = cv2.findChessboardCornersSB(gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
+    else:
+        raise ValueError(f"detector must be 'classic' or 'sector', got {detector!r}")
+    if not found:
+        return None
+    # the search window scales with the board's size in the image (a tiny board in a
+    # 320 x 240 frame has squares of ~8 px; an 11 x 11 window would straddle corners)
+    grid = corners.reshape(short, long, 2)
+    spacing = np.median(np.linalg.norm(np.diff(grid, axis=1), axis=2))
+    win = int(np.clip(spacing * 0.4, 2, 11))
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
+    corners = cv2.cornerSubPix(gray, corners.astype(np.float32), (win, win), (-1, -1), criteria)
+    return corners.reshape(short, long, 2).astype(float)
+
+
+def detect_chessboard(
+    image: np.ndarray,
+    inner_corners: tuple[int, int] = (9, 6),
+    attempts: tuple[tuple[str, int], ...] = DETECTION_ATTEMPTS,
+) -> Detection | None:
+    """Detect the chessboard's inner corners, trying ``attempts`` in order.
 
     Parameters
     ----------
     image : ndarray, shape (H, W, 3) RGB or (H, W) gray, uint8
     inner_corners : (int, int)
         Inner-corner counts in either order.
+    attempts : tuple of (str, int)
+        ``(detector, upscale)`` pairs (:data:`DETECTION_ATTEMPTS`); an upscale that
+        would make the image wider than 1400 px is skipped.
+
+    Returns
+    -------
+    Detection or None
+        None if no attempt finds the board.
+    """
+    size = _board_size(inner_corners)
+    gray = _gray(image)
+    for detector, scale in attempts:
+        if scale > 1 and gray.shape[1] * scale > _MAX_UPSCALED_WIDTH:
+            continue
+        big = (
+            gray
+            if scale == 1
+            else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+        )
+        corners = _detect_once(big, size, detector)
+        if corners is not None:
+            # pixel centres: u_big = (u + 0.5) * scale - 0.5
+            return Detection((corners + 0.5) / scale - 0.5, f"{detector} {scale}x")
+    return None
+
+
+def find_chessboard(
+    image: np.ndarray,
+    inner_corners: tuple[int, int] = (9, 6),
+    attempts: tuple[tuple[str, int], ...] = DETECTION_ATTEMPTS,
+) -> np.ndarray | None:
+    """Detect the chessboard's inner corners (:func:`detect_chessboard`'s corners).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3) RGB or (H, W) gray, uint8
+    inner_corners : (int, int)
+        Inner-corner counts in either order.
+    attempts : tuple of (str, int)
+        As :func:`detect_chessboard`.
 
     Returns
     -------
@@ -132,19 +237,8 @@ def find_chessboard(
         Corner pixels (column, row) in the detector's order, one row of the grid per
         row of the array; None if no board is found.
     """
-    long, short = _board_size(inner_corners)
-    gray = _gray(image)
-    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-    found, corners = cv2.findChessboardCorners(gray, (long, short), flags=flags)
-    if not found:
-        return None
-    # the search window scales with the board's size in the image (a tiny board in a
-    # 320 x 240 frame has squares of ~8 px; an 11 x 11 window would straddle corners)
-    spacing = np.median(np.linalg.norm(np.diff(corners.reshape(short, long, 2), axis=1), axis=2))
-    win = int(np.clip(spacing * 0.4, 2, 11))
-    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
-    corners = cv2.cornerSubPix(gray, corners, (win, win), (-1, -1), criteria)
-    return corners.reshape(short, long, 2).astype(float)
+    found = detect_chessboard(image, inner_corners, attempts)
+    return None if found is None else found.corners
 
 
 def _square_intensity(gray: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -196,10 +290,7 @@ def normalise_corner_order(
     if i_last < i_first:  # the black end is the detector's last column: mirror x
         c = c[:, ::-1]
     short, long = c.shape[:2]
-    grid = np.zeros((short, long, 3))
-    grid[..., 0] = np.arange(long)[None, :] * square
-    grid[..., 1] = np.arange(short)[:, None] * square
-    obj = grid.reshape(-1, 3)
+    obj = _grid(long, short, square)
     K = intr.matrix
     for attempt in range(2):
         ok, rvec, tvec = cv2.solvePnP(
@@ -216,12 +307,36 @@ def normalise_corner_order(
     return c, R, t
 
 
+def _grid(long: int, short: int, square: float) -> np.ndarray:
+    """Table points of the inner corners, shape (short * long, 3), row by row."""
+    grid = np.zeros((short * long, 3))
+    grid[:, 0] = np.tile(np.arange(long), short) * square
+    grid[:, 1] = np.repeat(np.arange(short), long) * square
+    return grid
+
+
+def _rms(corners: np.ndarray, R: np.ndarray, t: np.ndarray, intr: Intrinsics, square) -> float:
+    short, long = corners.shape[:2]
+    proj, _ = cv2.projectPoints(
+        _grid(long, short, square), cv2.Rodrigues(R)[0], t, intr.matrix, None
+    )
+    return float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - corners.reshape(-1, 2)) ** 2, 1))))
+
+
+def _checked_size(inner_corners, source) -> tuple[int, int]:
+    try:
+        return _board_size(inner_corners)
+    except ValueError as e:
+        raise CalibrationError(f"{source}: {e}") from None
+
+
 def calibrate_table(
     image: np.ndarray,
     intr: Intrinsics,
     inner_corners: tuple[int, int] = (9, 6),
     square: float = 0.025,
     source: str | os.PathLike = "<image>",
+    attempts: tuple[tuple[str, int], ...] = DETECTION_ATTEMPTS,
 ) -> TableFrame:
     """The table frame from one colour image of the chessboard.
 
@@ -235,6 +350,8 @@ def calibrate_table(
         Square side in metres.
     source : str or path
         Named in the error message.
+    attempts : tuple of (str, int)
+        Detectors and upscale factors to try (:data:`DETECTION_ATTEMPTS`).
 
     Returns
     -------
@@ -243,25 +360,100 @@ def calibrate_table(
     Raises
     ------
     CalibrationError
-        If no chessboard is found, naming ``source``.
+        If no chessboard is found, naming ``source`` and what was tried.
     """
-    try:
-        long, short = _board_size(inner_corners)
-    except ValueError as e:
-        raise CalibrationError(f"{source}: {e}") from None
-    corners = find_chessboard(image, (long, short))
-    if corners is None:
+    long, short = _checked_size(inner_corners, source)
+    found = detect_chessboard(image, (long, short), attempts)
+    if found is None:
         raise CalibrationError(
-            f"{source}: no {long} x {short} chessboard found (the board must be fully "
-            "visible, with a white border, in the first frames)"
+            f"{source}: no {long} x {short} chessboard found (tried {_describe(attempts)}; "
+            "the board must be fully visible, with a white border, in the first frames)"
         )
-    c, R, t = normalise_corner_order(corners, image, intr, square)
-    grid = np.zeros((short * long, 3))
-    grid[:, 0] = np.tile(np.arange(long), short) * square
-    grid[:, 1] = np.repeat(np.arange(short), long) * square
-    proj, _ = cv2.projectPoints(grid, cv2.Rodrigues(R)[0], t, intr.matrix, None)
-    rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - c.reshape(-1, 2)) ** 2, 1))))
-    return TableFrame(CameraPose(R, t), (long, short), float(square), rms)
+    c, R, t = normalise_corner_order(found.corners, image, intr, square)
+    return TableFrame(CameraPose(R, t), (long, short), float(square), _rms(c, R, t, intr, square))
+
+
+def calibrate_from_frames(
+    images: list[np.ndarray],
+    intr: Intrinsics,
+    inner_corners: tuple[int, int] = (9, 6),
+    square: float = 0.025,
+    sources: list | None = None,
+    attempts: tuple[tuple[str, int], ...] = DETECTION_ATTEMPTS,
+) -> TableFrame:
+    """The table frame from several frames of a camera that does not move.
+
+    First the per-pixel median of the frames is searched: it has less noise than any
+    one frame, and a hand moving over the board, which covers each square in only a
+    few frames, is gone from it; one detection serves all the frames. If the median
+    shows no board (a hand resting on it in most frames, a camera that moved), every
+    frame is searched (the attempt that worked last is tried first on the next), the
+    corners of the frames that show the board, in the table frame's order
+    (:func:`normalise_corner_order`), are combined by their median, dropping frames
+    more than 2 px RMS from it, and the pose is solved once from the combination.
+
+    Parameters
+    ----------
+    images : list of ndarray, shape (H, W, 3), uint8, RGB
+    intr : Intrinsics
+    inner_corners : (int, int)
+    square : float
+        Square side in metres.
+    sources : list of str or path, optional
+        The frames' files; the first is named in the error.
+    attempts : tuple of (str, int)
+        Detectors and upscale factors (:data:`DETECTION_ATTEMPTS`).
+
+    Returns
+    -------
+    TableFrame
+
+    Raises
+    ------
+    CalibrationError
+        If neither the frames' median nor any frame shows the board; the message
+        names the first frame, how many frames were searched and what was tried.
+    """
+    if not images:
+        raise ValueError("calibrate_from_frames needs at least one image")
+    sources = list(sources) if sources is not None else [f"<image {i}>" for i in range(len(images))]
+    long, short = _checked_size(inner_corners, sources[0])
+    if len(images) > 1:
+        median = np.median(np.stack([_gray(im) for im in images]), axis=0).astype(np.uint8)
+        d = detect_chessboard(median, (long, short), attempts)
+        if d is not None:
+            c, R, t = normalise_corner_order(d.corners, median, intr, square)
+            return TableFrame(
+                CameraPose(R, t), (long, short), float(square), _rms(c, R, t, intr, square)
+            )
+    order = list(attempts)
+    found = []
+    for image in images:
+        d = detect_chessboard(image, (long, short), tuple(order))
+        if d is not None:
+            found.append(normalise_corner_order(d.corners, image, intr, square)[0])
+            worked = next(a for a in order if f"{a[0]} {a[1]}x" == d.method)
+            order.remove(worked)
+            order.insert(0, worked)
+    if not found:
+        also = " nor in their per-pixel median" if len(images) > 1 else ""
+        raise CalibrationError(
+            f"{sources[0]}: no {long} x {short} chessboard found in {len(images)} frame(s){also} "
+            f"(tried {_describe(attempts)})"
+        )
+    stack = np.stack(found)
+    combined = np.median(stack, axis=0)
+    rms = np.sqrt(np.mean(np.sum((stack - combined) ** 2, axis=-1), axis=(1, 2)))
+    combined = stack[rms <= max(2.0, rms.min())].mean(axis=0)
+    ok, rvec, tvec = cv2.solvePnP(
+        _grid(long, short, square), combined.reshape(-1, 1, 2), intr.matrix, None
+    )
+    if not ok:
+        raise CalibrationError(f"{sources[0]}: solvePnP failed on the chessboard's corners")
+    R, t = cv2.Rodrigues(rvec)[0], tvec.ravel()
+    return TableFrame(
+        CameraPose(R, t), (long, short), float(square), _rms(combined, R, t, intr, square)
+    )
 
 
 def save_table_frame(frame: TableFrame, path: str | os.PathLike) -> None:

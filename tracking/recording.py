@@ -196,15 +196,11 @@ def _table_to_camera(value, path: Path) -> CameraPose:
     u, _, vt = np.linalg.svd(R)
     pose = CameraPose(u @ vt, t)
     if pose.center[2] <= 0:
-        inverse = CameraPose(R.T, -R.T @ t)
-        hint = (
-            " (its inverse puts it above: camera_to_table given?)" if inverse.center[2] > 0 else ""
-        )
         raise _meta_error(
             path,
             key,
             f"puts the camera below the table (z = {pose.center[2]:.3f} m in the table frame, "
-            f"which has z up){hint}",
+            "which has z up)",
         )
     return pose
 

@@ -3,9 +3,13 @@
 Pipeline per recording (DATA_FORMAT.md, "RGB-D recordings"):
 
 1. read and validate ``recording.yaml`` and the frame lists;
-2. the table frame from the chessboard in the first frames (the detection with the
-   lowest reprojection error of the first ``calibration_frames``; if the board is
-   covered in all of them, of a dozen frames spread over the rest, with a warning);
+2. the table frame: ``table_to_camera`` from ``recording.yaml`` when given, else the
+   chessboard in the first ``calibration_frames`` frames combined
+   (:func:`tracking.calibration.calibrate_from_frames`: their median, then each, with
+   two detectors at two scales); if the board is covered in all of them, in a dozen
+   frames spread over the rest, with a warning; warnings when the board's distance
+   by its corners and by its depth disagree (wrong intrinsics or square) or when
+   the object is lost in every frame;
 3. per frame: blue-object and skin masks gated to points above the table (skin by a
    colour model of the user's hand fitted to the first frame that shows it,
    :class:`tracking.segmentation.SkinModel`); the object by ICP
@@ -31,8 +35,8 @@ import cv2
 import numpy as np
 
 from ._geom import quat_to_matrix, sign_continuous
-from .calibration import CalibrationError, TableFrame, calibrate_table
-from .camera import Intrinsics, backproject
+from .calibration import CalibrationError, TableFrame, calibrate_from_frames
+from .camera import CameraPose, Intrinsics, backproject
 from .hand_model import HandGeometry, finger_slice
 from .hand_tracker import HandTracker, observe_hand
 from .objects import ObjectTracker, surface_model
@@ -75,46 +79,72 @@ HAND_BUDGETS: dict[str, dict] = {
 }
 
 
-def _best_board(rec: Recording, frames) -> tuple[TableFrame, int] | None:
-    """The chessboard detection with the lowest reprojection error among ``frames``,
-    and its frame."""
-    best = None
-    for t in frames:
-        rgb, _ = load_frame(rec, t)
-        try:
-            tf = calibrate_table(rgb, rec.intr, rec.inner_corners, rec.square, rec.color[t])
-        except CalibrationError:
-            continue
-        if best is None or tf.reprojection_error < best[0].reprojection_error:
-            best = (tf, t)
-    return best
-
-
 def _calibrate(rec: Recording, frames: int, later_frames: int = 12) -> TableFrame:
-    """The table frame from the first ``frames`` frames or, if the board is covered in
-    all of them, from ``later_frames`` frames spread over the rest of the recording
-    (the camera does not move, so any frame that shows the board will do; a failed
-    detection costs ~0.5 s at 640 x 480, hence only a sample of frames)."""
+    """The table frame: ``table_to_camera`` from ``recording.yaml`` if given; else the
+    chessboard in the first ``frames`` frames combined
+    (:func:`tracking.calibration.calibrate_from_frames`) or, if it is covered in all
+    of them, in ``later_frames`` frames spread over the rest of the recording (the
+    camera does not move, so any frame that shows the board will do; a failed
+    detection costs up to ~1 s at 640 x 480, hence only a sample of frames)."""
+    if rec.table_to_camera is not None:
+        table = TableFrame(rec.table_to_camera, rec.inner_corners, rec.square)
+        _check_given_extrinsics(rec, table, load_frame(rec, 0)[1])
+        return table
     first = min(frames, len(rec))
-    best = _best_board(rec, range(first))
-    if best is None and first < len(rec):
-        later = np.unique(np.linspace(first, len(rec) - 1, later_frames).round().astype(int))
-        best = _best_board(rec, later)
-        if best is not None:
+    later = np.unique(np.linspace(first, len(rec) - 1, later_frames).round().astype(int))
+    tried = []
+    for ts in (range(first), later[(later >= first) & (later < len(rec))]):
+        if len(ts) == 0:
+            continue
+        loaded = [load_frame(rec, t) for t in ts]
+        try:
+            table = calibrate_from_frames(
+                [rgb for rgb, _ in loaded],
+                rec.intr,
+                rec.inner_corners,
+                rec.square,
+                [rec.color[t] for t in ts],
+            )
+        except CalibrationError as e:
+            tried.append(str(e).split(": ", 1)[1])
+            continue
+        if tried:
             warnings.warn(
                 f"{rec.color[0]}: the chessboard is covered in the first {first} frame(s); "
-                "the table frame comes from a later frame",
+                "the table frame comes from later frames",
                 stacklevel=3,
             )
-    if best is None:
-        raise CalibrationError(
-            f"{rec.color[0]}: no {max(rec.inner_corners)} x {min(rec.inner_corners)} chessboard "
-            f"found in the first {first} frame(s) nor in {later_frames} later ones; the board "
-            "must be fully visible at the start"
+        depth = np.median(np.stack([d for _, d in loaded]), axis=0)
+        _check_board_distance(rec, table, depth, rec.color[ts[0]])
+        return table
+    raise CalibrationError(
+        f"{rec.color[0]}: {'; later: '.join(tried)}; the board must be fully visible at the "
+        f"start, or recording.yaml must give 'table_to_camera' (DATA_FORMAT.md)",
+    )
+
+
+def _check_given_extrinsics(rec: Recording, table: TableFrame, depth: np.ndarray) -> None:
+    """Warn when under 10 % of the first frame's depth pixels lie within 2 cm of the
+    table plane that ``table_to_camera`` gives: the table, which fills much of the
+    view, is not where it says (an inverted matrix, millimetres), and every frame
+    would be lost."""
+    pts, _ = backproject(depth, rec.intr, depth > 0)
+    if len(pts) < 100:
+        return
+
+    def on_table(pose: CameraPose) -> float:
+        return float(np.mean(np.abs(pose.to_table(pts)[:, 2]) < 0.02))
+
+    share = on_table(table.pose)
+    if share < 0.1:
+        inverse = CameraPose(table.pose.R.T, -table.pose.R.T @ table.pose.t)
+        hint = " (its inverse fits: camera_to_table given?)" if on_table(inverse) >= 0.1 else ""
+        warnings.warn(
+            f"{rec.folder / 'recording.yaml'}: 'table_to_camera' puts the table where only "
+            f"{share:.0%} of {rec.depth[0]}'s depth pixels are (within 2 cm){hint}; it should "
+            "map table-frame points (metres, z up) to camera-frame points",
+            stacklevel=4,
         )
-    table, t = best
-    _check_board_distance(rec, table, load_frame(rec, t)[1], rec.color[t])
-    return table
 
 
 def _check_board_distance(
@@ -203,7 +233,14 @@ def track_recording(
     RecordingError
         Malformed folder, metadata or frame (naming the file and frame).
     CalibrationError
-        No chessboard in the first frames nor in a sample of the later ones.
+        No ``table_to_camera`` and no chessboard in the first frames nor in a sample
+        of the later ones (the message says what was tried).
+
+    Warns
+    -----
+    UserWarning
+        Implausible intrinsics or extrinsics (naming the fields), a board covered at
+        the start, or the object or the hand lost in every frame.
     """
     rec = read_recording(folder)
     if isinstance(hand_budget, str):
@@ -233,7 +270,8 @@ def track_recording(
         warnings.warn(
             f"{rec.folder}: the {' and the '.join(lost)} lost in every frame; check "
             f"recording.yaml's 'camera' (fx = {rec.intr.fx:g}, fy = {rec.intr.fy:g}), "
-            f"'depth_scale' ({rec.depth_scale:g}) and 'object' ({rec.object_class})",
+            f"'depth_scale' ({rec.depth_scale:g}), 'object' ({rec.object_class})"
+            + (" and 'table_to_camera'" if rec.table_to_camera is not None else ""),
             stacklevel=2,
         )
     return features_from_poses(hand, obj, rec.object_class)
