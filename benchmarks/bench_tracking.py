@@ -6,6 +6,10 @@ Prints, on one core:
 - simulating the paper's dataset (8 tasks x 4 repetitions) in memory and as a folder;
 - rendering alone, and writing a recording folder of up to 240 frames (rendering +
   lossless PNGs);
+- calibration of small boards (320 x 240, 0.9-1.1 m): how many of 36 camera poses each
+  detector finds, and the table frame's errors;
+- object tracking with the built-in model and with ``object.ply`` (a mesh of the
+  same object) through the whole recording pipeline;
 - object tracking (segmentation + back-projection + ICP) frames per second at
   320 x 240 and 640 x 480, with the pose errors;
 - hand tracking frames per second and mean joint error at three budgets, fitting a
@@ -111,6 +115,68 @@ def bench_render(T: int) -> None:
         r.render(traj.hand[t], "MUG", traj.object_pose[t], rng)
     elapsed = time.perf_counter() - t0
     print(f"render: {T} frames at 320x240, {elapsed / T * 1000:.1f} ms a frame")
+
+
+def bench_small_boards() -> None:
+    from tracking._geom import rotation_angle
+    from tracking.calibration import DETECTION_ATTEMPTS, CalibrationError, find_chessboard
+
+    intr = KINECT.scaled(320)
+    found = {a: 0 for a in DETECTION_ATTEMPTS}
+    rot, pos, times, n = [], [], [], 0
+    for dist in (0.9, 1.0, 1.1):
+        for el in (40, 50, 65):
+            for az in (90, 60, 120, -90):
+                pose = default_camera((0.40, 0.10, 0.12), dist, el, az)
+                image = (
+                    Renderer(intr, pose).render(None, None, None, np.random.default_rng(1)).color
+                )
+                n += 1
+                for a in DETECTION_ATTEMPTS:
+                    found[a] += find_chessboard(image, attempts=(a,)) is not None
+                t0 = time.perf_counter()
+                try:
+                    tf = calibrate_table(image, intr)
+                except CalibrationError:
+                    continue
+                times.append(time.perf_counter() - t0)
+                rot.append(np.degrees(rotation_angle(tf.pose.R, pose.R)))
+                pos.append(np.linalg.norm(tf.pose.t - pose.t))
+    each = ", ".join(f"{d} {s}x {k}" for (d, s), k in found.items())
+    print(
+        f"small boards (320x240, 0.9-1.1 m, elevation 40-65 deg): {len(rot)} of {n} calibrated "
+        f"({each}); rotation median {np.median(rot):.2f} / max {np.max(rot):.2f} deg, origin "
+        f"median {np.median(pos) * 1000:.1f} / max {np.max(pos) * 1000:.1f} mm, "
+        f"{np.median(times) * 1000:.0f} ms median"
+    )
+
+
+def bench_object_mesh(T: int) -> None:
+    import shutil
+    import tempfile
+
+    from tests.tracking_scenes import object_mesh, write_ply
+    from tracking.render import write_recording
+    from tracking.rgbd import track_recording
+
+    print("object.ply (a mesh of the same object) vs the built-in model, whole pipeline")
+    for cls in ("MUG", "SPRAY_BOTTLE", "BOX"):
+        traj = object_lift_tilt(cls, T)
+        with tempfile.TemporaryDirectory() as tmp:
+            built_in = write_recording(Path(tmp) / "a", traj, seed=5)
+            meshed = Path(tmp) / "b"
+            shutil.copytree(built_in, meshed)
+            write_ply(meshed / "object.ply", *object_mesh(cls), "binary_little_endian")
+            for name, folder in (("built-in", built_in), ("object.ply", meshed)):
+                c = track_recording(folder, track_hand=False)
+                keys = ("x", "y", "z", "qw", "qx", "qy", "qz")
+                est = np.stack([c[f"object_{k}"] for k in keys], 1)
+                pos, ang = pose_errors(est, traj.object_pose, surface_model(cls))
+                print(
+                    f"  {cls:12s} {name:10s}: median {np.nanmedian(pos) * 1000:.2f} mm / "
+                    f"{np.nanmedian(ang):.2f} deg, max {np.nanmax(pos) * 1000:.1f} mm, "
+                    f"lost {np.isnan(pos).mean():.0%}"
+                )
 
 
 def bench_write_recording(T: int) -> None:
@@ -248,6 +314,8 @@ def main() -> None:
     ap.add_argument("--task-width", type=int, default=640, help="image width for the tasks")
     args = ap.parse_args()
     bench_chessboard()
+    bench_small_boards()
+    bench_object_mesh(12 if args.quick else 24)
     bench_simulate()
     bench_render(30)
     bench_write_recording(60 if args.quick else 240)

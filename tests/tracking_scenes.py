@@ -3,6 +3,8 @@ the simulator in tracking/world.py)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from tracking._geom import matrix_to_quat, quat_to_matrix, rot_x, rot_z
@@ -103,3 +105,107 @@ def held_turn_and_shake(T: int = 20, object_class: str = "SALT_SHAKER") -> Traje
     pose[:, :3] = hand[:, :3] + np.einsum("tij,j->ti", R, grip)
     pose[:, 3:] = matrix_to_quat(R @ rot_x(np.radians(-90)))
     return Trajectory(hand, pose, object_class, "SPRINKLE", ["SHAKE"] * T, meta={"scene": "held"})
+
+
+# ------------------------------------------------------------------ meshes and PLY
+
+
+def _part_mesh(kind: str, size: tuple, n: int = 48) -> tuple[np.ndarray, np.ndarray]:
+    """A closed triangle mesh of one primitive part, in its own frame, wound so that
+    the right-hand normals point outwards (as a modelling tool writes them)."""
+    if kind == "cylinder":
+        r, h = size
+        th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        ring = np.stack([r * np.cos(th), r * np.sin(th)], 1)
+        v = np.vstack([np.c_[ring, np.full(n, -h / 2)], np.c_[ring, np.full(n, h / 2)]])
+        v = np.vstack([v, [0, 0, -h / 2], [0, 0, h / 2]])
+        i, j = np.arange(n), (np.arange(n) + 1) % n
+        f = np.vstack(
+            [
+                np.c_[i, j, n + j],
+                np.c_[i, n + j, n + i],
+                np.c_[np.full(n, 2 * n + 1), n + i, n + j],
+                np.c_[np.full(n, 2 * n), j, i],
+            ]
+        )
+        return v, f
+    if kind == "box":
+        half = np.asarray(size) / 2
+        v = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half
+        quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+        f = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))])
+        return v, f
+    big, small = size  # torus in the xz plane, axis y
+    u, w = np.meshgrid(
+        np.linspace(0, 2 * np.pi, n, endpoint=False),
+        np.linspace(0, 2 * np.pi, n // 2, endpoint=False),
+    )
+    u, w = u.ravel(), w.ravel()
+    ring = np.stack([np.cos(u), np.zeros_like(u), np.sin(u)], 1)
+    v = big * ring + small * (np.cos(w)[:, None] * ring + np.sin(w)[:, None] * np.array([0, 1, 0]))
+    iu, iw = np.meshgrid(np.arange(n), np.arange(n // 2))
+    k = lambda a, b: (b % (n // 2)) * n + (a % n)  # noqa: E731
+    a, b = iu.ravel(), iw.ravel()
+    f = np.vstack(
+        [np.c_[k(a, b), k(a, b + 1), k(a + 1, b + 1)], np.c_[k(a, b), k(a + 1, b + 1), k(a + 1, b)]]
+    )
+    # wind outwards: away from the tube's centre line
+    centre = big * ring[f[:, 0]]
+    nrm = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    flip = np.einsum("ij,ij->i", nrm, v[f].mean(1) - centre) < 0
+    f[flip] = f[flip][:, ::-1]
+    return v, f
+
+
+def object_mesh(object_class: str) -> tuple[np.ndarray, np.ndarray]:
+    """A triangle mesh of a built-in object's parts (tracking.scene.OBJECTS), in its
+    object frame, metres: vertices (V, 3) and faces (F, 3)."""
+    verts, faces, offset = [], [], 0
+    for part in OBJECTS[object_class].parts:
+        v, f = _part_mesh(part.kind, part.size)
+        R = quat_to_matrix(np.asarray(part.rotation))
+        verts.append(v @ R.T + np.asarray(part.center))
+        faces.append(f + offset)
+        offset += len(v)
+    return np.vstack(verts), np.vstack(faces)
+
+
+def write_ply(path, vertices, faces, fmt: str = "ascii", extra: bool = False) -> None:
+    """Write a PLY file as modelling tools do (independent of tracking/mesh.py):
+    ``fmt`` ascii, binary_little_endian or binary_big_endian; ``extra`` adds vertex
+    normals and colours and an edge element, which a reader must skip."""
+    n_v, n_f = len(vertices), len(faces)
+    head = ["ply", f"format {fmt} 1.0", "comment written by tests/tracking_scenes.py"]
+    head += [f"element vertex {n_v}", "property float x", "property float y", "property float z"]
+    if extra:
+        head += ["property float nx", "property float ny", "property float nz"]
+        head += ["property uchar red", "property uchar green", "property uchar blue"]
+    head += [f"element face {n_f}", "property list uchar int vertex_indices"]
+    if extra:
+        head += ["element edge 1", "property int vertex1", "property int vertex2"]
+    head.append("end_header")
+    text = "\n".join(head) + "\n"
+    if fmt == "ascii":
+        rows = []
+        for p in vertices:
+            row = " ".join(f"{x:.9g}" for x in p)
+            rows.append(row + (" 0 0 1 200 10 10" if extra else ""))
+        rows += [f"{len(f)} " + " ".join(str(int(i)) for i in f) for f in faces]
+        if extra:
+            rows.append("0 1")
+        Path(path).write_text(text + "\n".join(rows) + "\n")
+        return
+    o = "<" if fmt == "binary_little_endian" else ">"
+    vfields = [("x", o + "f4"), ("y", o + "f4"), ("z", o + "f4")]
+    if extra:
+        vfields += [(c, o + "f4") for c in ("nx", "ny", "nz")] + [
+            (c, "u1") for c in ("r", "g", "b")
+        ]
+    vrec = np.zeros(n_v, vfields)
+    vrec["x"], vrec["y"], vrec["z"] = vertices.T
+    frec = np.zeros(n_f, [("n", "u1"), ("i", o + "i4", (faces.shape[1],))])
+    frec["n"], frec["i"] = faces.shape[1], faces
+    body = vrec.tobytes() + frec.tobytes()
+    if extra:
+        body += np.array([0, 1], o + "i4").tobytes()
+    Path(path).write_bytes(text.encode() + body)

@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 from ._geom import matrix_to_quat, quat_to_matrix, rot_x, rot_y, rot_z, rotvec_to_matrix
 from .scene import OBJECTS
 
-__all__ = ["SurfaceModel", "surface_model", "ObjectEstimate", "ObjectTracker", "icp"]
+__all__ = ["SurfaceModel", "surface_model", "mesh_model", "ObjectEstimate", "ObjectTracker", "icp"]
 
 
 @dataclass(frozen=True)
@@ -187,6 +187,76 @@ def _symmetries(points: np.ndarray, spacing: float) -> np.ndarray:
         if tree.query(points @ R.T)[0].max() < 0.75 * spacing:
             found.append(R)
     return np.stack(found)
+
+
+def mesh_model(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    name: str,
+    spacing: float = 0.004,
+    seed: int = 0,
+) -> SurfaceModel:
+    """Sample a triangle mesh's surface as a :class:`SurfaceModel`.
+
+    The object frame is the mesh's own (metres). Points are drawn uniformly over the
+    surface (triangles by area, then uniform barycentric coordinates), about one per
+    ``spacing`` squared; normals are the triangles', oriented outwards by the sign of
+    the enclosed volume (or, for an open mesh, away from the centroid). The resting
+    height is the lowest vertex's depth below the origin (the object stands on it);
+    the symmetries (rotation about z, half and quarter turns) are found by comparing
+    the rotated samples with an independent second sample.
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (V, 3)
+    faces : ndarray, shape (F, 3), int
+    name : str
+    spacing : float
+        Approximate distance between samples, metres (200 to 20,000 points).
+    seed : int
+
+    Returns
+    -------
+    SurfaceModel
+    """
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    cross = np.cross(b - a, c - a)
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    total = area.sum()
+    rng = np.random.default_rng(seed)
+
+    def sample(n: int) -> tuple[np.ndarray, np.ndarray]:
+        tri = rng.choice(len(area), n, p=area / total)
+        r1, r2 = rng.random(n), rng.random(n)
+        s = np.sqrt(r1)
+        w = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
+        pts = w[:, :1] * a[tri] + w[:, 1:2] * b[tri] + w[:, 2:] * c[tri]
+        return pts, cross[tri] / (2 * area[tri, None])
+
+    n = int(np.clip(total / spacing**2, 200, 20_000))
+    points, normals = sample(n)
+    volume = np.einsum("ij,ij->", a, np.cross(b, c)) / 6
+    extent = np.ptp(vertices, axis=0)
+    if abs(volume) > 1e-3 * np.prod(np.maximum(extent, 1e-6)):
+        normals = normals if volume > 0 else -normals
+    else:  # open or inconsistently wound: away from the centroid
+        normals = (
+            normals
+            * np.sign(np.einsum("ij,ij->i", normals, points - points.mean(0)) + 1e-12)[:, None]
+        )
+    other, _ = sample(n)
+    tree = cKDTree(other)
+    base = np.percentile(tree.query(points)[0], 97)
+
+    def maps_onto_itself(R: np.ndarray) -> bool:
+        return np.percentile(tree.query(points @ R.T)[0], 97) <= 1.5 * base
+
+    symmetric = all(maps_onto_itself(rot_z(t)) for t in (0.4, 1.3, 2.9))
+    turns = (rot_x(np.pi), rot_y(np.pi), rot_z(np.pi), rot_z(np.pi / 2), rot_z(-np.pi / 2))
+    symmetries = np.stack([np.eye(3), *(R for R in turns if maps_onto_itself(R))])
+    return SurfaceModel(
+        name, points, normals, bool(symmetric), float(-vertices[:, 2].min()), symmetries
+    )
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ import yaml
 
 from .camera import CameraPose, Intrinsics
 from .errors import RecordingError
+from .mesh import TriangleMesh, read_ply
 from .scene import OBJECT_CLASSES
 
 __all__ = ["RecordingError", "Recording", "read_recording", "load_frame"]
@@ -54,6 +55,8 @@ class Recording:
         Frame files, index = frame number.
     table_to_camera : CameraPose or None
         The extrinsics given in ``recording.yaml`` (then no chessboard is needed).
+    mesh : TriangleMesh or None
+        ``object.ply``, in metres, when the folder has one.
     """
 
     folder: Path
@@ -67,6 +70,7 @@ class Recording:
     color: list[Path]
     depth: list[Path]
     table_to_camera: CameraPose | None = None
+    mesh: TriangleMesh | None = None
 
     def __len__(self) -> int:
         return len(self.color)
@@ -329,13 +333,30 @@ def read_recording(folder: str | os.PathLike) -> Recording:
             f"(color has {len(color)} frames, depth {len(depth)})",
             folder / short / f"{n:06d}.png",
         )
-    if (folder / "object.ply").exists():
+    mesh = _object_mesh(folder / "object.ply") if (folder / "object.ply").exists() else None
+    return Recording(
+        folder, fps, intr, scale, corners, square, obj, hand, color, depth, extrinsics, mesh
+    )
+
+
+def _object_mesh(path: Path) -> TriangleMesh:
+    """``object.ply`` in metres: a mesh over 1 m across is taken to be in millimetres
+    (a hand-held object is not that big) and scaled, with a warning; one under 5 mm
+    is refused."""
+    mesh = read_ply(path)
+    size = float(np.ptp(mesh.vertices, axis=0).max())
+    if size > 1.0:
         warnings.warn(
-            f"{folder / 'object.ply'}: meshes are not supported yet; using the built-in "
-            f"{obj} model",
-            stacklevel=2,
+            f"{path}: the mesh is {size:g} units across; DATA_FORMAT.md asks for metres and "
+            f"a hand-held object is under 1 m: read as millimetres ({size / 1000:g} m)",
+            stacklevel=3,
         )
-    return Recording(folder, fps, intr, scale, corners, square, obj, hand, color, depth, extrinsics)
+        mesh = TriangleMesh(mesh.vertices / 1000, mesh.faces)
+    elif size < 0.005:
+        raise RecordingError(
+            f"{path}: the mesh is {size:g} m across; expected an object's size in metres", path
+        )
+    return mesh
 
 
 def load_frame(rec: Recording, t: int) -> tuple[np.ndarray, np.ndarray]:

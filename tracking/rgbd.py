@@ -13,7 +13,9 @@ Pipeline per recording (DATA_FORMAT.md, "RGB-D recordings"):
 3. per frame: blue-object and skin masks gated to points above the table (skin by a
    colour model of the user's hand fitted to the first frame that shows it,
    :class:`tracking.segmentation.SkinModel`); the object by ICP
-   (:class:`tracking.objects.ObjectTracker`), then the hand by the model-based fit
+   (:class:`tracking.objects.ObjectTracker`) against ``object.ply``'s surface when
+   the folder has one (:func:`tracking.objects.mesh_model`), else the built-in
+   model of its class; then the hand by the model-based fit
    (:class:`tracking.hand_tracker.HandTracker`) with the object as an occluder and
    the object's motion since the last frame as a prediction of a holding hand's;
 4. the columns: palm position and quaternion, the index/middle/ring angles, object
@@ -39,7 +41,7 @@ from .calibration import CalibrationError, TableFrame, calibrate_from_frames
 from .camera import CameraPose, Intrinsics, backproject
 from .hand_model import HandGeometry, finger_slice
 from .hand_tracker import HandTracker, observe_hand
-from .objects import ObjectTracker, surface_model
+from .objects import ObjectTracker, SurfaceModel, mesh_model, surface_model
 from .recording import Recording, RecordingError, load_frame, read_recording
 from .scene import (
     FINGER_COLUMNS,
@@ -251,8 +253,18 @@ def track_recording(
         hand_budget = HAND_BUDGETS[hand_budget]
     _check_hand_scale(hand_scale)
     table = _calibrate(rec, calibration_frames)
+    model = None
+    if rec.mesh is not None:
+        model = mesh_model(rec.mesh.vertices, rec.mesh.faces, rec.object_class)
     tracker = FrameTracker(
-        rec.intr, table, rec.object_class, rec.hand, hand_budget, hand_scale, track_hand
+        rec.intr,
+        table,
+        rec.object_class,
+        rec.hand,
+        hand_budget,
+        hand_scale,
+        track_hand,
+        object_model=model,
     )
     T = len(rec)
     hand = np.full((T, 27), np.nan)
@@ -296,6 +308,9 @@ class FrameTracker:
         Fit a colour model of the user's skin (:class:`SkinModel`) to the first frame
         where the fixed YCrCb box finds the hand, and segment with it from then on
         (TRACKING.md); False keeps the box.
+    object_model : SurfaceModel, optional
+        The object's surface (:func:`tracking.objects.mesh_model` of ``object.ply``);
+        default the built-in model of ``object_class``.
     """
 
     def __init__(
@@ -308,9 +323,10 @@ class FrameTracker:
         hand_scale: float | str = 1.0,
         track_hand: bool = True,
         adapt_skin: bool = True,
+        object_model: SurfaceModel | None = None,
     ):
         self.intr, self.table = intr, table
-        self.objects = ObjectTracker(surface_model(object_class))
+        self.objects = ObjectTracker(object_model or surface_model(object_class))
         _check_hand_scale(hand_scale)
         auto = hand_scale == "auto"
         self.hands = HandTracker(
