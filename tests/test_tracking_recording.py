@@ -94,6 +94,18 @@ def test_out_of_range_fields_are_refused_naming_file_and_field(folder, section, 
     assert e.value.field == field and e.value.path.endswith("recording.yaml")
 
 
+def test_yaml_1_2_exponents_are_numbers(folder):
+    """PyYAML reads ``fx: 1.0e300`` (no sign in the exponent) as a string: it is still
+    checked as the number it means."""
+    path = folder / "recording.yaml"
+    text = path.read_text()
+    path.write_text(text.replace("fx: 262.5", "fx: 1.0e300"))
+    with pytest.raises(RecordingError, match=r"'camera\.fx': expected a number in \[.*1e\+300"):
+        read_recording(folder)
+    path.write_text(text.replace("fx: 262.5", "fx: 2.625e2"))
+    assert read_recording(folder).intr.fx == 262.5
+
+
 def test_whole_float_sizes_are_accepted(folder):
     _edit(folder, _set("camera", "width", 320.0))
     assert read_recording(folder).intr.width == 320

@@ -29,6 +29,7 @@ from .scene import OBJECT_CLASSES
 
 __all__ = ["RecordingError", "Recording", "read_recording", "load_frame"]
 
+_EXPONENT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
 _FRAME_NAME = re.compile(r"^(\d+)\.(png|jpg|jpeg)$", re.IGNORECASE)
 #: ``recording.yaml`` is a few lines; anything this big is not one.
 _MAX_META_BYTES = 1 << 20
@@ -84,6 +85,8 @@ def _number(d: dict, key: str, path: Path, where: str, low: float, high: float) 
     """``d[key]``, a real number in ``[low, high]``, or a RecordingError naming
     ``where + key``."""
     v = d.get(key)
+    if isinstance(v, str) and _EXPONENT.match(v):
+        v = float(v)  # YAML 1.2's 1.0e300, which PyYAML (YAML 1.1) reads as a string
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
         raise _meta_error(path, f"{where}{key}", f"expected a number, got {v!r}")
     if not low <= v <= high:
