@@ -183,5 +183,7 @@ def test_no_board_error_names_what_was_tried():
     blank = np.full((240, 320, 3), 128, np.uint8)
     with pytest.raises(CalibrationError, match=r"color/000000\.png.*classic 1x.*sector 2x"):
         calibrate_table(blank, INTR, source="color/000000.png")
-    with pytest.raises(CalibrationError, match=r"in 3 frame\(s\) nor in their per-pixel median"):
+    with pytest.raises(
+        CalibrationError, match=r"in the per-pixel median of 3 frames nor in 3 frame\(s\) of them"
+    ):
         calibrate_from_frames([blank] * 3, INTR, sources=["color/000000.png"] * 3)

@@ -2,6 +2,7 @@
 recordings rejected with the file and frame named."""
 
 import shutil
+import warnings
 
 import cv2
 import numpy as np
@@ -121,8 +122,21 @@ def test_board_covered_at_the_start(recording, tmp_path):
         p = folder / "color" / f"{t:06d}.png"
         cv2.imwrite(str(p), cv2.GaussianBlur(cv2.imread(str(p)), (0, 0), 6))
     with pytest.warns(UserWarning, match="covered in the first 5 frame"):
-        f = track_recording(folder, track_hand=False)
+        f = track_recording(folder, track_hand=False, calibration_frames=5)
     assert np.isfinite(f["object_x"][8:]).all()
+
+
+def test_board_seen_only_late_in_the_first_second(recording, tmp_path):
+    """DATA_FORMAT.md: the board is visible in the first second; here only in its last
+    frames (the take is 24 frames at 30 fps): found without a warning."""
+    folder = _copy(recording[1], tmp_path)
+    for t in range(20):
+        p = folder / "color" / f"{t:06d}.png"
+        cv2.imwrite(str(p), cv2.GaussianBlur(cv2.imread(str(p)), (0, 0), 6))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        f = track_recording(folder, track_hand=False)
+    assert np.isfinite(f["object_x"]).mean() > 0.9
 
 
 def test_no_chessboard(recording, tmp_path):

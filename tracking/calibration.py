@@ -380,14 +380,17 @@ def calibrate_from_frames(
     square: float = 0.025,
     sources: list | None = None,
     attempts: tuple[tuple[str, int], ...] = DETECTION_ATTEMPTS,
+    searched_alone: int = 8,
 ) -> TableFrame:
     """The table frame from several frames of a camera that does not move.
 
     First the per-pixel median of the frames is searched: it has less noise than any
     one frame, and a hand moving over the board, which covers each square in only a
     few frames, is gone from it; one detection serves all the frames. If the median
-    shows no board (a hand resting on it in most frames, a camera that moved), every
-    frame is searched (the attempt that worked last is tried first on the next), the
+    shows no board (a hand resting on it in most frames, a camera that moved), up to
+    ``searched_alone`` frames spread over them, the first included, are searched one
+    by one (the attempt that worked last is tried first on the next; a failed search
+    costs up to ~1 s), the
     corners of the frames that show the board, in the table frame's order
     (:func:`normalise_corner_order`), are combined by their median, dropping frames
     more than 2 px RMS from it, and the pose is solved once from the combination.
@@ -403,6 +406,8 @@ def calibrate_from_frames(
         The frames' files; the first is named in the error.
     attempts : tuple of (str, int)
         Detectors and upscale factors (:data:`DETECTION_ATTEMPTS`).
+    searched_alone : int
+        How many of the frames are searched one by one when their median fails.
 
     Returns
     -------
@@ -411,7 +416,7 @@ def calibrate_from_frames(
     Raises
     ------
     CalibrationError
-        If neither the frames' median nor any frame shows the board; the message
+        If neither the frames' median nor any frame searched shows the board; the message
         names the first frame, how many frames were searched and what was tried.
     """
     if not images:
@@ -428,7 +433,8 @@ def calibrate_from_frames(
             )
     order = list(attempts)
     found = []
-    for image in images:
+    alone = np.unique(np.linspace(0, len(images) - 1, max(1, searched_alone)).round().astype(int))
+    for image in (images[i] for i in alone):
         d = detect_chessboard(image, (long, short), tuple(order))
         if d is not None:
             found.append(normalise_corner_order(d.corners, image, intr, square)[0])
@@ -436,9 +442,11 @@ def calibrate_from_frames(
             order.remove(worked)
             order.insert(0, worked)
     if not found:
-        also = " nor in their per-pixel median" if len(images) > 1 else ""
+        where = f"{len(alone)} frame(s)"
+        if len(images) > 1:
+            where = f"the per-pixel median of {len(images)} frames nor in {where} of them"
         raise CalibrationError(
-            f"{sources[0]}: no {long} x {short} chessboard found in {len(images)} frame(s){also} "
+            f"{sources[0]}: no {long} x {short} chessboard found in {where} "
             f"(tried {_describe(attempts)})"
         )
     stack = np.stack(found)

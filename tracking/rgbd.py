@@ -4,7 +4,7 @@ Pipeline per recording (DATA_FORMAT.md, "RGB-D recordings"):
 
 1. read and validate ``recording.yaml`` and the frame lists;
 2. the table frame: ``table_to_camera`` from ``recording.yaml`` when given, else the
-   chessboard in the first ``calibration_frames`` frames combined
+   chessboard in the first ``calibration_frames`` frames (one second) combined
    (:func:`tracking.calibration.calibrate_from_frames`: their median, then each, with
    two detectors at two scales); if the board is covered in all of them, in a dozen
    frames spread over the rest, with a warning; warnings when the board's distance
@@ -202,7 +202,7 @@ def track_recording(
     progress: Callable[[int, int], None] | None = None,
     hand_budget: str | dict = "default",
     hand_scale: float | str = "auto",
-    calibration_frames: int = 5,
+    calibration_frames: int | None = None,
     track_hand: bool = True,
 ) -> dict[str, np.ndarray]:
     """Track a recording folder into DATA_FORMAT.md feature columns.
@@ -218,9 +218,10 @@ def track_recording(
     hand_scale : float or "auto"
         Size of the fitted hand relative to the built-in model; ``"auto"`` (default)
         chooses it when the hand is first found (:meth:`HandTracker.fit_size`).
-    calibration_frames : int
-        How many first frames may show the chessboard (later frames are searched,
-        with a warning, when none of these does).
+    calibration_frames : int, optional
+        How many first frames may show the chessboard; default one second's worth
+        (the board must be visible in the first second, DATA_FORMAT.md). Later
+        frames are searched, with a warning, when none of these does.
     track_hand : bool
         False leaves the hand columns NaN (object tracking only: camera rate).
 
@@ -252,6 +253,8 @@ def track_recording(
             )
         hand_budget = HAND_BUDGETS[hand_budget]
     _check_hand_scale(hand_scale)
+    if calibration_frames is None:
+        calibration_frames = max(1, round(rec.fps))
     table = _calibrate(rec, calibration_frames)
     model = None
     if rec.mesh is not None:
