@@ -8,6 +8,8 @@ Prints, on one core:
   lossless PNGs);
 - calibration of small boards (320 x 240, 0.9-1.1 m): how many of 36 camera poses each
   detector finds, and the table frame's errors;
+- calibration of a partly covered board (a skin-coloured disc over one of four board
+  points, 6 camera poses, one frame): how many are found, and the errors;
 - object tracking with the built-in model and with ``object.ply`` (a mesh of the
   same object) through the whole recording pipeline;
 - object tracking (segmentation + back-projection + ICP) frames per second at
@@ -148,6 +150,41 @@ def bench_small_boards() -> None:
         f"({each}); rotation median {np.median(rot):.2f} / max {np.max(rot):.2f} deg, origin "
         f"median {np.median(pos) * 1000:.1f} / max {np.max(pos) * 1000:.1f} mm, "
         f"{np.median(times) * 1000:.0f} ms median"
+    )
+
+
+def bench_covered_boards() -> None:
+    import warnings
+
+    from tracking._geom import rotation_angle
+    from tracking.calibration import CalibrationError, calibrate_from_frames
+    from tracking.camera import project
+
+    intr = KINECT.scaled(320)
+    rot, pos, times, n = [], [], [], 0
+    for az, el in ((-90, 60), (0, 50), (150, 70), (60, 50), (-150, 70), (90, 60)):
+        pose = default_camera((0.1, 0.06, 0.0), 0.7, el, az)
+        image = Renderer(intr, pose).render(None, None, None, np.random.default_rng(1)).color
+        for point in ((0.0, 0.0), (0.2, 0.125), (0.2, 0.0), (0.1, 0.125)):
+            covered = image.copy()
+            (u, v), _ = project(pose.to_camera(np.array([*point, 0.0])), intr)
+            cv2.circle(covered, (int(u), int(v)), 14, (200, 140, 110), -1)
+            n += 1
+            t0 = time.perf_counter()
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    tf = calibrate_from_frames([covered], intr)
+            except CalibrationError:
+                continue
+            times.append(time.perf_counter() - t0)
+            rot.append(np.degrees(rotation_angle(tf.pose.R, pose.R)))
+            pos.append(np.linalg.norm(tf.pose.t - pose.t))
+    print(
+        f"partly covered boards (320x240, 0.7 m, a 14 px disc over a board point): {len(rot)} of "
+        f"{n} calibrated; rotation median {np.median(rot):.2f} / max {np.max(rot):.2f} deg, "
+        f"origin median {np.median(pos) * 1000:.1f} / max {np.max(pos) * 1000:.1f} mm, "
+        f"{np.median(times):.1f} s median"
     )
 
 
@@ -315,6 +352,7 @@ def main() -> None:
     args = ap.parse_args()
     bench_chessboard()
     bench_small_boards()
+    bench_covered_boards()
     bench_object_mesh(12 if args.quick else 24)
     bench_simulate()
     bench_render(30)

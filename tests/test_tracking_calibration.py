@@ -11,6 +11,7 @@ from tracking.calibration import (
     calibrate_table,
     detect_chessboard,
     find_chessboard,
+    find_partial_chessboard,
     load_table_frame,
     normalise_corner_order,
     save_table_frame,
@@ -187,3 +188,25 @@ def test_no_board_error_names_what_was_tried():
         CalibrationError, match=r"in the per-pixel median of 3 frames nor in 3 frame\(s\) of them"
     ):
         calibrate_from_frames([blank] * 3, INTR, sources=["color/000000.png"] * 3)
+
+
+def test_partly_covered_board_is_completed():
+    """A hand resting on the board's origin corner in every frame: the classic
+    detector used to complete the grid with corners on the hand (27 mm off); such a
+    grid is refused, and the board is found from a smaller grid placed by its
+    squares, the covered corners predicted through the homography."""
+    image, pose = _board_image(150, 70)
+    (u, v), _ = project(pose.to_camera(np.zeros(3)), INTR)
+    covered = image.copy()
+    cv2.circle(covered, (int(u), int(v)), 14, (200, 140, 110), -1)
+    assert detect_chessboard(covered) is None
+    corners = find_partial_chessboard(covered)
+    grid = np.array([[x * 0.025, y * 0.025, 0] for y in range(6) for x in range(9)])
+    truth, _ = project(pose.to_camera(grid), INTR)
+    # the detector's order may differ: compare as sets of points
+    d = np.linalg.norm(corners.reshape(-1, 1, 2) - truth[None], axis=2).min(axis=1)
+    assert d.max() < 1.0
+    with pytest.warns(UserWarning, match="partly covered"):
+        tf = calibrate_from_frames([covered], INTR, sources=["color/000000.png"])
+    assert np.degrees(rotation_angle(tf.pose.R, pose.R)) <= 1.0
+    assert np.linalg.norm(tf.pose.t - pose.t) <= 0.003

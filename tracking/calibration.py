@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +35,7 @@ __all__ = [
     "Detection",
     "detect_chessboard",
     "find_chessboard",
+    "find_partial_chessboard",
     "normalise_corner_order",
     "calibrate_table",
     "calibrate_from_frames",
@@ -175,7 +177,18 @@ def _detect_once(gray: np.ndarray, size: tuple[int, int], detector: str) -> np.n
     win = int(np.clip(spacing * 0.4, 2, 11))
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
     corners = cv2.cornerSubPix(gray, corners.astype(np.float32), (win, win), (-1, -1), criteria)
-    return corners.reshape(short, long, 2).astype(float)
+    corners = corners.reshape(short, long, 2).astype(float)
+    # a plane seen through a pinhole maps the grid by a homography: corners far from
+    # the best one are not the board's (the classic detector completes a grid whose
+    # corner is covered by a hand with corners on the hand)
+    ij = np.stack(np.meshgrid(np.arange(long), np.arange(short)), -1).reshape(-1, 2)
+    H, _ = cv2.findHomography(ij.astype(np.float32), corners.reshape(-1, 2).astype(np.float32))
+    if H is None:
+        return None
+    fit = cv2.perspectiveTransform(ij.reshape(-1, 1, 2).astype(np.float64), H).reshape(-1, 2)
+    if np.max(np.linalg.norm(fit - corners.reshape(-1, 2), axis=1)) > 0.25 * spacing:
+        return None
+    return corners
 
 
 def detect_chessboard(
@@ -239,6 +252,102 @@ def find_chessboard(
     """
     found = detect_chessboard(image, inner_corners, attempts)
     return None if found is None else found.corners
+
+
+def _sub_sizes(long: int, short: int) -> list[tuple[int, int]]:
+    """Smaller grids to look for when the whole board is not found: one or two
+    columns or rows fewer, largest first; only those still longer than the board is
+    wide (so that their long side can only be the board's)."""
+    sizes = [(long - dl, short - ds) for dl in range(3) for ds in range(3) if 0 < dl + ds <= 2]
+    sizes = [(a, b) for a, b in sizes if a > short and b >= 3]
+    return sorted(sizes, key=lambda ab: -ab[0] * ab[1])
+
+
+def _place_sub_grid(
+    gray: np.ndarray, sub: np.ndarray, long: int, short: int
+) -> tuple[np.ndarray, float] | None:
+    """Where a detected sub-grid ``sub`` (b, a, 2) lies on the whole board, and the
+    whole board's corners (short, long, 2): each placement predicts the colour of
+    every square of the board and of the white margin around it; the placement
+    whose predictions the image agrees with most wins (covered squares disagree with
+    every placement alike). Returns None when no placement is clearly best."""
+    b, a = sub.shape[:2]
+    ij = np.stack(np.meshgrid(np.arange(a), np.arange(b)), -1).reshape(-1, 2).astype(np.float32)
+    H, _ = cv2.findHomography(ij, sub.reshape(-1, 2).astype(np.float32))
+    if H is None:
+        return None
+
+    def image_of(points: np.ndarray) -> np.ndarray:
+        pts = points.reshape(-1, 1, 2).astype(np.float64)
+        return cv2.perspectiveTransform(pts, H).reshape(-1, 2)
+
+    # the squares inside the sub-grid fix which parity is black
+    si, sj = np.meshgrid(np.arange(a - 1), np.arange(b - 1))
+    inner = _square_intensity(gray, image_of(np.c_[si.ravel() + 0.5, sj.ravel() + 0.5]))
+    even = (si.ravel() + sj.ravel()) % 2 == 0
+    black_even = np.nanmean(inner[even]) < np.nanmean(inner[~even])
+    threshold = (np.nanmean(inner[even]) + np.nanmean(inner[~even])) / 2
+    # squares of the whole board (-1..long-1 by -1..short-1 in corner units) and a
+    # ring of margin around it, in whole-board coordinates
+    I, J = np.meshgrid(np.arange(-2, long + 1), np.arange(-2, short + 1))
+    I, J = I.ravel(), J.ravel()
+    margin = (I < -1) | (I > long - 1) | (J < -1) | (J > short - 1)
+    h, w = gray.shape
+    scores = []
+    for ox in range(long - a + 1):
+        for oy in range(short - b + 1):
+            i, j = I - ox, J - oy
+            uv = image_of(np.c_[i + 0.5, j + 0.5])
+            inside = (uv[:, 0] >= 1) & (uv[:, 0] < w - 1) & (uv[:, 1] >= 1) & (uv[:, 1] < h - 1)
+            black = ~margin & (((i + j) % 2 == 0) == black_even)
+            seen = _square_intensity(gray, uv[inside]) < threshold
+            scores.append((float(np.mean(seen == black[inside])), ox, oy))
+    scores.sort(reverse=True)
+    best, ox, oy = scores[0]
+    if best < 0.85 or (len(scores) > 1 and best - scores[1][0] < 0.05):
+        return None
+    I, J = np.meshgrid(np.arange(long), np.arange(short))
+    full = image_of(np.c_[I.ravel() - ox, J.ravel() - oy]).reshape(short, long, 2)
+    full[oy : oy + b, ox : ox + a] = sub  # the detected corners where there are some
+    return full, best
+
+
+def find_partial_chessboard(
+    image: np.ndarray, inner_corners: tuple[int, int] = (9, 6)
+) -> np.ndarray | None:
+    """The whole board's corners from a part of it: when a hand or an object covers
+    a corner or an edge of the board, the largest grid one or two columns or rows
+    smaller is found by the sector-based detector (2x upscaled on small images), placed
+    on the board by the colours of the squares and margin around it, and the covered
+    corners are predicted through the board's homography (exact for a plane seen by
+    a pinhole camera).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3) RGB or (H, W) gray, uint8
+    inner_corners : (int, int)
+
+    Returns
+    -------
+    ndarray, shape (short, long, 2) or None
+        As :func:`find_chessboard`.
+    """
+    long, short = _board_size(inner_corners)
+    gray = _gray(image)
+    scale = 2 if gray.shape[1] * 2 <= _MAX_UPSCALED_WIDTH else 1
+    big = (
+        gray
+        if scale == 1
+        else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+    )
+    for a, b in _sub_sizes(long, short):
+        sub = _detect_once(big, (a, b), "sector")
+        if sub is None:
+            continue
+        placed = _place_sub_grid(gray, (sub + 0.5) / scale - 0.5, long, short)
+        if placed is not None:
+            return placed[0]
+    return None
 
 
 def _square_intensity(gray: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -442,12 +551,28 @@ def calibrate_from_frames(
             order.remove(worked)
             order.insert(0, worked)
     if not found:
+        # last: part of the board, in the median (or the only frame)
+        image = median if len(images) > 1 else images[0]
+        corners = find_partial_chessboard(image, (long, short))
+        if corners is not None:
+            c, R, t = normalise_corner_order(corners, image, intr, square)
+            warnings.warn(
+                f"{sources[0]}: the {long} x {short} chessboard is partly covered in "
+                f"{'all frames' if len(images) > 1 else 'the frame'}; its covered corners "
+                "are predicted from the visible ones",
+                stacklevel=2,
+            )
+            return TableFrame(
+                CameraPose(R, t), (long, short), float(square), _rms(c, R, t, intr, square)
+            )
+    if not found:
         where = f"{len(alone)} frame(s)"
         if len(images) > 1:
             where = f"the per-pixel median of {len(images)} frames nor in {where} of them"
         raise CalibrationError(
             f"{sources[0]}: no {long} x {short} chessboard found in {where} "
-            f"(tried {_describe(attempts)})"
+            f"(tried {_describe(attempts)}; and grids one or two rows or columns smaller "
+            "for a partly covered board)"
         )
     stack = np.stack(found)
     combined = np.median(stack, axis=0)
