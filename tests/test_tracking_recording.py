@@ -138,6 +138,13 @@ def test_focal_length_off_by_ten_warns_naming_the_field(folder, factor):
         read_recording(folder)
 
 
+def test_focal_lengths_that_differ_warn(folder):
+    meta = yaml.safe_load((folder / "recording.yaml").read_text())
+    _edit(folder, _set("camera", "fx", meta["camera"]["fx"] * 1.5))
+    with pytest.warns(UserWarning, match=r"'camera\.fx' = .* and 'camera\.fy' = .* differ"):
+        read_recording(folder)
+
+
 def test_intrinsics_off_warn_when_every_frame_is_lost(folder):
     """fx and fy 2.5x too large give a plausible field of view (no warning when read) but
     put the board 2.5x further away than the depth says: the tracker says so, naming the

@@ -136,6 +136,14 @@ def _intrinsics(cam, path: Path) -> Intrinsics:
                 stacklevel=3,
             )
         focal[key] = f
+    ratio = focal["fx"] / focal["fy"]
+    if not 1 / 1.1 <= ratio <= 1.1:
+        warnings.warn(
+            f"{path}: 'camera.fx' = {focal['fx']:g} and 'camera.fy' = {focal['fy']:g} differ by a "
+            f"factor of {max(ratio, 1 / ratio):.3g}; RGB-D cameras have square pixels (fx = fy "
+            "within a few %)",
+            stacklevel=3,
+        )
     centre = {}
     for key, size in (("cx", width), ("cy", height)):
         c = _number(cam, key, path, "camera.", -size, 2 * size)
