@@ -166,6 +166,18 @@ def test_intrinsics_off_warn_when_every_frame_is_lost(folder):
     assert np.isnan(f["object_x"]).all() and "lost in every frame" in text
 
 
+def test_a_read_recording_is_tracked_without_reading_it_again(folder):
+    meta = yaml.safe_load((folder / "recording.yaml").read_text())
+    _edit(folder, _set("camera", "cx", meta["camera"]["cx"] + 200))  # warns when read
+    with pytest.warns(UserWarning, match="outside the image"):
+        rec = read_recording(folder)
+    (folder / "recording.yaml").unlink()  # not read again
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        track_recording(rec, track_hand=False)
+    assert not [w for w in record if "outside the image" in str(w.message)]
+
+
 def test_good_recording_reads_without_warnings(folder):
     with warnings.catch_warnings():
         warnings.simplefilter("error")

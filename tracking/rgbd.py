@@ -198,7 +198,7 @@ def _arm_direction(depth, rgb_fg, skin, intr, table) -> np.ndarray | None:
 
 
 def track_recording(
-    folder: str | os.PathLike,
+    folder: str | os.PathLike | Recording,
     progress: Callable[[int, int], None] | None = None,
     hand_budget: str | dict = "default",
     hand_scale: float | str = "auto",
@@ -209,8 +209,10 @@ def track_recording(
 
     Parameters
     ----------
-    folder : path
-        A recording folder (DATA_FORMAT.md, "RGB-D recordings").
+    folder : path or Recording
+        A recording folder (DATA_FORMAT.md, "RGB-D recordings"), or the
+        :class:`Recording` that :func:`read_recording` returned for it (not read,
+        nor warned about, twice).
     progress : callable(done, total), optional
         Called after each frame.
     hand_budget : str or dict
@@ -245,7 +247,7 @@ def track_recording(
         Implausible intrinsics or extrinsics (naming the fields), a board covered at
         the start, or the object or the hand lost in every frame.
     """
-    rec = read_recording(folder)
+    rec = folder if isinstance(folder, Recording) else read_recording(folder)
     if isinstance(hand_budget, str):
         if hand_budget not in HAND_BUDGETS:
             raise ValueError(
