@@ -3,13 +3,19 @@
 Pipeline per recording (DATA_FORMAT.md, "RGB-D recordings"):
 
 1. read and validate ``recording.yaml`` and the frame lists;
-2. the table frame from the chessboard in the first frames (the detection with the
-   lowest reprojection error of the first ``calibration_frames``; if the board is
-   covered in all of them, of a dozen frames spread over the rest, with a warning);
+2. the table frame: ``table_to_camera`` from ``recording.yaml`` when given, else the
+   chessboard in the first ``calibration_frames`` frames (one second) combined
+   (:func:`tracking.calibration.calibrate_from_frames`: their median, then each, with
+   two detectors at two scales); if the board is covered in all of them, in a dozen
+   frames spread over the rest, with a warning; warnings when the board's distance
+   by its corners and by its depth disagree (wrong intrinsics or square) or when
+   the object is lost in every frame;
 3. per frame: blue-object and skin masks gated to points above the table (skin by a
    colour model of the user's hand fitted to the first frame that shows it,
    :class:`tracking.segmentation.SkinModel`); the object by ICP
-   (:class:`tracking.objects.ObjectTracker`), then the hand by the model-based fit
+   (:class:`tracking.objects.ObjectTracker`) against ``object.ply``'s surface when
+   the folder has one (:func:`tracking.objects.mesh_model`), else the built-in
+   model of its class; then the hand by the model-based fit
    (:class:`tracking.hand_tracker.HandTracker`) with the object as an occluder and
    the object's motion since the last frame as a prediction of a holding hand's;
 4. the columns: palm position and quaternion, the index/middle/ring angles, object
@@ -23,27 +29,24 @@ frame); a frame where the hand or the object cannot be found is not an error.
 from __future__ import annotations
 
 import os
-import re
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 
 from ._geom import quat_to_matrix, sign_continuous
-from .calibration import CalibrationError, TableFrame, calibrate_table
-from .camera import Intrinsics, backproject
+from .calibration import CalibrationError, TableFrame, calibrate_from_frames
+from .camera import CameraPose, Intrinsics, backproject
 from .hand_model import HandGeometry, finger_slice
 from .hand_tracker import HandTracker, observe_hand
-from .objects import ObjectTracker, surface_model
+from .objects import ObjectTracker, SurfaceModel, mesh_model, surface_model
+from .recording import Recording, RecordingError, load_frame, read_recording
 from .scene import (
     FINGER_COLUMNS,
     HAND_ORIENTATION,
     HAND_POSITION,
-    OBJECT_CLASSES,
     OBJECT_ORIENTATION,
     OBJECT_POSITION,
     REPORTED_FINGERS,
@@ -70,10 +73,6 @@ __all__ = [
 ]
 
 
-class RecordingError(ValueError):
-    """A recording folder breaks DATA_FORMAT.md; the message names the file and frame."""
-
-
 #: Hand-fit budgets by name (keyword arguments of :class:`HandTracker`).
 HAND_BUDGETS: dict[str, dict] = {
     "fast": {"method": "lm", "iterations": 6},
@@ -81,231 +80,105 @@ HAND_BUDGETS: dict[str, dict] = {
     "accurate": {"method": "lm+pso", "iterations": 12, "particles": 24, "generations": 10},
 }
 
-_FRAME_NAME = re.compile(r"^(\d+)\.(png|jpg|jpeg)$", re.IGNORECASE)
 
-
-@dataclass(frozen=True)
-class Recording:
-    """A validated recording folder.
-
-    Attributes
-    ----------
-    folder : Path
-    fps : float
-    intr : Intrinsics
-    depth_scale : float
-        Metres per depth unit.
-    inner_corners : (int, int)
-    square : float
-    object_class : str
-    hand : str
-        ``right`` or ``left``.
-    color, depth : list of Path
-        Frame files, index = frame number.
-    """
-
-    folder: Path
-    fps: float
-    intr: Intrinsics
-    depth_scale: float
-    inner_corners: tuple[int, int]
-    square: float
-    object_class: str
-    hand: str
-    color: list[Path]
-    depth: list[Path]
-
-    def __len__(self) -> int:
-        return len(self.color)
-
-
-def _meta_error(path: Path, key: str, what: str) -> RecordingError:
-    return RecordingError(f"{path}: '{key}': {what}")
-
-
-def _number(d: dict, key: str, path: Path, where: str, positive: bool = True) -> float:
-    v = d.get(key)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
-        raise _meta_error(path, f"{where}{key}", f"expected a number, got {v!r}")
-    if positive and v <= 0:
-        raise _meta_error(path, f"{where}{key}", f"must be positive, got {v!r}")
-    return float(v)
-
-
-def _frame_files(folder: Path, sub: str) -> list[Path]:
-    d = folder / sub
-    if not d.is_dir():
-        raise RecordingError(f"{d}: missing folder of {sub} frames")
-    found = {}
-    for p in d.iterdir():
-        m = _FRAME_NAME.match(p.name)
-        if m:
-            found[int(m.group(1))] = p
-    if not found:
-        raise RecordingError(f"{d}: no frames (expected 000000.png, 000001.png, ...)")
-    missing = sorted(set(range(max(found) + 1)) - set(found))
-    if missing:
-        raise RecordingError(
-            f"{d / f'{missing[0]:06d}.png'}: frame {missing[0]} is missing "
-            f"(frames are numbered from 0 without gaps; {len(missing)} missing)"
-        )
-    return [found[i] for i in range(len(found))]
-
-
-def read_recording(folder: str | os.PathLike) -> Recording:
-    """Read and validate a recording folder's metadata and frame lists.
-
-    Parameters
-    ----------
-    folder : path
-
-    Returns
-    -------
-    Recording
-
-    Raises
-    ------
-    RecordingError
-        Missing folder or file, malformed ``recording.yaml``, gaps in the frame
-        numbering or different colour and depth frame counts.
-    """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise RecordingError(f"{folder}: not a recording folder")
-    path = folder / "recording.yaml"
-    try:
-        meta = yaml.safe_load(path.read_text())
-    except OSError as e:
-        raise RecordingError(f"{path}: cannot read ({e.strerror or e})") from None
-    except yaml.YAMLError as e:
-        raise RecordingError(f"{path}: not valid YAML ({e})") from None
-    if not isinstance(meta, dict):
-        raise RecordingError(f"{path}: expected a mapping of settings")
-    cam = meta.get("camera")
-    if not isinstance(cam, dict):
-        raise _meta_error(path, "camera", "expected {fx, fy, cx, cy, width, height}")
-    fx, fy = (_number(cam, k, path, "camera.") for k in ("fx", "fy"))
-    cx, cy = (_number(cam, k, path, "camera.", positive=False) for k in ("cx", "cy"))
-    width, height = (int(_number(cam, k, path, "camera.")) for k in ("width", "height"))
-    fps = _number(meta, "fps", path, "") if "fps" in meta else 30.0
-    scale = _number(meta, "depth_scale", path, "") if "depth_scale" in meta else 0.001
-    board = meta.get("chessboard", {"inner_corners": [9, 6], "square": 0.025})
-    corners = board.get("inner_corners") if isinstance(board, dict) else None
-    if (
-        not isinstance(corners, list)
-        or len(corners) != 2
-        or not all(isinstance(c, int) and c > 1 for c in corners)
-    ):
-        raise _meta_error(
-            path, "chessboard.inner_corners", f"expected [columns, rows], got {corners!r}"
-        )
-    square = _number(board, "square", path, "chessboard.")
-    obj = meta.get("object")
-    if obj not in OBJECT_CLASSES:
-        raise _meta_error(path, "object", f"expected one of {list(OBJECT_CLASSES)}, got {obj!r}")
-    hand = meta.get("hand", "right")
-    if hand not in ("right", "left"):
-        raise _meta_error(path, "hand", f"expected 'right' or 'left', got {hand!r}")
-    color, depth = _frame_files(folder, "color"), _frame_files(folder, "depth")
-    if len(color) != len(depth):
-        short, n = ("depth", len(depth)) if len(depth) < len(color) else ("color", len(color))
-        raise RecordingError(
-            f"{folder / short / f'{n:06d}.png'}: frame {n} is missing "
-            f"(color has {len(color)} frames, depth {len(depth)})"
-        )
-    if (folder / "object.ply").exists():
-        warnings.warn(
-            f"{folder / 'object.ply'}: meshes are not supported yet; using the built-in "
-            f"{obj} model",
-            stacklevel=2,
-        )
-    return Recording(
-        folder,
-        fps,
-        Intrinsics(fx, fy, cx, cy, width, height),
-        scale,
-        (int(corners[0]), int(corners[1])),
-        square,
-        obj,
-        hand,
-        color,
-        depth,
+def _calibrate(rec: Recording, frames: int, later_frames: int = 12) -> TableFrame:
+    """The table frame: ``table_to_camera`` from ``recording.yaml`` if given; else the
+    chessboard in the first ``frames`` frames combined
+    (:func:`tracking.calibration.calibrate_from_frames`) or, if it is covered in all
+    of them, in ``later_frames`` frames spread over the rest of the recording (the
+    camera does not move, so any frame that shows the board will do; a failed
+    detection costs up to ~1 s at 640 x 480, hence only a sample of frames)."""
+    if rec.table_to_camera is not None:
+        table = TableFrame(rec.table_to_camera, rec.inner_corners, rec.square)
+        _check_given_extrinsics(rec, table, load_frame(rec, 0)[1])
+        return table
+    first = min(frames, len(rec))
+    later = np.unique(np.linspace(first, len(rec) - 1, later_frames).round().astype(int))
+    tried = []
+    for ts in (range(first), later[(later >= first) & (later < len(rec))]):
+        if len(ts) == 0:
+            continue
+        loaded = [load_frame(rec, t) for t in ts]
+        try:
+            table = calibrate_from_frames(
+                [rgb for rgb, _ in loaded],
+                rec.intr,
+                rec.inner_corners,
+                rec.square,
+                [rec.color[t] for t in ts],
+            )
+        except CalibrationError as e:
+            tried.append(str(e).split(": ", 1)[1])
+            continue
+        if tried:
+            warnings.warn(
+                f"{rec.color[0]}: the chessboard is covered in the first {first} frame(s); "
+                "the table frame comes from later frames",
+                stacklevel=3,
+            )
+        depth = np.median(np.stack([d for _, d in loaded]), axis=0)
+        _check_board_distance(rec, table, depth, rec.color[ts[0]])
+        return table
+    raise CalibrationError(
+        f"{rec.color[0]}: {'; later: '.join(tried)}; the board must be fully visible at the "
+        f"start, or recording.yaml must give 'table_to_camera' (DATA_FORMAT.md)",
     )
 
 
-def load_frame(rec: Recording, t: int) -> tuple[np.ndarray, np.ndarray]:
-    """Frame ``t``'s colour and depth, validated.
+def _check_given_extrinsics(rec: Recording, table: TableFrame, depth: np.ndarray) -> None:
+    """Warn when under 10 % of the first frame's depth pixels lie within 2 cm of the
+    table plane that ``table_to_camera`` gives: the table, which fills much of the
+    view, is not where it says (an inverted matrix, millimetres), and every frame
+    would be lost."""
+    pts, _ = backproject(depth, rec.intr, depth > 0)
+    if len(pts) < 100:
+        return
 
-    Returns
-    -------
-    rgb : ndarray, shape (H, W, 3), uint8
-    depth : ndarray, shape (H, W), float
-        Metres, 0 = no reading.
+    def on_table(pose: CameraPose) -> float:
+        return float(np.mean(np.abs(pose.to_table(pts)[:, 2]) < 0.02))
 
-    Raises
-    ------
-    RecordingError
-        Unreadable image, depth not 16-bit, or a size other than the camera's.
-    """
-    cpath, dpath = rec.color[t], rec.depth[t]
-    bgr = cv2.imread(str(cpath), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise RecordingError(f"{cpath} (frame {t}): unreadable image")
-    raw = cv2.imread(str(dpath), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise RecordingError(f"{dpath} (frame {t}): unreadable image")
-    if raw.dtype != np.uint16 or raw.ndim != 2:
-        kind = f"{raw.dtype}" + (f" with {raw.shape[2]} channels" if raw.ndim == 3 else "")
-        raise RecordingError(
-            f"{dpath} (frame {t}): depth must be a 16-bit one-channel PNG, got {kind}"
+    share = on_table(table.pose)
+    if share < 0.1:
+        inverse = CameraPose(table.pose.R.T, -table.pose.R.T @ table.pose.t)
+        hint = " (its inverse fits: camera_to_table given?)" if on_table(inverse) >= 0.1 else ""
+        warnings.warn(
+            f"{rec.folder / 'recording.yaml'}: 'table_to_camera' puts the table where only "
+            f"{share:.0%} of {rec.depth[0]}'s depth pixels are (within 2 cm){hint}; it should "
+            "map table-frame points (metres, z up) to camera-frame points",
+            stacklevel=4,
         )
-    want = (rec.intr.height, rec.intr.width)
-    for path, img in ((cpath, bgr), (dpath, raw)):
-        if img.shape[:2] != want:
-            raise RecordingError(
-                f"{path} (frame {t}): {img.shape[1]}x{img.shape[0]} pixels, but recording.yaml's "
-                f"camera is {want[1]}x{want[0]}"
-            )
-    return np.ascontiguousarray(bgr[..., ::-1]), raw.astype(np.float64) * rec.depth_scale
 
 
-def _best_board(rec: Recording, frames) -> TableFrame | None:
-    """The chessboard detection with the lowest reprojection error among ``frames``."""
-    best = None
-    for t in frames:
-        rgb, _ = load_frame(rec, t)
-        try:
-            tf = calibrate_table(rgb, rec.intr, rec.inner_corners, rec.square, rec.color[t])
-        except CalibrationError:
-            continue
-        if best is None or tf.reprojection_error < best.reprojection_error:
-            best = tf
-    return best
-
-
-def _calibrate(rec: Recording, frames: int, later_frames: int = 12) -> TableFrame:
-    """The table frame from the first ``frames`` frames or, if the board is covered in
-    all of them, from ``later_frames`` frames spread over the rest of the recording
-    (the camera does not move, so any frame that shows the board will do; a failed
-    detection costs ~0.5 s at 640 x 480, hence only a sample of frames)."""
-    first = min(frames, len(rec))
-    best = _best_board(rec, range(first))
-    if best is None and first < len(rec):
-        later = np.unique(np.linspace(first, len(rec) - 1, later_frames).round().astype(int))
-        best = _best_board(rec, later)
-        if best is not None:
-            warnings.warn(
-                f"{rec.color[0]}: the chessboard is covered in the first {first} frame(s); "
-                "the table frame comes from a later frame",
-                stacklevel=3,
-            )
-    if best is None:
-        raise CalibrationError(
-            f"{rec.color[0]}: no {max(rec.inner_corners)} x {min(rec.inner_corners)} chessboard "
-            f"found in the first {first} frame(s) nor in {later_frames} later ones; the board "
-            "must be fully visible at the start"
-        )
-    return best
+def _check_board_distance(
+    rec: Recording, table: TableFrame, depth: np.ndarray, source: Path
+) -> None:
+    """Warn when the board's distance by its corners (which scales with ``camera.fx``
+    and ``chessboard.square``) and by its depth pixels (``depth_scale``) disagree by
+    more than 15 %: one of those fields is wrong and every frame would be lost."""
+    long, short = table.inner_corners
+    grid = np.zeros((short * long, 3))
+    grid[:, 0] = np.tile(np.arange(long), short) * table.square
+    grid[:, 1] = np.repeat(np.arange(short), long) * table.square
+    cam = table.to_camera(grid)
+    u = np.round(cam[:, 0] / cam[:, 2] * rec.intr.fx + rec.intr.cx).astype(int)
+    v = np.round(cam[:, 1] / cam[:, 2] * rec.intr.fy + rec.intr.cy).astype(int)
+    inside = (u >= 0) & (u < rec.intr.width) & (v >= 0) & (v < rec.intr.height)
+    measured = depth[v[inside], u[inside]]
+    ok = measured > 0
+    if ok.sum() < 5:
+        return
+    ratio = float(np.median(measured[ok] / cam[inside][ok, 2]))
+    if 1 / 1.15 <= ratio <= 1.15:
+        return
+    warnings.warn(
+        f"{rec.folder / 'recording.yaml'}: the chessboard in {source} is "
+        f"{np.median(measured[ok]):.3g} m from the camera by its depth pixels but "
+        f"{np.median(cam[inside][ok, 2]):.3g} m by its corners (a factor of {ratio:.3g}); one of "
+        f"'camera.fx' = {rec.intr.fx:g}, 'camera.fy' = {rec.intr.fy:g}, 'chessboard.square' = "
+        f"{rec.square:g} or 'depth_scale' = {rec.depth_scale:g} is wrong, and the hand and the "
+        "object will be lost",
+        stacklevel=4,
+    )
 
 
 def _arm_direction(depth, rgb_fg, skin, intr, table) -> np.ndarray | None:
@@ -325,19 +198,21 @@ def _arm_direction(depth, rgb_fg, skin, intr, table) -> np.ndarray | None:
 
 
 def track_recording(
-    folder: str | os.PathLike,
+    folder: str | os.PathLike | Recording,
     progress: Callable[[int, int], None] | None = None,
     hand_budget: str | dict = "default",
     hand_scale: float | str = "auto",
-    calibration_frames: int = 5,
+    calibration_frames: int | None = None,
     track_hand: bool = True,
 ) -> dict[str, np.ndarray]:
     """Track a recording folder into DATA_FORMAT.md feature columns.
 
     Parameters
     ----------
-    folder : path
-        A recording folder (DATA_FORMAT.md, "RGB-D recordings").
+    folder : path or Recording
+        A recording folder (DATA_FORMAT.md, "RGB-D recordings"), or the
+        :class:`Recording` that :func:`read_recording` returned for it (not read,
+        nor warned about, twice).
     progress : callable(done, total), optional
         Called after each frame.
     hand_budget : str or dict
@@ -345,9 +220,10 @@ def track_recording(
     hand_scale : float or "auto"
         Size of the fitted hand relative to the built-in model; ``"auto"`` (default)
         chooses it when the hand is first found (:meth:`HandTracker.fit_size`).
-    calibration_frames : int
-        How many first frames may show the chessboard (later frames are searched,
-        with a warning, when none of these does).
+    calibration_frames : int, optional
+        How many first frames may show the chessboard; default one second's worth
+        (the board must be visible in the first second, DATA_FORMAT.md). Later
+        frames are searched, with a warning, when none of these does.
     track_hand : bool
         False leaves the hand columns NaN (object tracking only: camera rate).
 
@@ -362,9 +238,16 @@ def track_recording(
     RecordingError
         Malformed folder, metadata or frame (naming the file and frame).
     CalibrationError
-        No chessboard in the first frames nor in a sample of the later ones.
+        No ``table_to_camera`` and no chessboard in the first frames nor in a sample
+        of the later ones (the message says what was tried).
+
+    Warns
+    -----
+    UserWarning
+        Implausible intrinsics or extrinsics (naming the fields), a board covered at
+        the start, or the object or the hand lost in every frame.
     """
-    rec = read_recording(folder)
+    rec = folder if isinstance(folder, Recording) else read_recording(folder)
     if isinstance(hand_budget, str):
         if hand_budget not in HAND_BUDGETS:
             raise ValueError(
@@ -372,9 +255,21 @@ def track_recording(
             )
         hand_budget = HAND_BUDGETS[hand_budget]
     _check_hand_scale(hand_scale)
+    if calibration_frames is None:
+        calibration_frames = max(1, round(rec.fps))
     table = _calibrate(rec, calibration_frames)
+    model = None
+    if rec.mesh is not None:
+        model = mesh_model(rec.mesh.vertices, rec.mesh.faces, rec.object_class)
     tracker = FrameTracker(
-        rec.intr, table, rec.object_class, rec.hand, hand_budget, hand_scale, track_hand
+        rec.intr,
+        table,
+        rec.object_class,
+        rec.hand,
+        hand_budget,
+        hand_scale,
+        track_hand,
+        object_model=model,
     )
     T = len(rec)
     hand = np.full((T, 27), np.nan)
@@ -383,6 +278,19 @@ def track_recording(
         hand[t], obj[t] = tracker.step(*load_frame(rec, t))
         if progress is not None:
             progress(t + 1, T)
+    lost = [
+        name
+        for name, cols, tracked in (("object", obj, True), ("hand", hand, track_hand))
+        if tracked and np.isnan(cols[:, 0]).all()
+    ]
+    if lost:
+        warnings.warn(
+            f"{rec.folder}: the {' and the '.join(lost)} lost in every frame; check "
+            f"recording.yaml's 'camera' (fx = {rec.intr.fx:g}, fy = {rec.intr.fy:g}), "
+            f"'depth_scale' ({rec.depth_scale:g}), 'object' ({rec.object_class})"
+            + (" and 'table_to_camera'" if rec.table_to_camera is not None else ""),
+            stacklevel=2,
+        )
     return features_from_poses(hand, obj, rec.object_class)
 
 
@@ -405,6 +313,9 @@ class FrameTracker:
         Fit a colour model of the user's skin (:class:`SkinModel`) to the first frame
         where the fixed YCrCb box finds the hand, and segment with it from then on
         (TRACKING.md); False keeps the box.
+    object_model : SurfaceModel, optional
+        The object's surface (:func:`tracking.objects.mesh_model` of ``object.ply``);
+        default the built-in model of ``object_class``.
     """
 
     def __init__(
@@ -417,9 +328,10 @@ class FrameTracker:
         hand_scale: float | str = 1.0,
         track_hand: bool = True,
         adapt_skin: bool = True,
+        object_model: SurfaceModel | None = None,
     ):
         self.intr, self.table = intr, table
-        self.objects = ObjectTracker(surface_model(object_class))
+        self.objects = ObjectTracker(object_model or surface_model(object_class))
         _check_hand_scale(hand_scale)
         auto = hand_scale == "auto"
         self.hands = HandTracker(
