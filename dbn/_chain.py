@@ -31,9 +31,11 @@ References
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-__all__ = ["Chain", "log_matmul"]
+__all__ = ["Chain", "ChainMatrices", "log_matmul"]
 
 #: the chain is used when K (|I| x |J|) has at most this many entries
 MAX_CHAIN_ENTRIES = 1 << 21
@@ -69,6 +71,25 @@ def _logsumexp_rows(a: np.ndarray) -> np.ndarray:
     safe = np.where(np.isfinite(peak), peak, 0.0)
     with np.errstate(divide="ignore"):
         return np.log(np.exp(a - safe[:, None]).sum(axis=1)) + safe
+
+
+class ChainMatrices(NamedTuple):
+    """The chain's parameters for one set of CPDs (see :meth:`Chain.matrices`).
+
+    Attributes
+    ----------
+    K0 : ndarray (|J|,)
+        The product of the slice-0 CPD tables.
+    K : ndarray (|I|, |J|)
+        The product of the slice-t CPD tables given I_{t-1}.
+    log_min_K0, log_min_K : float
+        log of their smallest positive entries (for the scaled pass's bound).
+    """
+
+    K0: np.ndarray
+    K: np.ndarray
+    log_min_K0: float
+    log_min_K: float
 
 
 class Chain:
@@ -114,9 +135,8 @@ class Chain:
         prev = {v: len(labels) + i for i, v in enumerate(self.interface)}
         return labels, prev
 
-    def matrices(self, tables0, tables1) -> tuple[np.ndarray, np.ndarray]:
-        """K0 (|J|,): the slice-0 CPD product; K (|I|, |J|): the slice-t product given
-        I_{t-1} (from the engine's factor lists)."""
+    def matrices(self, tables0, tables1) -> ChainMatrices:
+        """K0 and K from the engine's factor lists of CPD tables."""
         dbn = self.engine.dbn
         labels, prev = self._labels()
         out = []
@@ -136,10 +156,8 @@ class Chain:
             K = np.einsum(*ops, target)
             out.append(K.reshape(-1) if part == 0 else K.reshape(self.n_I, self.n_J))
         with np.errstate(divide="ignore"):
-            self.log_min_K0, self.log_min_K = (
-                float(np.log(np.where(k > 0, k, np.inf).min())) for k in out
-            )
-        return out[0], out[1]
+            low = [float(np.log(np.where(k > 0, k, np.inf).min())) for k in out]
+        return ChainMatrices(out[0], out[1], *low)
 
     def frame_factors(self, inputs, batch, log: bool) -> np.ndarray:
         """e_t(J) for every frame: (T, B, |J|) (log e_t with ``log``)."""

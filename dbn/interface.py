@@ -47,7 +47,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._chain import Chain, _logsumexp_rows, log_matmul
+from ._chain import Chain, ChainMatrices, _logsumexp_rows, log_matmul
 from .errors import ParameterError, ZeroProbabilityError
 from .junction_tree import JunctionTree
 from .network import indicator, layout_families
@@ -170,8 +170,8 @@ class StepInputs:
     tables1: list
     lik: Likelihoods
     evidence: dict
-    #: (K0, K) of the flattened chain, when the engine uses it
-    chain: tuple | None = None
+    #: the flattened chain's matrices, when the engine uses it
+    chain: ChainMatrices | None = None
     _log_tables: tuple | None = field(default=None, repr=False)
 
     def log_tables(self) -> tuple[list, list]:
@@ -660,7 +660,7 @@ class InterfaceEngine:
     # -------------------------------------------------------------- the chain
     def _chain_forward(self, batch, inputs, beliefs) -> ForwardResult:
         """The scaled pass over the flattened chain (see :mod:`dbn._chain`)."""
-        chain, (K0, K) = self.chain, inputs.chain
+        chain, (K0, K) = self.chain, inputs.chain[:2]
         T, B = batch.T, batch.B
         e = chain.frame_factors(inputs, batch, log=False)
         alpha = np.zeros((T, B, chain.n_I))
@@ -682,7 +682,9 @@ class InterfaceEngine:
             np.concatenate([[np.zeros(B)], _log_min_positive(alpha[:-1], axis=2)]),
             0.0,
         )
-        floor += np.where(np.arange(T)[:, None] > 0, chain.log_min_K, chain.log_min_K0)
+        floor += np.where(
+            np.arange(T)[:, None] > 0, inputs.chain.log_min_K, inputs.chain.log_min_K0
+        )
         log_c, uncertain = _certify(z, batch, inputs.lik.log_scale, floor < _LOG_FLUSH)
         return ForwardResult(alpha.reshape(T, B, *self.I_shape), log_c, filtered, uncertain)
 
@@ -690,7 +692,7 @@ class InterfaceEngine:
         """The scaled backward pass over the chain: (smoothed, xi, xi0, posteriors,
         worst drift per sequence); ``weight`` (B,) selects the sequences whose
         statistics are summed."""
-        chain, (K0, K) = self.chain, inputs.chain
+        chain, (K0, K) = self.chain, inputs.chain[:2]
         T, B = batch.T, batch.B
         e = chain.frame_factors(inputs, batch, log=False)
         smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
@@ -737,7 +739,7 @@ class InterfaceEngine:
 
     def _chain_exact_forward(self, batch, inputs, beliefs):
         """Filtering over the chain in the log domain."""
-        chain, (K0, K) = self.chain, inputs.chain
+        chain, (K0, K) = self.chain, inputs.chain[:2]
         T, B = batch.T, batch.B
         le = chain.frame_factors(inputs, batch, log=True)
         log_alpha = np.full((T, B, chain.n_I), -np.inf)
@@ -754,7 +756,7 @@ class InterfaceEngine:
 
     def _chain_exact_smooth(self, batch, inputs, beliefs, stats) -> SmoothResult:
         """Forward-backward over the chain in the log domain (counts summed)."""
-        chain, (K0, K) = self.chain, inputs.chain
+        chain, (K0, K) = self.chain, inputs.chain[:2]
         T, B = batch.T, batch.B
         log_alpha, log_c, _ = self._chain_exact_forward(batch, inputs, ())
         log_alpha = log_alpha.reshape(T, B, -1)
