@@ -22,7 +22,18 @@ class DBNError(Exception):
 
 
 class ParameterError(DBNError, ValueError):
-    """A CPD or model parameter is invalid (shape, normalisation, definiteness)."""
+    """A CPD or model parameter is invalid (shape, normalisation, definiteness).
+
+    Attributes
+    ----------
+    key : str or None
+        The option at fault (``derive``, ``transform`` ...), when the raiser knows it,
+        so that a spec reader can extend its YAML path without parsing the message.
+    """
+
+    def __init__(self, message: str = "", key: str | None = None):
+        self.key = key
+        super().__init__(message)
 
 
 class SpecError(ParameterError):
@@ -31,9 +42,10 @@ class SpecError(ParameterError):
     def __init__(self, path: str, message: str, source: str | None = None):
         self.path = path
         self.source = source
+        self.message = message
         where = f"{source}: " if source else ""
         at = f"{path}: " if path else ""
-        super().__init__(f"{where}{at}{message}")
+        super().__init__(f"{where}{at}{message}", key=path or None)
 
 
 class EvidenceError(DBNError, ValueError):

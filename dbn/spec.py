@@ -8,6 +8,7 @@ Every error is a :class:`~dbn.errors.SpecError` quoting the YAML path, e.g.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from collections.abc import Callable, Mapping, Sequence
@@ -19,6 +20,7 @@ import yaml
 
 from .cpds import CPD, cpd_class, cpd_types
 from .errors import ParameterError, SpecError
+from .validate import boolean, check_entries, count, number
 from .variables import Variable
 
 __all__ = [
@@ -89,13 +91,89 @@ _SpecLoader.add_implicit_resolver(
 )
 
 
+#: the most nodes a document may expand to through its aliases, beyond its own nodes
+MAX_ALIAS_EXPANSION = 10**6
+
+
 def safe_load_yaml(text: str):
-    """Parse YAML safely (no tags that build objects) with YAML 1.2 booleans."""
+    """Parse YAML safely (no tags that build objects) with YAML 1.2 booleans.
+
+    Aliases are checked before anything is built: a recursive alias (``x: &r [*r]``)
+    and aliases that expand to more than :data:`MAX_ALIAS_EXPANSION` nodes beyond the
+    document's own ("billion laughs") are refused, because every consumer of the spec
+    (validation, saving, printing) walks it expanded.
+
+    Raises
+    ------
+    yaml.YAMLError
+        For a syntax error, a recursive or explosive alias, or nesting too deep.
+    """
     loader = _SpecLoader(text)
     try:
-        return loader.get_single_data()
+        try:
+            node = loader.get_single_node()
+        except RecursionError:
+            raise yaml.YAMLError("the document is nested too deeply") from None
+        if node is None:
+            return None
+        _check_aliases(node)
+        return loader.construct_document(node)
     finally:
         loader.dispose()
+
+
+def _check_aliases(root: yaml.Node) -> None:
+    """Raise yaml.YAMLError for a node graph with a cycle or a huge expansion.
+
+    One iterative depth-first pass; ``size[node]`` is the number of nodes of the
+    subtree expanded (aliases copied), memoised per node, so the pass is linear in the
+    number of distinct nodes.
+    """
+    size: dict[int, int] = {}
+    on_path: set[int] = set()
+    distinct = 0
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        key = id(node)
+        children = _children(node)
+        if done:
+            on_path.discard(key)
+            size[key] = 1 + sum(size[id(c)] for c in children)
+            if size[key] > distinct + MAX_ALIAS_EXPANSION:
+                raise yaml.YAMLError(
+                    f"aliases expand the document to more than {MAX_ALIAS_EXPANSION:,} "
+                    "nodes beyond its own (a 'billion laughs' document?)"
+                )
+            continue
+        if key in size:
+            continue
+        if key in on_path:
+            mark = node.start_mark
+            raise yaml.YAMLError(
+                f"a recursive alias at line {mark.line + 1}, column {mark.column + 1}: "
+                "a node that contains itself"
+            )
+        on_path.add(key)
+        distinct += 1
+        stack.append((node, True))
+        for child in children:
+            if id(child) in on_path:
+                mark = child.start_mark
+                raise yaml.YAMLError(
+                    f"a recursive alias at line {mark.line + 1}, column {mark.column + 1}: "
+                    "a node that contains itself"
+                )
+            if id(child) not in size:
+                stack.append((child, False))
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [part for pair in node.value for part in pair]
+    return []
 
 
 def read_spec_file(path: str | os.PathLike) -> dict:
@@ -113,7 +191,8 @@ def read_spec_file(path: str | os.PathLike) -> dict:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise SpecError("", f"YAML syntax error at {where}{problem}", source=str(path)) from None
+        what = "YAML syntax error at " if mark else "refused YAML: "
+        raise SpecError("", f"{what}{where}{problem}", source=str(path)) from None
     if not isinstance(data, dict):
         raise SpecError(
             "", "a spec must be a YAML mapping with 'kind' and 'nodes'", source=str(path)
@@ -148,6 +227,8 @@ def load(spec: str | os.PathLike | Mapping) -> Any:
     kind = spec.get("kind")
     if kind is None:
         raise SpecError("kind", f"missing; one of {sorted(_KINDS)}", source)
+    if not isinstance(kind, str):
+        raise SpecError("kind", f"expected a name, one of {sorted(_KINDS)}; got {kind!r}", source)
     if kind not in _KINDS:
         if kind == "hhmm":  # the plugin registers itself on import
             try:
@@ -209,7 +290,7 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
                 if key in body:
                     raise SpecError(f"{path}.{key}", "only allowed in 'kind: dbn' specs", source)
         ntype = body.get("type", "discrete")
-        if ntype not in known_types:
+        if not isinstance(ntype, str) or ntype not in known_types:
             raise SpecError(
                 f"{path}.type", f"unknown type '{ntype}' (known: {sorted(known_types)})", source
             )
@@ -217,7 +298,7 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
         if discrete:
             states = body.get("states")
             if states is None and "card" in body:
-                states = [str(i) for i in range(int(body["card"]))]
+                states = [str(i) for i in range(count(body["card"], f"{path}.card", source))]
             if (
                 not isinstance(states, list)
                 or not states
@@ -228,15 +309,9 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
                 )
             var = Variable(str(name), states=tuple(str(s) for s in states), type=ntype)
         else:
-            dim = body.get("dim")
-            if not isinstance(dim, int) or isinstance(dim, bool) or dim < 1:
-                raise SpecError(f"{path}.dim", f"must be a positive integer, got {dim!r}", source)
+            dim = count(body.get("dim"), f"{path}.dim", source, maximum=10**4)
             var = Variable(str(name), dim=dim, type=ntype)
-        extra = {
-            k: body[k]
-            for k in ("components", "covariance", "prior", "frozen", "weight")
-            if k in body
-        }
+        extra = _node_extra(body, path, source)
         cpd = body.get("cpd")
         initial = body.get("initial")
         for key, val in (("cpd", cpd), ("initial", initial)):
@@ -261,7 +336,41 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
                         f"'{p}' is continuous; parents must be discrete nodes",
                         source,
                     )
+        _check_size(d, [decls[p].var.card for p in d.previous + d.parents], source)
     return decls
+
+
+def _node_extra(body: Mapping, path: str, source: str | None) -> dict[str, Any]:
+    """A node's CPD options, checked: ``components`` a count, ``covariance`` a name,
+    ``frozen`` a boolean, ``weight`` a finite number > 0 (``prior`` is the CPD's)."""
+    extra = {
+        k: body[k] for k in ("components", "covariance", "prior", "frozen", "weight") if k in body
+    }
+    if "components" in extra:
+        extra["components"] = count(extra["components"], f"{path}.components", source)
+    if "covariance" in extra and not isinstance(extra["covariance"], str):
+        raise SpecError(
+            f"{path}.covariance",
+            f"expected full, diag, spherical or tied, got {extra['covariance']!r}",
+            source,
+        )
+    if "frozen" in extra:
+        extra["frozen"] = boolean(extra["frozen"], f"{path}.frozen", source)
+    if "weight" in extra:
+        extra["weight"] = number(extra["weight"], f"{path}.weight", source, positive=True)
+    return extra
+
+
+def _check_size(decl: NodeDecl, parent_cards: list[int], source: str | None) -> None:
+    """Refuse a node whose parameter arrays would be too large, before building them."""
+    configs = math.prod(parent_cards)
+    var = decl.var
+    if var.discrete:
+        entries = configs * var.card
+    else:
+        components = decl.extra.get("components", 1)
+        entries = configs * components * var.dim * (var.dim + 1)
+    check_entries(entries, f"nodes.{var.name}", "its parameter table", source)
 
 
 def build_cpd(
@@ -281,12 +390,20 @@ def build_cpd(
     for key in ("prior", "frozen", "covariance"):
         if key in decl.extra and key not in data:
             data[key] = decl.extra[key]
+    if "frozen" in data:
+        data["frozen"] = boolean(data["frozen"], f"{path}.frozen", source)
     try:
         return cls.from_dict(data, decl.var.name, parents, parent_cards, **node)
+    except SpecError as exc:  # a field the CPD checked: its key extends the path
+        raise SpecError(_join(path, exc.path), exc.message, source) from None
     except ParameterError as exc:
         raise SpecError(path, str(exc), source) from None
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise SpecError(path, f"invalid parameters ({exc})", source) from None
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path and key else path or key
 
 
 def initial_cpd(decl: NodeDecl, parents, parent_cards, rng, values=None) -> CPD:

@@ -39,6 +39,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..errors import EvidenceError, ParameterError
+from ..validate import boolean
 from .base import CPD, DegenerateEMWarning
 
 __all__ = [
@@ -102,7 +103,7 @@ def _at(label: Labeler, k: int) -> str:
 def _numeric(value, name: str, child: str) -> np.ndarray:
     try:
         return np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ParameterError(f"{name} of '{child}' is not numeric: {exc}") from None
 
 
@@ -299,7 +300,7 @@ def parse_prior(prior, child: str, keys: Mapping[str, float]) -> dict[str, float
             )
         try:
             value = float(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ParameterError(
                 f"prior of '{child}': {key} must be a number (got {value!r})"
             ) from None
@@ -1052,7 +1053,7 @@ class GaussianFamilyCPD(CPD):
             parent_cards,
             covariance=resolve_covariance(child, data, node),
             prior=data.get("prior", node.get("prior")),
-            frozen=bool(data.get("frozen", False)),
+            frozen=boolean(data.get("frozen", False), "frozen"),
         )
         if node.get("dim") is not None and node_dim(child, node, None) != cpd.dim:
             raise ParameterError(

@@ -28,7 +28,7 @@ GMM_PRIOR_KEYS = {**gm.GAUSSIAN_PRIOR_KEYS, "weight_prior": 0.0}
 def _parse_weights(weights, n_configs: int, child: str) -> np.ndarray:
     try:
         w = np.array(weights, dtype=float)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ParameterError(f"weights of '{child}' are not numeric: {exc}") from None
     if w.ndim == 1 and n_configs == 1:
         w = w[None]
@@ -212,7 +212,7 @@ class GMMCPD(gm.GaussianFamilyCPD):
         frozen).  The node's declared ``dim``, ``components`` and ``covariance`` must
         agree with the arrays."""
         cpd = super().from_dict(data, child, parents, parent_cards, **node)
-        if node.get("components") is not None and int(node["components"]) != cpd.n_components:
+        if node.get("components") is not None and node["components"] != cpd.n_components:
             raise ParameterError(
                 f"weights of '{child}' have {cpd.n_components} components but the node "
                 f"declares components: {node['components']}"

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
+from ..validate import boolean
 from .base import CPD, register_cpd
 
 __all__ = ["TabularCPD"]
@@ -23,7 +24,7 @@ _ROW_TOL = 1e-6
 def _as_table(table, parent_cards: tuple[int, ...], child: str) -> np.ndarray:
     try:
         table = np.array(table, dtype=float)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ParameterError(f"table of '{child}' is not numeric: {exc}") from None
     n_configs = int(np.prod(parent_cards, dtype=np.int64)) if parent_cards else 1
     if table.ndim == 1 and n_configs == 1:
@@ -144,7 +145,13 @@ class TabularCPD(CPD):
             return None
         if isinstance(prior, Mapping):
             prior = prior.get("dirichlet", prior.get("pseudo_count", 0.0))
-        prior = np.broadcast_to(np.asarray(prior, dtype=float), self.table.shape)
+        try:
+            prior = np.broadcast_to(np.asarray(prior, dtype=float), self.table.shape)
+        except (TypeError, ValueError, OverflowError):
+            raise ParameterError(
+                f"prior of '{self.child}': expected a pseudo-count or a {self.table.shape} "
+                f"array of them, got {prior!r}"[:300]
+            ) from None
         if np.any(prior < 0) or not np.all(np.isfinite(prior)):
             raise ParameterError(f"prior of '{self.child}': pseudo-counts must be >= 0")
         return prior.copy()
@@ -261,7 +268,7 @@ class TabularCPD(CPD):
             fixed=data.get("fixed"),
             tie=data.get("tie"),
             prior=data.get("prior"),
-            frozen=bool(data.get("frozen", False)),
+            frozen=boolean(data.get("frozen", False), "frozen"),
         )
         _check_card(cpd, node)
         return cpd
