@@ -11,7 +11,7 @@ The engine knows nothing of HHMMs, tasks or cameras.  Entry points:
   extend them; :mod:`dbn.errors` for the error hierarchy.
 """
 
-from . import cpds, errors
+from . import cpds, errors, validate
 from ._progress import Progress
 from .cpds import CPD, register_cpd
 from .dynamic import DynamicBayesianNetwork, OnlineFilter
@@ -42,5 +42,6 @@ __all__ = [
     "register_cpd",
     "register_kind",
     "save_model",
+    "validate",
 ]
 __version__ = "0.1.0"

@@ -97,18 +97,23 @@ def number(
         For a non-number, an infinite or NaN value, an integer too large for a float,
         or one out of range, naming ``path``.
     """
+    wanted = "a finite number"
+    if positive:
+        wanted = "a number > 0 (finite)"
+    elif minimum is not None:
+        wanted = f"a number >= {minimum:g} (finite)"
     if isinstance(value, bool) or not isinstance(value, Real):
-        raise SpecError(path, f"expected a number, got {_show(value)}", source)
+        raise SpecError(path, f"expected {wanted}, got {_show(value)}", source)
     try:
         out = float(value)
     except OverflowError:
-        raise SpecError(path, f"expected a finite number, got {_show(value)}", source) from None
-    if not math.isfinite(out):
-        raise SpecError(path, f"expected a finite number, got {value!r}", source)
-    if positive and not out > 0:
-        raise SpecError(path, f"expected a number > 0, got {value!r}", source)
-    if minimum is not None and out < minimum:
-        raise SpecError(path, f"expected a number >= {minimum:g}, got {value!r}", source)
+        raise SpecError(path, f"expected {wanted}, got {_show(value)}", source) from None
+    if (
+        not math.isfinite(out)
+        or (positive and not out > 0)
+        or (minimum is not None and out < minimum)
+    ):
+        raise SpecError(path, f"expected {wanted}, got {value!r}", source)
     return out
 
 

@@ -168,9 +168,9 @@ def parse_sequence_observations(
         unknown = [s for s in indep if s not in top.states]
         if unknown:
             fail(f"{path}.independent_of", f"unknown state {unknown[0]!r} of level {top.name!r}")
-        prior = body.get("prior", 0.5)
-        if isinstance(prior, bool) or not isinstance(prior, int | float) or not prior > 0:
-            fail(f"{path}.prior", f"expected a number > 0, got {prior!r}")
+        prior = dbn.validate.number(
+            body.get("prior", 0.5), f"sequence_observations{path}.prior", source, positive=True
+        )
         table = body.get("table")
         if table is not None:
             if not isinstance(table, Mapping):
@@ -178,8 +178,16 @@ def parse_sequence_observations(
             for k, row in table.items():
                 if str(k) not in top.states:
                     fail(f"{path}.table.{k}", f"unknown state of level {top.name!r}")
-                arr = np.asarray(row, dtype=float)
-                if arr.shape != (len(states),) or np.any(arr < 0) or abs(arr.sum() - 1) > 1e-6:
+                try:
+                    arr = np.asarray(row, dtype=float)
+                except (TypeError, ValueError, OverflowError):
+                    arr = np.full(0, np.nan)
+                if (
+                    arr.shape != (len(states),)
+                    or not np.all(np.isfinite(arr))
+                    or np.any(arr < 0)
+                    or abs(arr.sum() - 1) > 1e-6
+                ):
                     fail(f"{path}.table.{k}", f"expected {len(states)} probabilities summing to 1")
             table = {str(k): [float(x) for x in v] for k, v in table.items()}
         out.append(

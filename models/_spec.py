@@ -265,20 +265,25 @@ class _Ctx:
             return vec
         try:
             vec = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            self.fail(path, f"{what} must be numbers, got {value!r}")
+        except (TypeError, ValueError, OverflowError):
+            self.fail(path, f"{what} must be numbers, got {value!r}"[:300])
         if vec.shape != (n,):
             self.fail(path, f"{what} has shape {vec.shape}, expected ({n},) over {list(labels)}")
         if not np.all(np.isfinite(vec)) or np.any(vec < 0):
-            self.fail(path, f"{what} must be non-negative numbers, got {vec.tolist()}")
+            self.fail(path, f"{what} must be non-negative numbers, got {vec.tolist()}"[:300])
         return vec
 
-    def number(self, value, path: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            self.fail(path, f"expected a number, got {value!r}")
-        if not np.isfinite(value) or value < 0:
-            self.fail(path, f"expected a non-negative number, got {value!r}")
-        return float(value)
+    def number(self, value, path: str, positive: bool = False) -> float:
+        """A finite number >= 0 (> 0 with ``positive``)."""
+        return dbn.validate.number(value, path, self.source, minimum=0.0, positive=positive)
+
+    def boolean(self, value, path: str) -> bool:
+        """true/false, or YAML's yes/no/on/off (the loader keeps those as strings)."""
+        return dbn.validate.boolean(value, path, self.source)
+
+    def count(self, value, path: str) -> int:
+        """A positive integer (not a float, a string or a bool)."""
+        return dbn.validate.count(value, path, self.source)
 
     def distribution(self, vec: np.ndarray, path: str, what: str, atol: float = 1e-6):
         total = vec.sum()
@@ -302,8 +307,8 @@ class _Ctx:
         else:
             try:
                 mat = np.asarray(value, dtype=float)
-            except (TypeError, ValueError):
-                self.fail(path, f"transitions must be numbers, got {value!r}")
+            except (TypeError, ValueError, OverflowError):
+                self.fail(path, f"transitions must be numbers, got {value!r}"[:300])
             if mat.shape != (n, n):
                 self.fail(path, f"transitions have shape {mat.shape}, expected ({n}, {n})")
             if not np.all(np.isfinite(mat)) or np.any(mat < 0):
@@ -327,10 +332,10 @@ def _grammar_tables(
     ctx.unknown_keys(g, _GRAMMAR_KEYS, path)
     n = len(children)
     starts = ctx.names(g.get("starts", children), f"{path}.starts", children)
+    if not starts:
+        ctx.fail(f"{path}.starts", "a sub-model needs at least one start state")
     exits = ctx.names(g.get("exits", children), f"{path}.exits", children)
-    self_loops = g.get("self_loops", self_loops_default)
-    if not isinstance(self_loops, bool):
-        ctx.fail(f"{path}.self_loops", f"expected true or false, got {self_loops!r}")
+    self_loops = ctx.boolean(g.get("self_loops", self_loops_default), f"{path}.self_loops")
     duration = g.get("duration", 10.0)
     if isinstance(duration, Mapping):
         dur = np.full(n, 10.0)
@@ -510,16 +515,16 @@ def _parse_level(
         for key in ("models",):
             if key in lv:
                 ctx.fail(f"{path}.{key}", "the top level has no parent: give its tables directly")
-        restart_after = lv.get("restart_after_child", False)
-        if not isinstance(restart_after, bool):
-            ctx.fail(
-                f"{path}.restart_after_child", f"expected true or false, got {restart_after!r}"
-            )
+        restart_after = ctx.boolean(
+            lv.get("restart_after_child", False), f"{path}.restart_after_child"
+        )
         model = {
             k: lv[k]
             for k in ("start", "initial", "restart", "transitions", "end", "grammar")
             if k in lv
         }
+        if "grammar" in model:
+            ctx.mapping(model["grammar"], f"{path}.grammar")
         if restart_after and "transitions" in model:
             ctx.fail(
                 f"{path}.transitions",
@@ -638,38 +643,39 @@ def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]
             if key in ob:
                 node[key] = ob[key]
         if typ == "gmm":
-            comp = node.setdefault("components", 1)
-            if isinstance(comp, bool) or not isinstance(comp, int) or comp < 1:
-                ctx.fail(f"{path}.components", f"expected a positive integer, got {comp!r}")
+            node["components"] = ctx.count(node.get("components", 1), f"{path}.components")
         cov = node.get("covariance", "full")
-        if cov not in ("full", "diag", "spherical", "tied"):
+        if not isinstance(cov, str) or cov not in ("full", "diag", "spherical", "tied"):
             ctx.fail(f"{path}.covariance", f"expected full, diag, spherical or tied, got {cov!r}")
     for key in ("cpd", "prior", "frozen"):
         if key in ob:
             node[key] = ob[key]
+    if "frozen" in node:
+        node["frozen"] = ctx.boolean(node["frozen"], f"{path}.frozen")
+    if "cpd" in node:
+        ctx.mapping(node["cpd"], f"{path}.cpd")
     feats = {k: ob[k] for k in FEATURE_OPTIONS if k != "standardize" and k in ob}
-    if "standardise" in ob or "standardize" in ob:
-        feats["standardize"] = ob.get("standardize", ob.get("standardise"))
+    if "standardise" in ob and "standardize" in ob:
+        ctx.fail(f"{path}.standardise", "give 'standardize' or 'standardise', not both")
+    for key in ("standardize", "standardise"):
+        if key in ob:
+            feats["standardize"] = ctx.boolean(ob[key], f"{path}.{key}")
+    if feats.get("quaternion") is not None:  # null: inferred from the column names
+        feats["quaternion"] = ctx.boolean(feats["quaternion"], f"{path}.quaternion")
     if typ == "discrete" and (
         {"derive", "quaternion", "standardize", "transform", "origin", "relative_to"} & set(feats)
     ):
         ctx.fail(path, "derived features, quaternions and standardisation are for continuous nodes")
-    lag = feats.get("lag", 1)
-    if isinstance(lag, bool) or not isinstance(lag, int) or lag < 1:
-        ctx.fail(f"{path}.lag", f"expected a positive number of frames, got {lag!r}")
+    for key in ("lag", "every"):  # numbers of frames
+        if key in feats:
+            feats[key] = ctx.count(feats[key], f"{path}.{key}")
     if "weight" in ob:
         # tempering: the engine multiplies the node's log-likelihood by the weight in
         # inference (speech recognisers scale their acoustic model the same way)
-        w = ob["weight"]
-        if isinstance(w, bool) or not isinstance(w, int | float) or not np.isfinite(w) or w <= 0:
-            ctx.fail(f"{path}.weight", f"expected a number > 0, got {w!r}")
+        w = ctx.number(ob["weight"], f"{path}.weight", positive=True)
         if typ == "discrete":
             ctx.fail(f"{path}.weight", "emission weights apply to continuous (gaussian, gmm) nodes")
-        node["weight"] = float(w)
-    if "every" in feats:
-        e = feats["every"]
-        if isinstance(e, bool) or not isinstance(e, int) or e < 1:
-            ctx.fail(f"{path}.every", f"expected a positive number of frames, got {e!r}")
+        node["weight"] = w
     if "derive" in feats and not isinstance(feats["derive"], str):
         feats["derive"] = list(ctx.names(feats["derive"], f"{path}.derive"))
     if "relative_to" in feats:
@@ -680,13 +686,36 @@ def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]
         try:
             layer = ObservationFeatures.from_options(name, columns, feats)
         except dbn.errors.ParameterError as exc:
-            key = next((k for k in ("derive", "transform", "origin") if k in str(exc)), None)
-            message = str(exc).split(": ", 1)[-1]
-            if key and message.startswith(f"{key}: "):
-                message = message[len(key) + 2 :]
+            key = exc.key if exc.key in ob else None
+            message = str(exc).removeprefix(f"observation '{name}': ")
+            if key:
+                message = message.removeprefix(f"{key}: ")
             ctx.fail(f"{path}.{key}" if key else path, message)
         node["dim"] = layer.dim
+    _check_node(ctx, name, node, [lv.card for lv in levels if lv.name in depends], path)
     return Observation(name, typ, tuple(columns), tuple(depends), node, feats)
+
+
+def _check_node(ctx: _Ctx, name: str, node: dict[str, Any], cards: list[int], path: str) -> None:
+    """Let the engine's CPD class check the node's parameters now (its ``cpd``, else its
+    ``prior`` and options through a throw-away initialisation), so that a bad value is
+    reported with the spec's file and YAML path at load time, not deep inside ``fit``."""
+    configs = int(np.prod(cards, dtype=object))
+    dim = node.get("dim", 1)
+    entries = configs * (len(node["states"]) if "states" in node else dim * (dim + 1))
+    dbn.validate.check_entries(entries * node.get("components", 1), path, "its CPD", ctx.source)
+    cls = dbn.cpds.cpd_class("tabular" if node["type"] == "discrete" else node["type"])
+    decl = {k: v for k, v in node.items() if k not in ("type", "cpd", "weight", "frozen")}
+    parents = [f"parent{i}" for i in range(len(cards))]
+    try:
+        if "cpd" in node:
+            cls.from_dict(node["cpd"], name, parents, cards, **decl)
+        else:
+            cls.initialize(name, parents, cards, np.random.default_rng(0), **decl)
+    except dbn.errors.ParameterError as exc:
+        ctx.fail(f"{path}.cpd" if "cpd" in node else path, str(exc))
+    except (TypeError, ValueError, OverflowError) as exc:
+        ctx.fail(f"{path}.cpd" if "cpd" in node else path, f"invalid parameters ({exc})")
 
 
 def parse_spec(spec: Mapping[str, Any], source: str | None = None) -> HHMMStructure:
@@ -717,9 +746,7 @@ def parse_spec(spec: Mapping[str, Any], source: str | None = None) -> HHMMStruct
     if not isinstance(raw_levels, Sequence) or isinstance(raw_levels, str) or len(raw_levels) < 2:
         ctx.fail("levels", "an HHMM needs a list of at least two levels, top to bottom")
     top = ctx.mapping(raw_levels[0], "levels[0]")
-    finish = top.get("finish", False)
-    if not isinstance(finish, bool):
-        ctx.fail("levels[0].finish", f"expected true or false, got {finish!r}")
+    finish = ctx.boolean(top.get("finish", False), "levels[0].finish")
     levels: list[Level] = []
     for i, raw in enumerate(raw_levels):
         parent = levels[-1] if levels else None
@@ -727,9 +754,15 @@ def parse_spec(spec: Mapping[str, Any], source: str | None = None) -> HHMMStruct
             _parse_level(ctx, raw, f"levels[{i}]", parent, i == len(raw_levels) - 1, finish)
         )
     names = [lv.name for lv in levels]
+    flags = {finish_node(n): n for n in names}
     for i, n in enumerate(names):
         if names.index(n) != i:
             ctx.fail(f"levels[{i}].name", f"level name {n!r} is used twice")
+        if n in flags:
+            ctx.fail(
+                f"levels[{i}].name",
+                f"{n!r} is the name of level {flags[n]!r}'s finish flag in the compiled DBN",
+            )
     obs_raw = ctx.mapping(spec.get("observations", {}), "observations")
     if not obs_raw:
         ctx.fail("observations", "an HHMM needs at least one observation node")

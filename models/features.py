@@ -232,14 +232,16 @@ def derive_outputs(derive: str | Sequence[str], where: str = "derive") -> tuple[
     if isinstance(derive, str):
         if derive not in _DERIVE_ALIASES and derive not in DERIVED:
             raise dbn.errors.ParameterError(
-                f"{where}: expected raw, velocity, both or a list of {list(DERIVED)}, got {derive!r}"
+                f"{where}: expected raw, velocity, both or a list of {list(DERIVED)}, got {derive!r}",
+                key="derive",
             )
         return _DERIVE_ALIASES.get(derive, (derive,))
-    out = tuple(derive)
-    bad = [d for d in out if d not in DERIVED]
+    out = tuple(derive) if isinstance(derive, Sequence) else ()
+    bad = [d for d in out if not isinstance(d, str) or d not in DERIVED]
     if bad or not out or len(set(out)) != len(out):
         raise dbn.errors.ParameterError(
-            f"{where}: expected a non-empty list of distinct {list(DERIVED)}, got {list(out)}"
+            f"{where}: expected a non-empty list of distinct {list(DERIVED)}, got {derive!r}",
+            key="derive",
         )
     return out
 
@@ -295,22 +297,25 @@ class ObservationFeatures:
         self.columns = tuple(columns)
         self.relative_to = tuple(relative_to) if relative_to else None
         if self.relative_to is not None and len(self.relative_to) != len(self.columns):
-            raise dbn.errors.ParameterError(
-                f"observation '{name}': relative_to names {len(self.relative_to)} columns, "
-                f"it needs {len(self.columns)} (one per column)"
+            raise _option_error(
+                name,
+                "relative_to",
+                f"names {len(self.relative_to)} columns, it needs {len(self.columns)} "
+                "(one per column)",
             )
         self.derive = derive if isinstance(derive, str) else list(derive)
         self.outputs = derive_outputs(derive, f"observation '{name}': derive")
-        self.lag = int(lag)
+        self.lag = _option(name, "lag", dbn.validate.count, lag)
         if quaternion is None:
             quaternion = len(self.columns) == 4 and all(
                 c.endswith(s) for c, s in zip(self.columns, _QUAT_SUFFIXES, strict=True)
             )
-        self.quaternion = bool(quaternion)
-        if transform is not None and transform not in TRANSFORMS:
-            raise dbn.errors.ParameterError(
-                f"observation '{name}': transform: expected one of {list(TRANSFORMS)}, "
-                f"got {transform!r}"
+        self.quaternion = _option(name, "quaternion", dbn.validate.boolean, quaternion)
+        if transform is not None and (
+            not isinstance(transform, str) or transform not in TRANSFORMS
+        ):
+            raise _option_error(
+                name, "transform", f"expected one of {list(TRANSFORMS)}, got {transform!r}"
             )
         self.transform_name = transform
         if transform is not None:
@@ -318,25 +323,44 @@ class ObservationFeatures:
             if needs is not None and needs != len(self.columns):
                 raise dbn.errors.ParameterError(
                     f"observation '{name}': transform {transform!r} takes {needs} columns, "
-                    f"got {len(self.columns)}"
+                    f"got {len(self.columns)}",
+                    key="transform",
                 )
-        if origin not in (None, "start"):
-            raise dbn.errors.ParameterError(
-                f"observation '{name}': origin: expected 'start', got {origin!r}"
-            )
+        if origin is not None and origin != "start":
+            raise _option_error(name, "origin", f"expected 'start', got {origin!r}")
         if origin is not None and self.quaternion:
             raise dbn.errors.ParameterError(
-                f"observation '{name}': origin does not apply to a quaternion"
+                f"observation '{name}': origin does not apply to a quaternion", key="origin"
             )
         self.origin = origin
-        self.standardize = bool(standardize)
-        self.every = int(every)
+        self.standardize = _option(name, "standardize", dbn.validate.boolean, standardize)
+        self.every = _option(name, "every", dbn.validate.count, every)
         self.states = tuple(states) if states is not None else None
         self.mean: np.ndarray | None = None
         self.scale: np.ndarray | None = None
         if scaler is not None:
-            self.mean = np.asarray(scaler["mean"], dtype=float)
-            self.scale = np.asarray(scaler["scale"], dtype=float)
+            self.mean, self.scale = self._read_scaler(scaler)
+
+    def _read_scaler(self, scaler: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``{mean: (dim,), scale: (dim,)}`` checked: finite numbers, scales > 0."""
+        if not isinstance(scaler, Mapping) or set(scaler) != {"mean", "scale"}:
+            raise _option_error(
+                self.name, "scaler", f"expected {{mean: [...], scale: [...]}}, got {scaler!r}"
+            )
+        out = []
+        for key in ("mean", "scale"):
+            try:
+                arr = np.asarray(scaler[key], dtype=float)
+            except (TypeError, ValueError, OverflowError):
+                arr = np.full(0, np.nan)
+            if arr.shape != (self.dim,) or not np.all(np.isfinite(arr)):
+                raise _option_error(
+                    self.name, "scaler", f"{key}: expected {self.dim} finite numbers"
+                )
+            out.append(arr)
+        if np.any(out[1] <= 0):
+            raise _option_error(self.name, "scaler", "scale: expected numbers > 0")
+        return out[0], out[1]
 
     @classmethod
     def from_options(
@@ -349,8 +373,6 @@ class ObservationFeatures:
         """Build from a parsed spec's feature options (the keys of this class's
         parameters; unknown keys are ignored: they belong to the node)."""
         kw = {k: options[k] for k in FEATURE_OPTIONS if k in options}
-        if "standardize" in kw:
-            kw["standardize"] = bool(kw["standardize"])
         return cls(name, columns, states=states, **kw)
 
     @property
@@ -578,6 +600,19 @@ class OnlineFeatures:
             out[name] = feat
         self.t += 1
         return out
+
+
+def _option_error(name: str, key: str, message: str) -> dbn.errors.ParameterError:
+    """The error of one option of observation ``name``, carrying the option's key."""
+    return dbn.errors.ParameterError(f"observation '{name}': {key}: {message}", key=key)
+
+
+def _option(name: str, key: str, check, value):
+    """``check(value, key)`` (a :mod:`dbn.validate` helper), its error carrying the key."""
+    try:
+        return check(value, key)
+    except dbn.errors.SpecError as exc:
+        raise _option_error(name, key, exc.message) from None
 
 
 def _frame_values(frame: Mapping[str, Any], columns: Sequence[str]) -> np.ndarray:

@@ -316,8 +316,10 @@ class Recognizer:
         self.top = top
         self.decode = decode
         self.sequence_rule = sequence_rule
-        self.backoff = bool(backoff)
-        self.backoff_min_count = float(backoff_min_count)
+        self.backoff = dbn.validate.boolean(backoff, "backoff")
+        self.backoff_min_count = dbn.validate.number(
+            backoff_min_count, "backoff_min_count", minimum=0.0
+        )
         self.top_level = top_level or self.model.levels[0]
         self.bottom_level = bottom_level or self.model.levels[-1]
         for name in (self.top_level, self.bottom_level):

@@ -8,13 +8,18 @@ from __future__ import annotations
 
 import copy
 import signal
+import warnings
 from contextlib import contextmanager
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 import dbn
 from dbn.errors import SpecError
-from dbn.validate import boolean, count, number
+from models.features import ObservationFeatures
+from models.hhmm import from_spec
+from models.recognizer import Recognizer
 
 
 @contextmanager
@@ -70,23 +75,31 @@ def _refused(spec, path: str, match: str | None = None) -> SpecError:
     [(True, True), (False, False), ("yes", True), ("no", False), ("On", True), ("OFF", False)],
 )
 def test_boolean_reads_yaml_words(value, expected):
+    from dbn.validate import boolean
+
     assert boolean(value, "x") is expected
 
 
 @pytest.mark.parametrize("value", ["maybe", {"a": 1}, 2, 0, None, 1.0, [True]])
 def test_boolean_refuses_anything_else(value):
+    from dbn.validate import boolean
+
     with pytest.raises(SpecError, match="a.b: expected true or false"):
         boolean(value, "a.b")
 
 
 @pytest.mark.parametrize("value", [0, -1, 2.5, 2.0, "2", True, None, [2], 10**9, 10**400])
 def test_count_refuses_what_is_not_a_count(value):
+    from dbn.validate import count
+
     with pytest.raises(SpecError, match="^k: expected"):
         count(value, "k")
 
 
 @pytest.mark.parametrize("value", [float("inf"), float("nan"), 10**400, "1", True, None])
 def test_number_refuses_non_finite_and_non_numbers(value):
+    from dbn.validate import number
+
     with pytest.raises(SpecError, match="^w: expected"):
         number(value, "w")
 
@@ -249,3 +262,254 @@ def test_specs_are_not_modified_by_loading():
     before = copy.deepcopy(spec)
     dbn.load(spec)
     assert spec == before
+
+
+# ---------------------------------------------------------------------- kind: hhmm
+_THREE = Path(__file__).resolve().parents[1] / "specs" / "three_level_example.yaml"
+
+
+def _hhmm_spec() -> dict:
+    return dbn.read_spec(_THREE)
+
+
+def _hhmm_refused(spec, path: str, match: str | None = None, source: str | None = None):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no numpy warning may leak either
+        with pytest.raises(SpecError) as info:
+            from_spec(spec, source=source)
+    assert info.value.path == path, str(info.value)
+    if match is not None:
+        assert match in str(info.value), str(info.value)
+    return info.value
+
+
+@pytest.mark.parametrize(
+    "key, word, attribute, expected",
+    [
+        ("standardize", "no", "standardize", False),
+        ("standardise", "off", "standardize", False),
+        ("standardize", "yes", "standardize", True),
+        ("quaternion", "no", "quaternion", False),
+        ("quaternion", "on", "quaternion", True),
+    ],
+)
+def test_observation_booleans_read_yaml_words(key, word, attribute, expected):
+    spec = _hhmm_spec()
+    del spec["observations"]["hand"]["standardize"]
+    spec["observations"]["hand"][key] = word
+    model = from_spec(spec)
+    assert getattr(model.features.features["hand"], attribute) is expected
+
+
+def test_quaternion_no_keeps_a_position_as_it_is(tmp_path):
+    """``quaternion: no`` on four ``_q*`` columns: their signs are left alone."""
+    path = tmp_path / "q.yaml"
+    text = _THREE.read_text().replace(
+        "columns: [hand_x, hand_y, hand_z]", "columns: [o_qw, o_qx, o_qy, o_qz]\n    quaternion: no"
+    )
+    path.write_text(text)
+    f = from_spec(path).features.features["hand"]
+    assert f.quaternion is False
+    q = {"o_qw": [-1.0, 1.0], "o_qx": [0.0, 0.0], "o_qy": [0.0, 0.0], "o_qz": [0.0, 0.0]}
+    np.testing.assert_array_equal(f.unscaled(q)[:, 0], [-1.0, 1.0])
+
+
+@pytest.mark.parametrize(
+    "edit, path",
+    [
+        (
+            lambda s: s["observations"]["hand"].update(standardize={"a": 1}),
+            "observations.hand.standardize",
+        ),
+        (
+            lambda s: s["observations"]["hand"].update(standardize="maybe"),
+            "observations.hand.standardize",
+        ),
+        (lambda s: s["observations"]["hand"].update(quaternion=2), "observations.hand.quaternion"),
+        (lambda s: s["observations"]["hand"].update(frozen="maybe"), "observations.hand.frozen"),
+        (lambda s: s["levels"][0].update(finish="perhaps"), "levels[0].finish"),
+        (
+            lambda s: s["levels"][2]["models"]["DRINK"]["grammar"].update(self_loops="sometimes"),
+            "levels[2].models.DRINK.grammar.self_loops",
+        ),
+    ],
+)
+def test_hhmm_booleans_refuse_non_booleans(edit, path):
+    spec = _hhmm_spec()
+    edit(spec)
+    _hhmm_refused(spec, path, "expected true or false")
+
+
+def test_hhmm_boolean_words_are_booleans():
+    spec = _hhmm_spec()
+    spec["levels"][0]["finish"] = "yes"
+    spec["levels"][2]["models"]["DRINK"]["grammar"]["self_loops"] = "no"
+    spec["observations"]["hand"]["frozen"] = "no"
+    model = from_spec(spec)
+    assert model.structure.top_finish is True
+    assert model.to_dbn_spec()["nodes"]["hand"]["frozen"] is False
+
+
+def test_recognizer_backoff_is_a_boolean():
+    assert Recognizer(_THREE, backoff="no").backoff is False
+    with pytest.raises(SpecError, match="backoff"):
+        Recognizer(_THREE, backoff="maybe")
+
+
+def test_recursive_alias_is_refused_before_training(tmp_path):
+    """The spec is refused when it is read, so ``hhmm train`` never trains a model it
+    then cannot save."""
+    path = tmp_path / "r.yaml"
+    path.write_text(_THREE.read_text() + "notes: &r [*r]\n")
+    with pytest.raises(SpecError, match="recursive alias"):
+        Recognizer(path)
+    with pytest.raises(SpecError, match="recursive alias"):
+        dbn.load(path)
+
+
+def test_hhmm_billion_laughs_is_refused(tmp_path):
+    path = tmp_path / "lol.yaml"
+    path.write_text(_THREE.read_text() + _billion_laughs().replace("kind: dbn\n", ""))
+    with _within(5), pytest.raises(SpecError, match="billion laughs"):
+        from_spec(path)
+
+
+@pytest.mark.parametrize(
+    "edit, path",
+    [
+        (lambda s: s["levels"][1].update(prior=10**400), "levels[1].prior"),
+        (
+            lambda s: s["levels"][2]["models"]["DRINK"]["grammar"].update(duration=10**400),
+            "levels[2].models.DRINK.grammar.duration",
+        ),
+        (
+            lambda s: s["levels"][2]["models"]["DRINK"]["grammar"].update(
+                duration={"LIFT": 10**400}
+            ),
+            "levels[2].models.DRINK.grammar.duration.LIFT",
+        ),
+        (lambda s: s["observations"]["hand"].update(weight=10**400), "observations.hand.weight"),
+        (
+            lambda s: s["levels"][0].update(start={"breakfast": 10**400}),
+            "levels[0].start.breakfast",
+        ),
+        (lambda s: s["levels"][0].update(start=[10**400, 0]), "levels[0].start"),
+    ],
+)
+def test_huge_integers_in_number_fields(edit, path):
+    spec = _hhmm_spec()
+    edit(spec)
+    _hhmm_refused(spec, path)
+
+
+@pytest.mark.parametrize("value", [2**64, 2**64 + 1, 3 * 2**70])
+def test_integers_beyond_int64_are_numbers(value):
+    spec = _hhmm_spec()
+    spec["levels"][1]["prior"] = value
+    spec["observations"]["hand"]["weight"] = value
+    spec["levels"][2]["models"]["DRINK"]["grammar"]["duration"] = {"LIFT": value}
+    model = from_spec(spec)
+    assert model.structure.levels[1].prior == float(value)
+
+
+def test_start_mapping_beyond_int64_is_normalised_or_refused():
+    spec = _hhmm_spec()
+    spec["levels"][0]["start"] = {"breakfast": 2**64}
+    _hhmm_refused(spec, "levels[0].start", "must sum to 1")
+
+
+def test_restart_after_child_with_a_grammar_that_is_not_a_mapping():
+    spec = _hhmm_spec()
+    top = spec["levels"][0]
+    for key in ("start", "initial", "transitions", "end"):
+        top.pop(key)
+    top.update(restart_after_child=True, grammar=5)
+    _hhmm_refused(spec, "levels[0].grammar", "expected a mapping")
+
+
+@pytest.mark.parametrize(
+    "edit, path, match",
+    [
+        ({"transform": ["planar"]}, "observations.hand.transform", "expected one of"),
+        ({"transform": {"a": 1}}, "observations.hand.transform", "expected one of"),
+        ({"scaler": "x"}, "observations.hand.scaler", "mean"),
+        ({"scaler": {"mean": [0.0], "scale": [1.0]}}, "observations.hand.scaler", "6 finite"),
+        (
+            {"scaler": {"mean": [0.0] * 6, "scale": [0.0] * 6}},
+            "observations.hand.scaler",
+            "> 0",
+        ),
+        ({"derive": [{"a": 1}]}, "observations.hand.derive[0]", "expected a name"),
+        ({"lag": 2.0}, "observations.hand.lag", "positive integer"),
+        ({"every": "2"}, "observations.hand.every", "positive integer"),
+        ({"weight": float("inf")}, "observations.hand.weight", "> 0"),
+    ],
+)
+def test_observation_options_that_used_to_crash_or_coerce(edit, path, match):
+    spec = _hhmm_spec()
+    spec["observations"]["hand"].update(edit)
+    _hhmm_refused(spec, path, match)
+
+
+@pytest.mark.parametrize("components", [0, "2", 2.5, True, [2]])
+def test_hhmm_gmm_components_are_counts(components):
+    spec = _hhmm_spec()
+    spec["observations"]["hand"].update(type="gmm", components=components)
+    _hhmm_refused(spec, "observations.hand.components", "positive integer")
+
+
+def test_scaler_round_trips():
+    spec = _hhmm_spec()
+    spec["observations"]["hand"].update(
+        standardize=True, scaler={"mean": [1.0] * 6, "scale": [2.0] * 6}
+    )
+    model = from_spec(spec)
+    assert model.to_spec()["observations"]["hand"]["scaler"] == {
+        "mean": [1.0] * 6,
+        "scale": [2.0] * 6,
+    }
+
+
+def test_empty_starts_names_the_grammar_and_leaks_no_warning():
+    spec = _hhmm_spec()
+    spec["levels"][1]["models"]["breakfast"]["grammar"]["starts"] = []
+    _hhmm_refused(spec, "levels[1].models.breakfast.grammar.starts", "at least one start")
+
+
+def test_empty_starts_in_the_paper_spec_names_pour():
+    spec = dbn.read_spec(Path(__file__).resolve().parents[1] / "specs" / "activity.yaml")
+    spec["levels"][1]["models"]["POUR"]["grammar"]["starts"] = []
+    _hhmm_refused(spec, "levels[1].models.POUR.grammar.starts")
+
+
+@pytest.mark.parametrize("name", ["F_primitive", "F_task"])
+def test_level_named_like_a_finish_flag(name):
+    spec = _hhmm_spec()
+    spec["levels"][0]["name"] = name
+    spec["levels"][1]["models"] = {
+        ("breakfast" if k == "breakfast" else k): v for k, v in spec["levels"][1]["models"].items()
+    }
+    _hhmm_refused(spec, "levels[0].name", "finish flag")
+
+
+def test_observation_prior_error_names_the_spec_file(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_text(_THREE.read_text() + "    prior: abc\n")
+    err = _hhmm_refused(path, "observations.hand", "prior", source=None)
+    assert str(path) in str(err)
+
+
+def test_observation_cpd_is_checked_at_load_time(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text(_THREE.read_text() + "    cpd: {mean: [[0, 0]], cov: [[1, 0], [0, 1]]}\n")
+    err = _hhmm_refused(path, "observations.hand.cpd")
+    assert str(path) in str(err)
+
+
+def test_observation_layer_errors_carry_their_key():
+    with pytest.raises(dbn.errors.ParameterError) as info:
+        ObservationFeatures("o", ["a", "b", "c"], transform="up")
+    assert info.value.key == "transform"
+    with pytest.raises(dbn.errors.ParameterError) as info:
+        ObservationFeatures("o", ["a"], derive=["raw", "jerk"])
+    assert info.value.key == "derive"
