@@ -60,9 +60,12 @@ def _dbn_spec() -> dict:
     }
 
 
-def _refused(spec, path: str, match: str | None = None) -> SpecError:
-    with pytest.raises(SpecError) as info:
-        dbn.load(spec)
+def _refused(spec, path: str, match: str | None = None, load=dbn.load) -> SpecError:
+    """Assert that ``load(spec)`` raises one SpecError at ``path`` (and no warning)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no numpy warning may leak either
+        with pytest.raises(SpecError) as info:
+            load(spec)
     assert info.value.path == path, str(info.value)
     if match is not None:
         assert match in str(info.value), str(info.value)
@@ -272,15 +275,8 @@ def _hhmm_spec() -> dict:
     return dbn.read_spec(_THREE)
 
 
-def _hhmm_refused(spec, path: str, match: str | None = None, source: str | None = None):
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # no numpy warning may leak either
-        with pytest.raises(SpecError) as info:
-            from_spec(spec, source=source)
-    assert info.value.path == path, str(info.value)
-    if match is not None:
-        assert match in str(info.value), str(info.value)
-    return info.value
+def _hhmm_refused(spec, path: str, match: str | None = None) -> SpecError:
+    return _refused(spec, path, match, load=from_spec)
 
 
 @pytest.mark.parametrize(
@@ -495,7 +491,7 @@ def test_level_named_like_a_finish_flag(name):
 def test_observation_prior_error_names_the_spec_file(tmp_path):
     path = tmp_path / "p.yaml"
     path.write_text(_THREE.read_text() + "    prior: abc\n")
-    err = _hhmm_refused(path, "observations.hand", "prior", source=None)
+    err = _hhmm_refused(path, "observations.hand", "prior")
     assert str(path) in str(err)
 
 
