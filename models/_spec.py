@@ -22,7 +22,8 @@ States of level l that are not children of k have zero probability in ``initial[
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import itertools
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -230,7 +231,9 @@ class _Ctx:
             self.fail(path, f"expected a mapping, got {type(value).__name__}")
         return value
 
-    def names(self, value, path: str, allowed: Sequence[str] | None = None) -> list[str]:
+    def names(self, value, path: str, allowed: Collection[str] | None = None) -> list[str]:
+        """Distinct names; ``allowed`` (a dict or set for long lists: it is searched per
+        name) restricts them."""
         if isinstance(value, str):
             value = [value]
         if not isinstance(value, Sequence):
@@ -241,7 +244,7 @@ class _Ctx:
                 self.fail(f"{path}[{i}]", f"expected a name, got {v!r}")
             v = str(v)
             if allowed is not None and v not in allowed:
-                self.fail(f"{path}[{i}]", f"unknown state {v!r} (expected one of {list(allowed)})")
+                self.fail(f"{path}[{i}]", f"unknown state {v!r} (expected one of {_some(allowed)})")
             out.append(v)
         if len(set(out)) != len(out):
             dup = next(v for v in out if out.count(v) > 1)
@@ -253,22 +256,31 @@ class _Ctx:
         if extra:
             self.fail(f"{path}.{extra[0]}", f"unknown key (expected one of {sorted(allowed)})")
 
-    def vector(self, value, labels: Sequence[str], path: str, what: str) -> np.ndarray:
-        """A probability vector over ``labels``: a list or a {label: p} mapping."""
+    def vector(
+        self,
+        value,
+        labels: Sequence[str],
+        path: str,
+        what: str,
+        index: Mapping[str, int] | None = None,
+    ) -> np.ndarray:
+        """A probability vector over ``labels``: a list or a {label: p} mapping
+        (``index``: label -> position, given by callers that read many vectors)."""
         n = len(labels)
         if isinstance(value, Mapping):
+            index = _positions(labels) if index is None else index
             vec = np.zeros(n)
             for key, p in value.items():
-                if str(key) not in labels:
-                    self.fail(f"{path}.{key}", f"unknown state (expected one of {list(labels)})")
-                vec[list(labels).index(str(key))] = self.number(p, f"{path}.{key}")
+                if str(key) not in index:
+                    self.fail(f"{path}.{key}", f"unknown state (expected one of {_some(labels)})")
+                vec[index[str(key)]] = self.number(p, f"{path}.{key}")
             return vec
         try:
             vec = np.asarray(value, dtype=float)
         except (TypeError, ValueError, OverflowError):
             self.fail(path, f"{what} must be numbers, got {value!r}"[:300])
         if vec.shape != (n,):
-            self.fail(path, f"{what} has shape {vec.shape}, expected ({n},) over {list(labels)}")
+            self.fail(path, f"{what} has shape {vec.shape}, expected ({n},) over {_some(labels)}")
         if not np.all(np.isfinite(vec)) or np.any(vec < 0):
             self.fail(path, f"{what} must be non-negative numbers, got {vec.tolist()}"[:300])
         return vec
@@ -295,15 +307,16 @@ class _Ctx:
         """A row-stochastic matrix over ``labels``: nested lists or {i: {j: p}}."""
         n = len(labels)
         if isinstance(value, Mapping):
+            index = _positions(labels)
             mat = np.zeros((n, n))
             for key, row in value.items():
-                if str(key) not in labels:
-                    self.fail(f"{path}.{key}", f"unknown state (expected one of {list(labels)})")
-                i = list(labels).index(str(key))
-                mat[i] = self.vector(row, labels, f"{path}.{key}", "a transition row")
-            missing = [labels[i] for i in range(n) if mat[i].sum() == 0]
-            if missing:
-                self.fail(path, f"no transition row for {missing[0]!r}")
+                if str(key) not in index:
+                    self.fail(f"{path}.{key}", f"unknown state (expected one of {_some(labels)})")
+                i = index[str(key)]
+                mat[i] = self.vector(row, labels, f"{path}.{key}", "a transition row", index)
+            missing = np.flatnonzero(mat.sum(axis=1) == 0)
+            if missing.size:
+                self.fail(path, f"no transition row for {labels[missing[0]]!r}")
         else:
             try:
                 mat = np.asarray(value, dtype=float)
@@ -316,6 +329,18 @@ class _Ctx:
         for i in range(n):
             mat[i] = self.distribution(mat[i], f"{path}[{i}]", f"transition row {labels[i]!r}")
         return mat
+
+
+def _positions(labels: Sequence[str]) -> dict[str, int]:
+    """label -> its position (a dict: searched once per key, not once per list)."""
+    return {label: i for i, label in enumerate(labels)}
+
+
+def _some(labels: Collection[str], limit: int = 20) -> str:
+    """The labels for a message, the first ``limit`` of a long list."""
+    shown = list(itertools.islice(labels, limit))
+    more = f" ... ({len(labels)} in all)" if len(labels) > limit else ""
+    return f"{shown}{more}"
 
 
 def _grammar_tables(
@@ -331,18 +356,21 @@ def _grammar_tables(
     """
     ctx.unknown_keys(g, _GRAMMAR_KEYS, path)
     n = len(children)
-    starts = ctx.names(g.get("starts", children), f"{path}.starts", children)
+    index = _positions(children)
+    starts = ctx.names(g.get("starts", children), f"{path}.starts", index)
     if not starts:
         ctx.fail(f"{path}.starts", "a sub-model needs at least one start state")
-    exits = ctx.names(g.get("exits", children), f"{path}.exits", children)
+    exits = ctx.names(g.get("exits", children), f"{path}.exits", index)
     self_loops = ctx.boolean(g.get("self_loops", self_loops_default), f"{path}.self_loops")
     duration = g.get("duration", 10.0)
     if isinstance(duration, Mapping):
         dur = np.full(n, 10.0)
         for key, v in duration.items():
-            if str(key) not in children:
-                ctx.fail(f"{path}.duration.{key}", f"unknown state (expected one of {children})")
-            dur[children.index(str(key))] = ctx.number(v, f"{path}.duration.{key}")
+            if str(key) not in index:
+                ctx.fail(
+                    f"{path}.duration.{key}", f"unknown state (expected one of {_some(children)})"
+                )
+            dur[index[str(key)]] = ctx.number(v, f"{path}.duration.{key}")
     else:
         dur = np.full(n, ctx.number(duration, f"{path}.duration"))
     if np.any(dur < 1):
@@ -354,46 +382,58 @@ def _grammar_tables(
         ctx.mapping(succ_spec, f"{path}.successors")
         allowed = np.zeros((n, n), dtype=bool)
         for key, nxt in succ_spec.items():
-            if str(key) not in children:
-                ctx.fail(f"{path}.successors.{key}", f"unknown state (expected one of {children})")
-            i = children.index(str(key))
-            for j in ctx.names(
-                nxt if nxt is not None else [], f"{path}.successors.{key}", children
-            ):
-                allowed[i, children.index(j)] = True
+            if str(key) not in index:
+                ctx.fail(
+                    f"{path}.successors.{key}", f"unknown state (expected one of {_some(children)})"
+                )
+            names = ctx.names(nxt if nxt is not None else [], f"{path}.successors.{key}", index)
+            allowed[index[str(key)], [index[j] for j in names]] = True
     np.fill_diagonal(allowed, allowed.diagonal() | self_loops)
     if not self_loops and succ_spec is None:
         np.fill_diagonal(allowed, False)
-    start = np.array([c in starts for c in children], dtype=float)
+    start = np.zeros(n)
+    start[[index[c] for c in starts]] = 1.0
     start /= start.sum()
-    is_exit = np.array([c in exits for c in children])
-    full = np.zeros((n, n + 1))
-    for i in range(n):
-        others = allowed[i].copy()
-        stay = others[i]
-        others[i] = False
-        n_leave = int(others.sum()) + int(is_exit[i])
-        if n_leave == 0:
-            if not stay:
-                ctx.fail(
-                    f"{path}.successors",
-                    f"state {children[i]!r} has no successor, no self loop and is no exit",
-                )
-            full[i, i] = 1.0
-            continue
-        p_stay = 1.0 - 1.0 / dur[i] if stay else 0.0
-        full[i, i] = p_stay
-        full[i, :n][others] = (1.0 - p_stay) / n_leave
-        if is_exit[i]:
-            full[i, n] = (1.0 - p_stay) / n_leave
-    end = full[:, n]
-    trans = np.zeros((n, n))
-    for i in range(n):
-        if end[i] < 1.0:
-            trans[i] = full[i, :n] / (1.0 - end[i])
-        else:  # always ends: A's row is never used, keep it a valid self loop
-            trans[i, i] = 1.0
-    return start, trans, end, start == 0, trans == 0, end == 0
+    is_exit = np.zeros(n, dtype=bool)
+    is_exit[[index[c] for c in exits]] = True
+    # the automaton's rows, all at once: stay 1 - 1/duration, the rest shared uniformly
+    # between the successors and (for an exit) the end column
+    stay = allowed.diagonal().copy()
+    np.fill_diagonal(allowed, False)  # now: the other states each row may go to
+    n_leave = allowed.sum(axis=1) + is_exit
+    stuck = np.flatnonzero((n_leave == 0) & ~stay)
+    if stuck.size:
+        ctx.fail(
+            f"{path}.successors",
+            f"state {children[stuck[0]]!r} has no successor, no self loop and is no exit",
+        )
+    p_stay = np.where(stay, 1.0 - 1.0 / dur, 0.0)
+    leave = np.divide(1.0 - p_stay, n_leave, out=np.zeros(n), where=n_leave > 0)
+    end = np.where(is_exit, leave, 0.0)
+    # A = Afull(i, :N) / (1 - end); a state that always ends keeps a valid self loop
+    # (its row of A is never used)
+    diagonal = np.where(n_leave == 0, 1.0, p_stay)
+    ends = end >= 1.0
+    denom = np.where(ends, 1.0, 1.0 - end)
+    if 4 * int(n_leave.sum()) < n * n:  # few moves (a grammar over many states)
+        rows, cols = np.nonzero(allowed)
+        trans = np.zeros((n, n))
+        moves = ~ends[rows]
+        rows, cols = rows[moves], cols[moves]
+        trans[rows, cols] = leave[rows] / denom[rows]
+        zero_trans = np.ones((n, n), dtype=bool)
+        zero_trans[rows, cols] = trans[rows, cols] == 0
+    else:
+        trans = allowed * (leave / denom)[:, None]
+        trans[ends] = 0.0
+        zero_trans = None
+    at = np.arange(n)
+    trans[at, at] = np.where(ends, 1.0, diagonal / denom)
+    if zero_trans is None:
+        zero_trans = trans == 0
+    else:
+        zero_trans[at, at] = trans[at, at] == 0
+    return start, trans, end, start == 0, zero_trans, end == 0
 
 
 def _sub_model(
@@ -406,7 +446,7 @@ def _sub_model(
 ) -> dict[str, Any]:
     """Parse one sub-HMM (children, start, initial, restart, transitions, end/grammar)."""
     ctx.unknown_keys(m, _MODEL_KEYS, path)
-    children = ctx.names(m.get("children", list(states)), f"{path}.children", states)
+    children = ctx.names(m.get("children", list(states)), f"{path}.children", _positions(states))
     if not children:
         ctx.fail(f"{path}.children", "a sub-model needs at least one child state")
     given = [k for k in ("start", "transitions", "end") if k in m]
@@ -457,39 +497,65 @@ def _sub_model(
     return out
 
 
-def _scatter(sub: dict[str, Any], states: Sequence[str], fixed_zeros: bool):
-    """Place a sub-model over its children into arrays over all N states of the level."""
-    n = len(states)
-    idx = np.array([list(states).index(c) for c in sub["children"]], dtype=np.int64)
-    start = np.zeros(n)
-    start[idx] = sub["start"]
-    initial = np.zeros(n)
+def _level_arrays(subs: list[dict[str, Any]], states: Sequence[str]) -> dict[str, np.ndarray]:
+    """The level's arrays over its K sub-models, to be filled by :func:`_scatter`.
+
+    One sub-model over all the states in order (a single parent) lends its own
+    transition arrays, so that a level of N states costs one N x N table, not three."""
+    K, n = len(subs), len(states)
+    out = {
+        "initial": np.zeros((K, n)),
+        "restart": np.zeros((K, n)),
+        "zero_initial": np.zeros((K, n), dtype=bool),
+        "zero_restart": np.zeros((K, n), dtype=bool),
+    }
+    if K == 1 and list(subs[0]["children"]) == list(states):
+        out["trans"], out["zero_trans"] = subs[0]["trans"][None], subs[0]["zero_trans"][None]
+    else:
+        out["trans"] = np.zeros((K, n, n))
+        out["zero_trans"] = np.ones((K, n, n), dtype=bool)
+    if subs[0]["end"] is not None:
+        out["end"] = np.zeros((K, n))
+        out["zero_end"] = np.ones((K, n), dtype=bool)
+    return out
+
+
+def _scatter(
+    sub: dict[str, Any],
+    index: Mapping[str, int],
+    k: int,
+    out: dict[str, np.ndarray],
+    fixed_zeros: bool,
+) -> np.ndarray:
+    """Place sub-model k over its children into row k of the level's arrays ``out``
+    (see :func:`_level_arrays`); returns the children's state indices."""
+    n = out["initial"].shape[1]
+    idx = np.array([index[c] for c in sub["children"]], dtype=np.int64)
+    initial, restart = out["initial"][k], out["restart"][k]
     initial[idx] = sub.get("initial", sub["start"])
-    restart = np.zeros(n)
     restart[idx] = sub.get("restart", sub["start"])
-    trans = np.zeros((n, n))
-    trans[np.ix_(idx, idx)] = sub["trans"]
     outside = np.ones(n, dtype=bool)
     outside[idx] = False
-    # rows of non-children are unreachable: give them the start distribution
-    trans[outside] = restart
     zero_vec = np.ones(n, dtype=bool)
     zero_vec[idx] = sub["zero_start"]
-    zero_trans = np.ones((n, n), dtype=bool)
-    zero_trans[np.ix_(idx, idx)] = sub["zero_trans"]
+    trans, zero_trans = out["trans"][k], out["zero_trans"][k]
+    if not np.shares_memory(trans, sub["trans"]):
+        trans[np.ix_(idx, idx)] = sub["trans"]
+        zero_trans[np.ix_(idx, idx)] = sub["zero_trans"]
+    # rows of non-children are unreachable: give them the start distribution
+    trans[outside] = restart
     zero_trans[outside] = zero_vec
-    end = zero_end = None
-    if sub["end"] is not None:
-        end = np.zeros(n)
-        end[idx] = sub["end"]
-        zero_end = np.ones(n, dtype=bool)
-        zero_end[idx] = sub["zero_end"]
+    if "end" in out:
+        out["end"][k, idx] = sub["end"]
+        out["zero_end"][k, idx] = sub["zero_end"]
     # an explicit "initial"/"restart" that differs from the start keeps the start's zeros
-    zi = zero_vec & (initial == 0)
-    zr = zero_vec & (restart == 0)
-    if not fixed_zeros:
-        zi, zr = initial == 0, restart == 0
-    return idx, initial, restart, trans, end, zi, zr, zero_trans, zero_end
+    if fixed_zeros:
+        out["zero_initial"][k] = zero_vec & (initial == 0)
+        out["zero_restart"][k] = zero_vec & (restart == 0)
+    else:
+        out["zero_initial"][k] = initial == 0
+        out["zero_restart"][k] = restart == 0
+    return idx
 
 
 def _parse_level(
@@ -505,6 +571,11 @@ def _parse_level(
     states = tuple(ctx.names(lv["states"], f"{path}.states"))
     if not states:
         ctx.fail(f"{path}.states", "a level needs at least one state")
+    # the sub-models' transition tables, K parent states x N x N, before building them
+    n_parents = 1 if parent is None else parent.card
+    dbn.validate.check_entries(
+        n_parents * len(states) ** 2, f"{path}.states", "the level's transition tables", ctx.source
+    )
     zeros = lv.get("zeros", "fixed")
     if zeros not in ("fixed", "learnable"):
         ctx.fail(f"{path}.zeros", f"expected 'fixed' or 'learnable', got {zeros!r}")
@@ -586,28 +657,30 @@ def _parse_level(
             )
             for k in parent.states
         ]
-    parts = [_scatter(s, states, fixed_zeros) for s in subs]
-    used = set(np.concatenate([p[0] for p in parts]).tolist())
-    unused = [s for i, s in enumerate(states) if i not in used]
-    if unused:
-        ctx.fail(f"{path}.states", f"state {unused[0]!r} is a child of no parent state")
-    stack = lambda i: np.stack([p[i] for p in parts])  # noqa: E731
-    trans, zero_trans = stack(3), stack(7)
+    index = _positions(states)
+    out = _level_arrays(subs, states)
+    children = [_scatter(sub, index, k, out, fixed_zeros) for k, sub in enumerate(subs)]
+    used = np.zeros(len(states), dtype=bool)
+    used[np.concatenate(children)] = True
+    if not used.all():
+        unused = states[int(np.flatnonzero(~used)[0])]
+        ctx.fail(f"{path}.states", f"state {unused!r} is a child of no parent state")
+    trans, zero_trans = out["trans"], out["zero_trans"]
     if restart_after:  # every finished child draws the top state anew from 'restart'
-        trans = np.repeat(stack(2)[:, None, :], len(states), axis=1)
-        zero_trans = np.repeat(stack(6)[:, None, :], len(states), axis=1)
+        trans = np.repeat(out["restart"][:, None, :], len(states), axis=1)
+        zero_trans = np.repeat(out["zero_restart"][:, None, :], len(states), axis=1)
     return Level(
         name=name,
         states=states,
-        children=[p[0] for p in parts],
-        initial=stack(1),
-        restart=stack(2),
+        children=children,
+        initial=out["initial"],
+        restart=out["restart"],
         trans=trans,
-        end=None if parts[0][4] is None else stack(4),
-        zero_initial=stack(5),
-        zero_restart=stack(6),
+        end=out.get("end"),
+        zero_initial=out["zero_initial"],
+        zero_restart=out["zero_restart"],
         zero_trans=zero_trans,
-        zero_end=None if parts[0][8] is None else stack(8),
+        zero_end=out.get("zero_end"),
         restart_after_child=restart_after,
         fixed_zeros=fixed_zeros,
         prior=prior,

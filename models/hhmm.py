@@ -300,7 +300,9 @@ class HHMM:
                 m["initial"] = lv.initial[k, idx].tolist()
                 m["start"] = lv.restart[k, idx].tolist()
                 if not (l == 0 and lv.restart_after_child):
-                    m["transitions"] = lv.trans[k][np.ix_(idx, idx)].tolist()
+                    whole = np.array_equal(idx, np.arange(lv.card))  # no N x N copy
+                    block = lv.trans[k] if whole else lv.trans[k][np.ix_(idx, idx)]
+                    m["transitions"] = _rows(block, m["children"])
                 if lv.end is not None:
                     m["end"] = lv.end[k, idx].tolist()
                 models[k] = m
@@ -336,10 +338,10 @@ class HHMM:
             out["name"] = s.name
         if s.description:
             out["description"] = s.description
-        out["levels"] = levels
+        out["levels"] = levels  # plain already (tolist), and the largest part: not walked
         out["observations"] = observations
-        out.update(copy.deepcopy(s.extra))
-        return _plain(out)
+        out.update(_plain(copy.deepcopy(s.extra)))
+        return out
 
     def save(self, path: str | os.PathLike) -> None:
         """Write a safe model file (the engine's ``.npz`` + JSON header, no pickle)
@@ -482,6 +484,20 @@ class OnlineHHMM:
         ev.update(self._features.step(frame))
         beliefs = self._filter.step(ev)
         return {k: np.asarray(beliefs[k]) for k in self.model._hidden_names() if k in beliefs}
+
+
+def _rows(matrix: np.ndarray, labels: list[str]) -> list[list[float]] | dict[str, dict]:
+    """A transition matrix as spec data: nested lists, or ``{i: {j: p}}`` over its
+    non-zero entries when most entries are zero (a grammar over many states), so that
+    the spec and the model file grow with the allowed moves, not with N^2.  Both forms
+    read back to the same numbers."""
+    rows, cols = np.nonzero(matrix)
+    if 4 * rows.size >= matrix.size:
+        return matrix.tolist()
+    out: dict[str, dict[str, float]] = {label: {} for label in labels}
+    for i, j, p in zip(rows.tolist(), cols.tolist(), matrix[rows, cols].tolist(), strict=True):
+        out[labels[i]][labels[j]] = p
+    return out
 
 
 def _plain(obj):

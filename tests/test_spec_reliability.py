@@ -509,3 +509,114 @@ def test_observation_layer_errors_carry_their_key():
     with pytest.raises(dbn.errors.ParameterError) as info:
         ObservationFeatures("o", ["a"], derive=["raw", "jerk"])
     assert info.value.key == "derive"
+
+
+# ---------------------------------------------------------------------- B: linear cost
+def _chain_spec(n: int) -> dict:
+    """An HHMM whose bottom level has n states in one cycle (one parent state)."""
+    states = [f"s{i}" for i in range(n)]
+    successors = {s: [states[(i + 1) % n]] for i, s in enumerate(states)}
+    return {
+        "kind": "hhmm",
+        "levels": [
+            {"name": "task", "states": ["A"], "grammar": {}},
+            {
+                "name": "prim",
+                "states": states,
+                "models": {"A": {"grammar": {"starts": [states[0]], "successors": successors}}},
+            },
+        ],
+        "observations": {"x": {"type": "gaussian", "columns": ["x"]}},
+    }
+
+
+def _count_numbers(obj) -> int:
+    if isinstance(obj, dict):
+        return sum(_count_numbers(v) for v in obj.values())
+    if isinstance(obj, list):
+        return sum(_count_numbers(v) for v in obj)
+    return int(isinstance(obj, float))
+
+
+def test_many_bottom_states_load_and_save_linearly(tmp_path):
+    """3,000 bottom states: the saved spec holds O(N) numbers (the allowed moves), not
+    N^2, and the model comes back with the same tables (before: minutes to save)."""
+    n = 3000
+    with _within(60):
+        model = from_spec(_chain_spec(n))
+        spec = model.to_spec()
+        assert _count_numbers(spec["levels"][1]) < 10 * n
+        model.save(tmp_path / "big.npz")
+        back = dbn.load_model(tmp_path / "big.npz")
+    for a, b in zip(model.structure.levels, back.structure.levels, strict=True):
+        for key in ("initial", "restart", "trans", "end", "zero_trans", "zero_end"):
+            np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+
+
+def test_level_over_the_size_limit_is_refused_before_it_is_built():
+    spec = _chain_spec(3)
+    spec["levels"][0]["states"] = [f"t{i}" for i in range(2)]
+    spec["levels"][1]["states"] = [f"s{i}" for i in range(8000)]
+    with _within(5):
+        _hhmm_refused(spec, "levels[1].states", "transition tables would have")
+
+
+def _reference_grammar(children, starts, exits, successors, self_loops, dur):
+    """The grammar automaton row by row (the loop the parser had before it was
+    vectorised): stay 1 - 1/duration, the rest shared between successors and end."""
+    n = len(children)
+    allowed = np.zeros((n, n), dtype=bool)
+    for c, nxt in successors.items():
+        for j in nxt:
+            allowed[children.index(c), children.index(j)] = True
+    np.fill_diagonal(allowed, allowed.diagonal() | self_loops)
+    full = np.zeros((n, n + 1))
+    for i in range(n):
+        others = allowed[i].copy()
+        stay = others[i]
+        others[i] = False
+        n_leave = int(others.sum()) + int(children[i] in exits)
+        if n_leave == 0:
+            full[i, i] = 1.0
+            continue
+        p_stay = 1.0 - 1.0 / dur[i] if stay else 0.0
+        full[i, i] = p_stay
+        full[i, :n][others] = (1.0 - p_stay) / n_leave
+        if children[i] in exits:
+            full[i, n] = (1.0 - p_stay) / n_leave
+    end = full[:, n]
+    trans = np.zeros((n, n))
+    for i in range(n):
+        if end[i] < 1.0:
+            trans[i] = full[i, :n] / (1.0 - end[i])
+        else:
+            trans[i, i] = 1.0
+    start = np.array([c in starts for c in children], dtype=float)
+    return start / start.sum(), trans, end
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_grammar_tables_equal_the_row_by_row_automaton(seed):
+    """Sparse and dense grammars, with and without self loops: identical numbers."""
+    from models._spec import _Ctx, _grammar_tables
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 12))
+    children = [f"c{i}" for i in range(n)]
+    density = rng.choice([0.1, 0.5, 1.0])
+    successors = {c: [d for d in children if rng.random() < density and d != c] for c in children}
+    exits = [c for c in children if rng.random() < 0.4] or [children[-1]]
+    starts = [c for c in children if rng.random() < 0.5] or [children[0]]
+    dur = {c: float(rng.choice([1.0, 2.5, 10.0, 2.0**64])) for c in children}
+    grammar = {
+        "starts": starts,
+        "exits": exits,
+        "successors": successors,
+        "self_loops": True,
+        "duration": dur,
+    }
+    start, trans, end, zs, zt, ze = _grammar_tables(_Ctx(None), grammar, children, "g", True)
+    ref = _reference_grammar(children, starts, exits, successors, True, [dur[c] for c in children])
+    for got, want in zip((start, trans, end), ref, strict=True):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(zt, trans == 0)
