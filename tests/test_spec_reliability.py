@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dbn_helpers import UMBRELLA
 
 import dbn
 from dbn.errors import SpecError
@@ -39,25 +40,10 @@ def _within(seconds: int):
 
 
 def _dbn_spec() -> dict:
-    return {
-        "kind": "dbn",
-        "nodes": {
-            "Rain": {
-                "type": "discrete",
-                "states": ["no", "yes"],
-                "previous": ["Rain"],
-                "initial": {"table": [0.5, 0.5]},
-                "cpd": {"table": [[0.7, 0.3], [0.3, 0.7]]},
-            },
-            "Umbrella": {
-                "type": "discrete",
-                "states": ["no", "yes"],
-                "parents": ["Rain"],
-                "cpd": {"table": [[0.8, 0.2], [0.1, 0.9]]},
-            },
-            "Reading": {"type": "gmm", "dim": 1, "components": 2, "parents": ["Rain"]},
-        },
-    }
+    """The umbrella world with a GMM reading on Rain."""
+    spec = copy.deepcopy(UMBRELLA)
+    spec["nodes"]["Reading"] = {"type": "gmm", "dim": 1, "components": 2, "parents": ["Rain"]}
+    return spec
 
 
 def _refused(spec, path: str, match: str | None = None, load=dbn.load) -> SpecError:
