@@ -24,6 +24,7 @@ from .errors import SpecError
 __all__ = [
     "MAX_TABLE_ENTRIES",
     "boolean",
+    "boolean_array",
     "count",
     "number",
     "check_entries",
@@ -53,6 +54,32 @@ def boolean(value: Any, path: str, source: str | None = None) -> bool:
         if word in _FALSE:
             return False
     raise SpecError(path, f"expected true or false (or yes/no, on/off), got {value!r}", source)
+
+
+def boolean_array(value: Any, path: str, source: str | None = None):
+    """An array of booleans (``fixed`` masks): true/false entries, or yes/no/on/off.
+
+    Returns
+    -------
+    ndarray of bool, the shape of ``value``.
+
+    Raises
+    ------
+    SpecError
+        For a ragged array or any entry :func:`boolean` refuses (``0.5``, ``"maybe"``).
+    """
+    import numpy as np
+
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is not None and arr.dtype == bool:
+        return arr
+    if arr is None or arr.dtype.kind not in "UO" or arr.size == 0:
+        raise SpecError(path, f"expected an array of true/false, got {_show(value)}", source)
+    flat = [boolean(v, path, source) for v in arr.reshape(-1).tolist()]
+    return np.array(flat, dtype=bool).reshape(arr.shape)
 
 
 def count(

@@ -127,6 +127,18 @@ def test_yaml_no_is_false_for_frozen_but_a_name_for_states(tmp_path):
     assert bn.cpds["A"].frozen is False
 
 
+def test_fixed_mask_reads_yaml_words_and_refuses_numbers():
+    spec = _dbn_spec()
+    cpd = spec["nodes"]["Umbrella"]["cpd"]
+    cpd["fixed"] = ["no", "yes"]  # was: both rows fixed ("no" is a non-empty string)
+    fixed = dbn.load(spec).cpds["Umbrella"].fixed
+    np.testing.assert_array_equal(fixed, [[False, False], [True, True]])
+    cpd["fixed"] = [0.5, 2]
+    _refused(spec, "nodes.Umbrella.cpd.fixed", "true/false")
+    cpd["fixed"] = ["maybe", True]
+    _refused(spec, "nodes.Umbrella.cpd.fixed", "true or false")
+
+
 # ---------------------------------------------------------------------- B: sizes, aliases
 def test_huge_card_is_refused_at_once():
     spec = _dbn_spec()

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
-from ..validate import boolean
+from ..validate import boolean, boolean_array
 from .base import CPD, register_cpd
 
 __all__ = ["TabularCPD"]
@@ -109,7 +109,7 @@ class TabularCPD(CPD):
     def _parse_fixed(self, fixed) -> np.ndarray | None:
         if fixed is None:
             return None
-        fixed = np.asarray(fixed, dtype=bool)
+        fixed = boolean_array(fixed, "fixed")
         P = self.n_parent_configs
         if fixed.shape == (P,):
             fixed = np.repeat(fixed[:, None], self.card, axis=1)
