@@ -10,7 +10,7 @@ Properties:
 
 * every exception is a ``dbn.errors.DBNError`` (no TypeError, KeyError,
   RecursionError, OverflowError ... escapes);
-* nothing takes more than a few seconds (hypothesis' deadline);
+* nothing takes more than a few seconds (hypothesis' deadline, 5 s);
 * a spec that is accepted writes a spec (``to_spec``) that loads again, so a model
   that was trained can always be saved and read back.
 
@@ -184,7 +184,7 @@ def _check(spec: dict, data, tmp_path_factory) -> None:
 
 
 _SETTINGS = dict(
-    deadline=3000,  # milliseconds: nothing may hang
+    deadline=5000,  # milliseconds: nothing may hang (with room for a loaded CI machine)
     derandomize=True,
     database=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],

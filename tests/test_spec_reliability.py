@@ -361,6 +361,20 @@ def test_recursive_alias_is_refused_before_training(tmp_path):
         dbn.load(path)
 
 
+def test_hhmm_train_refuses_a_recursive_alias_before_training(tmp_path, capsys):
+    """``hhmm train`` exits 2 naming the file and the alias, and writes no model."""
+    from models.cli import main
+
+    spec = tmp_path / "r.yaml"
+    spec.write_text(_THREE.read_text() + "notes: &r [*r]\n")
+    (tmp_path / "data").mkdir()
+    out = tmp_path / "m.npz"
+    code = main(["train", "--spec", str(spec), "--data", str(tmp_path / "data"), "--out", str(out)])
+    assert code == 2
+    assert "recursive alias" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_hhmm_billion_laughs_is_refused(tmp_path):
     path = tmp_path / "lol.yaml"
     path.write_text(_THREE.read_text() + _billion_laughs().replace("kind: dbn\n", ""))
