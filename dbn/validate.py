@@ -166,7 +166,15 @@ def check_entries(entries: int, path: str, what: str, source: str | None = None)
 
 
 def _available_bytes() -> int:
-    """Physical memory available now (bytes); a large number where it is unknown."""
+    """Memory available now (bytes): Linux's MemAvailable (free plus reclaimable
+    cache), else the free physical pages, else a large number where it is unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX

@@ -159,6 +159,17 @@ def test_table_over_the_size_limit_is_refused_before_it_is_built():
         _refused(spec, "nodes.B", "200,000,000 entries")
 
 
+def test_table_over_the_available_memory_is_refused(monkeypatch):
+    import dbn.validate
+
+    monkeypatch.setattr(dbn.validate, "_available_bytes", lambda: 8 * 1000)
+    names = [f"s{i}" for i in range(50)]
+    spec = {"kind": "bayesian_network", "nodes": {"A": {"states": names}}}
+    dbn.load(spec)  # 50 entries
+    spec["nodes"]["B"] = {"states": names, "parents": ["A"]}
+    _refused(spec, "nodes.B", "the limit is 1,000")
+
+
 def test_gmm_over_the_size_limit_is_refused():
     spec = _dbn_spec()
     spec["nodes"]["Reading"].update(components=60_000_000)
