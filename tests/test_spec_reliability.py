@@ -503,11 +503,9 @@ def test_empty_starts_in_the_paper_spec_names_pour():
 
 @pytest.mark.parametrize("name", ["F_primitive", "F_task"])
 def test_level_named_like_a_finish_flag(name):
+    """A level called F_<another level> would share the compiled flag node's name."""
     spec = _hhmm_spec()
     spec["levels"][0]["name"] = name
-    spec["levels"][1]["models"] = {
-        ("breakfast" if k == "breakfast" else k): v for k, v in spec["levels"][1]["models"].items()
-    }
     _hhmm_refused(spec, "levels[0].name", "finish flag")
 
 
