@@ -1,11 +1,11 @@
-# The 2-level HHMM of shared/reference/bnt (computed with Murphy's Bayes Net Toolbox,
+# The 2-level HHMM of tests/data/bnt (computed with Murphy's Bayes Net Toolbox,
 # mk_hhmm with Ops = [Q1 Q2]): two top states, three bottom states shared by both, no
 # top-level finish flag, 4 discrete symbols emitted given the pair (Q1, Q2).
 # tests/test_hhmm.py checks log-likelihoods, smoothed and filtered marginals, Viterbi
 # paths and a 5-iteration EM trace against BNT's numbers.
 kind: hhmm
 name: bnt_reference
-description: BNT disc_F1off case (shared/reference/bnt/disc_F1off_input.json)
+description: BNT disc_F1off case (tests/data/bnt/disc_F1off_input.json)
 levels:
   - name: Q1
     states: [k0, k1]

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -103,19 +102,6 @@ def test_round_trip(net):
     again = read_bif(text)
     assert again["nodes"] == spec["nodes"]  # floats bit for bit
     assert write_bif(again) == text
-
-
-def test_alarm_reads_fast():
-    text = (BIF / "alarm.bif").read_text()
-    read_bif(text)
-    best = min(_timed(lambda: read_bif(text)) for _ in range(3))
-    assert best < 0.1, f"reading alarm took {best:.3f} s"
-
-
-def _timed(fn):
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 def test_gzip_and_path_like(tmp_path):

@@ -4,7 +4,8 @@ The nodes Q1, Q2, F2 and O with plain tabular CPDs (fixed copy rows, restart row
 over the previous state) must reproduce Murphy's Bayes Net Toolbox to 1e-8:
 log-likelihoods, smoothed and filtered marginals, Viterbi paths and their log joint,
 and the 5-iteration EM trace with its learned parameters (see
-``shared/reference/bnt/README.md``).
+``tests/data/bnt/README.md``, a copy of the reference kept in the
+repository so that every clone runs it; a missing file fails).
 """
 
 from __future__ import annotations
@@ -17,10 +18,7 @@ import pytest
 
 import dbn
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "bnt"
-if not REF.is_dir():  # CI copies shared/ beside the clone
-    REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "bnt"
-pytestmark = pytest.mark.skipif(not REF.is_dir(), reason="shared/reference/bnt not present")
+REF = Path(__file__).resolve().parent / "data" / "bnt"
 
 
 def _load():

@@ -2,14 +2,14 @@
 
 References are independent of the code under test:
 
-* BNT's numbers (shared/reference/bnt, computed by Murphy's toolbox);
+* BNT's numbers (tests/data/bnt, computed by Murphy's toolbox);
 * a plain numpy forward-backward / Viterbi written here, on ``to_flat_hmm()``;
 * brute-force enumeration of every hidden assignment of a short sequence, straight
   from the compiled DBN spec's tables (no flat-HMM code involved);
 * an EM step on the flat chain that hands exact family counts to the engine's own
   TabularCPD M-step, against BNT's EM trace.
 
-Tests that need the engine's DynamicBayesianNetwork skip until it exists.
+A missing reference file fails; nothing here skips.
 """
 
 from __future__ import annotations
@@ -31,12 +31,7 @@ from models.hhmm import HHMM, from_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "specs" / "hhmm_bnt_reference.yaml"
-BNT = ROOT.parent / "shared" / "reference" / "bnt"
-if not BNT.exists():  # CI lays shared/ beside the clone
-    BNT = Path("/work/shared/reference/bnt")
-
-HAS_ENGINE = hasattr(dbn, "load") and hasattr(dbn, "register_kind")
-needs_engine = pytest.mark.skipif(not HAS_ENGINE, reason="the DBN engine is not there yet")
+BNT = ROOT / "tests" / "data" / "bnt"
 
 
 # ---------------------------------------------------------------------- references
@@ -143,8 +138,6 @@ def brute_force(model: HHMM, seq, T: int):
 
 @pytest.fixture(scope="module")
 def bnt():
-    if not BNT.is_dir():
-        pytest.skip("shared/reference/bnt is not beside the clone")
     inp = json.loads((BNT / "disc_F1off_input.json").read_text())
     out = json.loads((BNT / "disc_F1off_bnt.json").read_text())
     seqs = [{"O": np.array(s["obs"])} for s in inp["sequences"]]
@@ -558,13 +551,11 @@ def test_evidence_accepts_names_and_reports_bad_labels(reference):
 
 
 # ---------------------------------------------------------------------- the engine
-@needs_engine
 def test_registered_kind_loads_hhmm():
     model = dbn.load(SPEC)
     assert isinstance(model, HHMM)
 
 
-@needs_engine
 def test_engine_matches_bnt(bnt):
     _, out, seqs = bnt
     model = dbn.load(SPEC)
@@ -585,7 +576,6 @@ def test_engine_matches_bnt(bnt):
         assert np.asarray(p["F_Q2"]).tolist() == ref["viterbi_F2"]
 
 
-@needs_engine
 def test_engine_em_matches_bnt(bnt):
     _, out, seqs = bnt
     model = dbn.load(SPEC)
@@ -600,7 +590,6 @@ def test_engine_em_matches_bnt(bnt):
     np.testing.assert_allclose(again.log_probability(seqs), model.log_probability(seqs), atol=1e-9)
 
 
-@needs_engine
 @pytest.mark.parametrize(
     "depth, obs, top",
     [
@@ -612,8 +601,6 @@ def test_engine_em_matches_bnt(bnt):
     ],
 )
 def test_engine_equals_flat_hmm(depth, obs, top):
-    if obs == "gaussian" and not hasattr(dbn.cpds, "GaussianCPD"):
-        pytest.skip("GaussianCPD not there yet")
     rng = np.random.default_rng(100 + depth)
     model = from_spec(random_spec(depth, rng, obs, **top))
     seqs = [random_sequence(model, T, rng) for T in (1, 7, 30)]
@@ -632,8 +619,6 @@ def test_engine_equals_flat_hmm(depth, obs, top):
 def test_emission_weight_reaches_the_engine_and_tempers_the_flat_chain():
     """``weight: w`` on an observation node multiplies its log-likelihood by w in
     inference: the engine equals forward-backward on w x the flat chain's emissions."""
-    if not hasattr(dbn.cpds, "GaussianCPD"):
-        pytest.skip("GaussianCPD not there yet")
     rng = np.random.default_rng(7)
     spec = random_spec(2, rng, "gaussian", finish=True)
     spec["observations"]["Y"]["weight"] = 0.3
@@ -688,7 +673,6 @@ def test_derived_features_set_the_node_dimension():
     assert ev["Y"].shape == (9, 5)
 
 
-@needs_engine
 def test_engine_semi_supervised_evidence_on_levels(reference, bnt):
     _, _, seqs = bnt
     seq = dict(seqs[1])
@@ -703,7 +687,6 @@ def test_engine_semi_supervised_evidence_on_levels(reference, bnt):
     )
 
 
-@needs_engine
 def test_sample_then_refit_recovers_parameters():
     """Sample 200 sequences x 60 frames of the BNT model, hide both levels in half the
     frames (the flags always), reset the end probabilities and the emission table, and
@@ -736,7 +719,6 @@ def test_sample_then_refit_recovers_parameters():
 
 
 # ---------------------------------------------------------------------- 3 levels
-@needs_engine
 def test_three_level_example_compiles_samples_and_learns():
     spec = yaml.safe_load((ROOT / "specs" / "three_level_example.yaml").read_text())
     rng = np.random.default_rng(7)

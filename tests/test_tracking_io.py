@@ -7,7 +7,6 @@ every error is checked for the file, row/line and column it must name.
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
 import pytest
@@ -176,15 +175,16 @@ def test_write_dataset_writes_files_and_yaml(tmp_path):
     assert [s.fps for s in read_dataset(out)] == [25.0, 25.0]
 
 
-def test_reading_32_files_of_300_rows_is_fast(tmp_path):
-    cols = table(300)
-    for k in range(32):
+def test_reading_32_files_of_300_rows(tmp_path):
+    # the reading time is measured by benchmarks/bench_io.py, not asserted here
+    tables = [table(300, seed=k) for k in range(32)]
+    for k, cols in enumerate(tables):
         write_sequence(tmp_path / f"s_{k:02d}.csv", cols)
-    start = time.perf_counter()
     seqs = read_dataset(tmp_path)
-    elapsed = time.perf_counter() - start
-    assert len(seqs) == 32
-    assert elapsed < 1.0, f"reading took {elapsed:.2f} s (target < 0.5 s)"
+    assert [s.name for s in seqs] == [f"s_{k:02d}" for k in range(32)]
+    for seq, cols in zip(seqs, tables, strict=True):
+        for c in FEATURE_COLUMNS:
+            np.testing.assert_array_equal(seq.features[c], cols[c])
 
 
 # ------------------------------------------------------------------- malformed CSV
