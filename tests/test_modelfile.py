@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import io
+import json
 import pickle
+import zipfile
 
 import numpy as np
 import pytest
@@ -82,3 +85,178 @@ def test_failed_save_leaves_the_old_file(tmp_path, monkeypatch):
         bn.save(target)
     assert target.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
+
+
+# ------------------------------------------------------- hostile or damaged model files
+
+
+def _model_with_an_array(path):
+    """A small network whose 6 x 6 table (36 entries) is stored as an array."""
+    rng = np.random.default_rng(3)
+    table = rng.dirichlet(np.ones(6), size=6)
+    states = [f"s{i}" for i in range(6)]
+    spec = {
+        "kind": "bayesian_network",
+        "nodes": {
+            "X": {"type": "discrete", "states": states, "cpd": {"table": [1 / 6] * 6}},
+            "Y": {"type": "discrete", "states": states, "parents": ["X"], "cpd": {"table": table}},
+        },
+    }
+    model = dbn.load(spec)
+    model.save(path)
+    return model
+
+
+def _members(path) -> dict[str, bytes]:
+    with zipfile.ZipFile(path) as zf:
+        return {name: zf.read(name) for name in zf.namelist()}
+
+
+def _header_of(path) -> dict:
+    with np.load(path, allow_pickle=False) as data:
+        return json.loads(bytes(data["__header__"]).decode())
+
+
+def _write_members(path, members: dict[str, bytes], compress=zipfile.ZIP_DEFLATED) -> None:
+    with zipfile.ZipFile(path, "w", compression=compress) as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+
+
+def _npy(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, array, allow_pickle=False)
+    return buf.getvalue()
+
+
+def _npy_declaring(shape, dtype="<f8", payload=b"\0" * 64) -> bytes:
+    """A .npy member whose header declares ``shape`` but holds only ``payload``."""
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        buf, {"descr": dtype, "fortran_order": False, "shape": tuple(shape)}
+    )
+    return buf.getvalue() + payload
+
+
+def _with_header(path, header, **arrays) -> None:
+    text = header if isinstance(header, str) else json.dumps(header)
+    members = {"__header__.npy": _npy(np.frombuffer(text.encode(), dtype=np.uint8))}
+    members.update({f"{k}.npy": v for k, v in arrays.items()})
+    _write_members(path, members)
+
+
+def test_arrays_the_header_does_not_name_are_never_read(tmp_path):
+    good = tmp_path / "good.npz"
+    model = _model_with_an_array(good)
+    members = _members(good)
+    assert len(members) == 2  # the header and the table
+    # an extra member that would need terabytes (and is garbage besides)
+    members["extra.npy"] = _npy_declaring((10**12,))
+    _write_members(tmp_path / "extra.npz", members)
+    back = dbn.load_model(tmp_path / "extra.npz")
+    np.testing.assert_array_equal(back.cpds["Y"].table, model.cpds["Y"].table)
+
+
+@pytest.mark.parametrize(
+    "shape, dtype, match",
+    [
+        ((10**12,), "<f8", "entries"),  # 7 TB
+        ((2**40, 2**40), "<f8", "entries"),
+        ((6, 6), "|O", "dtype"),
+        ((6, 6), "<c16", "dtype"),
+        ((5, 6), "<f8", "holds"),  # declares fewer bytes than the member holds
+    ],
+)
+def test_named_arrays_are_checked_before_they_are_loaded(tmp_path, shape, dtype, match):
+    good = tmp_path / "good.npz"
+    _model_with_an_array(good)
+    members = _members(good)
+    (key,) = [k for k in members if k != "__header__.npy"]
+    members[key] = _npy_declaring(shape, dtype, payload=b"\0" * 288)
+    bad = tmp_path / "bad.npz"
+    _write_members(bad, members)
+    with pytest.raises(ModelFileError, match=match) as info:
+        dbn.load_model(bad)
+    assert str(bad) in str(info.value)
+
+
+def test_a_flipped_byte_anywhere_in_the_compressed_header_is_a_model_file_error(tmp_path):
+    good = tmp_path / "good.npz"
+    _model_with_an_array(good)
+    data = bytearray(good.read_bytes())
+    with zipfile.ZipFile(good) as zf:
+        info = zf.getinfo("__header__.npy")
+    # the member's data starts after its local header (30 bytes + name + extra field)
+    name_len = int.from_bytes(data[info.header_offset + 26 : info.header_offset + 28], "little")
+    extra_len = int.from_bytes(data[info.header_offset + 28 : info.header_offset + 30], "little")
+    start = info.header_offset + 30 + name_len + extra_len
+    bad = tmp_path / "bad.npz"
+    for k in range(0, info.compress_size, max(1, info.compress_size // 40)):
+        flipped = bytearray(data)
+        flipped[start + k] ^= 0xFF
+        bad.write_bytes(bytes(flipped))
+        with pytest.raises(ModelFileError) as exc:
+            dbn.load_model(bad)
+        assert str(bad) in str(exc.value)
+
+
+@pytest.mark.parametrize(
+    "header, match",
+    [
+        ([1, 2, 3], "JSON object"),
+        (None, "JSON object"),
+        ("a string", "JSON object"),
+        ("[" * 100_000 + "]" * 100_000, "nested"),
+        (
+            '{"format": "hhmm-dbn-model", "version": 1, "spec": ' + "[" * 500 + "]" * 500 + "}",
+            "nested",
+        ),
+    ],
+)
+def test_a_header_that_is_not_a_json_object_is_a_model_file_error(tmp_path, header, match):
+    bad = tmp_path / "bad.npz"
+    _with_header(bad, header if isinstance(header, str) and "[" in header else json.dumps(header))
+    with pytest.raises(ModelFileError, match=match) as info:
+        dbn.load_model(bad)
+    assert str(bad) in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "ref, match",
+    [
+        ([1, 2], "array reference"),
+        ({"k": 1}, "array reference"),
+        (None, "array reference"),
+        ("nowhere", "missing array 'nowhere'"),
+        ("__header__", "missing array"),
+    ],
+)
+def test_bad_array_references_name_the_file(tmp_path, ref, match):
+    good = tmp_path / "good.npz"
+    _model_with_an_array(good)
+    header = _header_of(good)
+    header["spec"]["nodes"]["Y"]["cpd"]["table"] = {"__array__": ref}
+    members = _members(good)
+    members["__header__.npy"] = _npy(np.frombuffer(json.dumps(header).encode(), dtype=np.uint8))
+    bad = tmp_path / "bad.npz"
+    _write_members(bad, members)
+    with pytest.raises(ModelFileError, match=match) as info:
+        dbn.load_model(bad)
+    assert str(bad) in str(info.value)
+
+
+def test_a_header_member_that_is_not_bytes_is_a_model_file_error(tmp_path):
+    bad = tmp_path / "bad.npz"
+    _write_members(bad, {"__header__.npy": _npy(np.arange(5.0))})
+    with pytest.raises(ModelFileError, match="header") as info:
+        dbn.load_model(bad)
+    assert str(bad) in str(info.value)
+
+
+@pytest.mark.parametrize("spec", [{"kind": ["dbn"]}, {"kind": "dbn", "nodes": [1, 2]}, [1], 5])
+def test_a_stored_spec_the_reader_trips_on_is_a_model_file_error(tmp_path, spec):
+    bad = tmp_path / "bad.npz"
+    _with_header(bad, {"format": "hhmm-dbn-model", "version": 1, "spec": spec})
+    with pytest.raises(ModelFileError) as info:
+        dbn.load_model(bad)
+    assert str(bad) in str(info.value)
