@@ -138,9 +138,21 @@ def _npy_declaring(shape, dtype="<f8", payload=b"\0" * 64) -> bytes:
     return buf.getvalue() + payload
 
 
-def _with_header(path, header, **arrays) -> None:
+def _header_npy(header) -> bytes:
     text = header if isinstance(header, str) else json.dumps(header)
-    members = {"__header__.npy": _npy(np.frombuffer(text.encode(), dtype=np.uint8))}
+    return _npy(np.frombuffer(text.encode(), dtype=np.uint8))
+
+
+def refused(path, match: str | None = None) -> ModelFileError:
+    """``dbn.load_model(path)`` raises ModelFileError naming ``path``."""
+    with pytest.raises(ModelFileError, match=match) as info:
+        dbn.load_model(path)
+    assert str(path) in str(info.value)
+    return info.value
+
+
+def _with_header(path, header, **arrays) -> None:
+    members = {"__header__.npy": _header_npy(header)}
     members.update({f"{k}.npy": v for k, v in arrays.items()})
     _write_members(path, members)
 
@@ -175,9 +187,7 @@ def test_named_arrays_are_checked_before_they_are_loaded(tmp_path, shape, dtype,
     members[key] = _npy_declaring(shape, dtype, payload=b"\0" * 288)
     bad = tmp_path / "bad.npz"
     _write_members(bad, members)
-    with pytest.raises(ModelFileError, match=match) as info:
-        dbn.load_model(bad)
-    assert str(bad) in str(info.value)
+    refused(bad, match)
 
 
 def test_a_flipped_byte_anywhere_in_the_compressed_header_is_a_model_file_error(tmp_path):
@@ -195,9 +205,7 @@ def test_a_flipped_byte_anywhere_in_the_compressed_header_is_a_model_file_error(
         flipped = bytearray(data)
         flipped[start + k] ^= 0xFF
         bad.write_bytes(bytes(flipped))
-        with pytest.raises(ModelFileError) as exc:
-            dbn.load_model(bad)
-        assert str(bad) in str(exc.value)
+        refused(bad)
 
 
 @pytest.mark.parametrize(
@@ -216,9 +224,7 @@ def test_a_flipped_byte_anywhere_in_the_compressed_header_is_a_model_file_error(
 def test_a_header_that_is_not_a_json_object_is_a_model_file_error(tmp_path, header, match):
     bad = tmp_path / "bad.npz"
     _with_header(bad, header if isinstance(header, str) and "[" in header else json.dumps(header))
-    with pytest.raises(ModelFileError, match=match) as info:
-        dbn.load_model(bad)
-    assert str(bad) in str(info.value)
+    refused(bad, match)
 
 
 @pytest.mark.parametrize(
@@ -236,27 +242,19 @@ def test_bad_array_references_name_the_file(tmp_path, ref, match):
     _model_with_an_array(good)
     header = _header_of(good)
     header["spec"]["nodes"]["Y"]["cpd"]["table"] = {"__array__": ref}
-    members = _members(good)
-    members["__header__.npy"] = _npy(np.frombuffer(json.dumps(header).encode(), dtype=np.uint8))
     bad = tmp_path / "bad.npz"
-    _write_members(bad, members)
-    with pytest.raises(ModelFileError, match=match) as info:
-        dbn.load_model(bad)
-    assert str(bad) in str(info.value)
+    _write_members(bad, {**_members(good), "__header__.npy": _header_npy(header)})
+    refused(bad, match)
 
 
 def test_a_header_member_that_is_not_bytes_is_a_model_file_error(tmp_path):
     bad = tmp_path / "bad.npz"
     _write_members(bad, {"__header__.npy": _npy(np.arange(5.0))})
-    with pytest.raises(ModelFileError, match="header") as info:
-        dbn.load_model(bad)
-    assert str(bad) in str(info.value)
+    refused(bad, "header")
 
 
 @pytest.mark.parametrize("spec", [{"kind": ["dbn"]}, {"kind": "dbn", "nodes": [1, 2]}, [1], 5])
 def test_a_stored_spec_the_reader_trips_on_is_a_model_file_error(tmp_path, spec):
     bad = tmp_path / "bad.npz"
     _with_header(bad, {"format": "hhmm-dbn-model", "version": 1, "spec": spec})
-    with pytest.raises(ModelFileError) as info:
-        dbn.load_model(bad)
-    assert str(bad) in str(info.value)
+    refused(bad)
