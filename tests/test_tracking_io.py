@@ -200,6 +200,11 @@ BAD_CELLS = [
     ("frame", 5, "7", "column 'frame' row 5 (line 6): frame 7 where 4 was expected"),
     ("frame", 8, "7.0", "column 'frame' row 8 (line 9): '7.0' is not an integer"),
     ("frame", 1, "1", "column 'frame' row 1 (line 2): frame 1 where 0 was expected"),
+    # str.isdigit accepts superscripts and other scripts' digits; int() does not
+    ("frame", 4, "\u00b2", "column 'frame' row 4 (line 5): '\u00b2' is not an integer"),
+    ("frame", 4, "\u0663", "column 'frame' row 4 (line 5): '\u0663' is not an integer"),
+    ("frame", 4, "1" * 30, "column 'frame' row 4 (line 5): frame " + "1" * 30 + " where 3 was"),
+    ("frame", 4, "-" + "9" * 30, "column 'frame' row 4 (line 5): frame -" + "9" * 30),
 ]
 
 
@@ -324,6 +329,9 @@ def test_dataset_reports_the_bad_file(tmp_path):
         ("fps: fast\n", "fps must be a positive number, got 'fast'"),
         ("- 30\n", "expected a mapping"),
         ("fps: [30\n", "invalid YAML"),
+        ("fps: 1.0e-300\n", "fps must be a positive number of frames per second"),
+        ("fps: 1.0e+300\n", "fps must be a positive number of frames per second"),
+        ("fps: .nan\n", "fps must be a positive number"),
     ],
 )
 def test_bad_dataset_yaml(tmp_path, yaml_text, message):
@@ -386,6 +394,62 @@ def test_npz_pickled_objects_are_refused(tmp_path):
         read_sequence(npz(tmp_path / "s.npz", cols))
 
 
+def _member_data_offset(path, name: str) -> tuple[int, int]:
+    """Where the (compressed) data of archive member ``name`` starts, and its size."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(name)
+    raw = path.read_bytes()
+    at = info.header_offset
+    name_len = int.from_bytes(raw[at + 26 : at + 28], "little")
+    extra_len = int.from_bytes(raw[at + 28 : at + 30], "little")
+    return at + 30 + name_len + extra_len, info.compress_size
+
+
+def test_npz_corrupted_member_names_the_file(tmp_path):
+    path = tmp_path / "s.npz"
+    np.savez_compressed(path, **table())
+    start, size = _member_data_offset(path, "hand_x.npy")
+    good = path.read_bytes()
+    for k in range(0, size, max(1, size // 20)):
+        data = bytearray(good)
+        data[start + k] ^= 0xFF
+        path.write_bytes(bytes(data))
+        with pytest.raises(DataFormatError) as info:
+            read_sequence(path)
+        assert str(info.value).startswith(str(path) + ": ")
+
+
+def test_npy_renamed_npz_is_refused_by_name(tmp_path):
+    path = tmp_path / "s.npz"
+    with open(path, "wb") as fh:
+        np.save(fh, np.arange(10.0))
+    with pytest.raises(DataFormatError, match=r"s\.npz: a single \.npy array, not an \.npz"):
+        read_sequence(path)
+
+
+def test_npz_arrays_are_checked_before_they_are_loaded(tmp_path):
+    import io
+    import zipfile
+
+    path = tmp_path / "s.npz"
+    np.savez(path, **table())
+    with zipfile.ZipFile(path) as zf:
+        members = {n: zf.read(n) for n in zf.namelist()}
+    head = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        head, {"descr": "<f8", "fortran_order": False, "shape": (10**12,)}
+    )
+    members["hand_x.npy"] = head.getvalue() + bytes(64)  # declares 8 TB
+    members["unknown.npy"] = head.getvalue()  # an ignored column is never loaded
+    with zipfile.ZipFile(path, "w") as zf:
+        for n, data in members.items():
+            zf.writestr(n, data)
+    with pytest.raises(DataFormatError, match=r"column 'hand_x': .*10{12}"):
+        read_sequence(path)
+
+
 def test_npz_not_an_archive(tmp_path):
     path = write_text(tmp_path / "s.npz", "frame,hand_x\n0,1\n")
     with pytest.raises(DataFormatError, match=r"s\.npz: not a readable \.npz archive"):
@@ -418,6 +482,21 @@ def test_existing_file_is_not_overwritten_unless_asked(tmp_path):
 
 def leftovers(folder):
     return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_written_files_get_the_users_permissions(tmp_path, suffix):
+    old = os.umask(0o022)
+    try:
+        path = write_sequence(tmp_path / f"s{suffix}", table())
+        assert path.stat().st_mode & 0o777 == 0o644
+        os.chmod(path, 0o640)
+        write_sequence(path, table(seed=1), overwrite=True)  # a replacement keeps its mode
+        assert path.stat().st_mode & 0o777 == 0o640
+        write_dataset(tmp_path / "ds", {"a": table()})
+        assert (tmp_path / "ds" / "dataset.yaml").stat().st_mode & 0o777 == 0o644
+    finally:
+        os.umask(old)
 
 
 def test_invalid_data_never_replaces_a_good_file(tmp_path):

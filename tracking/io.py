@@ -26,9 +26,11 @@ import csv
 import io
 import math
 import os
+import re
 import tempfile
 import warnings
 import zipfile
+import zlib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,6 +66,13 @@ SEQUENCE_SUFFIXES = (".csv", ".npz")
 #: label column -> its allowed values
 _LABELS = {"object": OBJECT_CLASSES, "task": TASKS, "primitive": PRIMITIVES}
 _KNOWN = frozenset(REQUIRED_COLUMNS + OPTIONAL_COLUMNS)
+#: an integer as CSV cells spell it: ASCII digits only (str.isdigit also accepts '²')
+_INTEGER = re.compile(r"[+-]?[0-9]+", re.ASCII)
+#: frame rates outside this range are not a camera's (1e-300 would make every time
+#: stamp infinite)
+FPS_RANGE = (1e-3, 1e5)
+#: the most values one column of an NPZ sequence may declare (checked before loading)
+MAX_FRAMES = 10**8
 
 
 class DataFormatError(ValueError):
@@ -310,6 +319,13 @@ def _check_fps(fps: Any, source: str) -> float:
     ok = isinstance(fps, int | float) and not isinstance(fps, bool)
     if not ok or not math.isfinite(fps) or fps <= 0:
         raise DataFormatError(f"fps must be a positive number, got {fps!r}", file=source)
+    low, high = FPS_RANGE
+    if not low <= fps <= high:
+        raise DataFormatError(
+            f"fps must be a positive number of frames per second between {low:g} and "
+            f"{high:g}, got {fps!r}",
+            file=source,
+        )
     return float(fps)
 
 
@@ -334,13 +350,20 @@ def _parse_floats(cells: list[str], column: str, where: _Where) -> np.ndarray:
 
 
 def _parse_frames(cells: list[str], where: _Where) -> np.ndarray:
-    frames = np.empty(len(cells), dtype=np.int64)
+    """The frame column as 0..T-1, or an error at the first cell that is not its row's
+    index (checked on the text, so a 30-digit number never reaches an int64)."""
     for i, s in enumerate(cells):
         t = s.strip()
-        if not (t.isdigit() or (t[:1] in "+-" and t[1:].isdigit())):
+        if not _INTEGER.fullmatch(t):
             raise where.error(f"{s!r} is not an integer frame index", "frame", i)
-        frames[i] = int(t)
-    return frames
+        if t.lstrip("+") != str(i) and int(t) != i:
+            raise where.error(
+                f"frame {t} where {i} was expected (frames are 0-based and "
+                f"consecutive, one row per frame)",
+                "frame",
+                i,
+            )
+    return np.arange(len(cells))
 
 
 def _read_csv(path: Path, name: str, fps: float) -> Sequence:
@@ -390,7 +413,7 @@ def _read_csv(path: Path, name: str, fps: float) -> Sequence:
     _check_columns(header, where)
     cols = dict(zip(header, (list(c) for c in zip(*body, strict=True)), strict=True))
     if "frame" in cols:
-        _check_frames(_parse_frames(cols["frame"], where), where)
+        _parse_frames(cols["frame"], where)
     features = {c: _parse_floats(cols[c], c, where) for c in FEATURE_COLUMNS}
     labels = {c: cols[c] for c in _LABELS if c in cols}
     return _assemble(name, features, labels, len(body), fps, path, where)
@@ -436,25 +459,62 @@ def _validate_arrays(
     return _assemble(name, features, labels, length, fps, path, where)
 
 
+def _npz_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, key: str, source: str) -> np.ndarray:
+    """One column of an NPZ archive, its declared shape and dtype checked first."""
+    with zf.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        if version not in ((1, 0), (2, 0)):
+            raise DataFormatError(f"unsupported .npy version {version}", file=source, column=key)
+        read_header = (
+            np.lib.format.read_array_header_1_0
+            if version == (1, 0)
+            else np.lib.format.read_array_header_2_0
+        )
+        shape, _, dtype = read_header(fh)
+        if dtype.hasobject:
+            raise DataFormatError(
+                f"array {key!r} cannot be loaded safely (it holds Python objects, which "
+                "only pickle could read)",
+                file=source,
+            )
+        size = math.prod(shape)
+        if size > MAX_FRAMES or size * dtype.itemsize > 2**31:
+            raise DataFormatError(
+                f"declares shape {shape} of {dtype} ({size} values; at most {MAX_FRAMES} "
+                "frames are read)",
+                file=source,
+                column=key,
+            )
+        fh.seek(0)
+        return np.lib.format.read_array(fh, allow_pickle=False)
+
+
 def _read_npz(path: Path, name: str, fps: float) -> Sequence:
     source = str(path)
+    with open(path, "rb") as fh:
+        magic = fh.read(6)
+    if magic == b"\x93NUMPY":
+        raise DataFormatError("a single .npy array, not an .npz archive", file=source)
+    arrays = {}
     try:
-        archive = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        with zipfile.ZipFile(path) as zf:
+            members = {i.filename[:-4]: i for i in zf.infolist() if i.filename.endswith(".npy")}
+            if not members:
+                raise DataFormatError("empty archive (no arrays)", file=source)
+            for key, info in members.items():
+                # columns the format does not know are named in a warning, never loaded
+                arrays[key] = _npz_member(zf, info, key, source) if key in _KNOWN else None
+    except DataFormatError:
+        raise
+    except (
+        OSError,
+        ValueError,
+        EOFError,
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,  # a compression method zipfile does not support
+    ) as e:
         raise DataFormatError(f"not a readable .npz archive ({e})", file=source) from None
-    with archive:
-        if not isinstance(archive, np.lib.npyio.NpzFile):
-            raise DataFormatError("a single .npy array, not an .npz archive", file=source)
-        if not archive.files:
-            raise DataFormatError("empty archive (no arrays)", file=source)
-        arrays = {}
-        for key in archive.files:
-            try:
-                arrays[key] = archive[key]
-            except ValueError as e:  # object arrays need pickle: refused on purpose
-                raise DataFormatError(
-                    f"array {key!r} cannot be loaded safely ({e})", file=source
-                ) from None
     return _validate_arrays(arrays, name, fps, path, _Where(source))
 
 
@@ -633,6 +693,13 @@ def _write_npz(seq: Sequence, fh) -> None:
     np.savez(fh, **seq.columns())
 
 
+def _umask() -> int:
+    """The process's umask (reading it means setting it; it is put back at once)."""
+    current = os.umask(0o022)
+    os.umask(current)
+    return current
+
+
 def _atomic_write(path: Path, write: Callable, overwrite: bool) -> None:
     """Write via a temporary file in the same folder, then rename into place."""
     if not path.parent.is_dir():
@@ -642,6 +709,9 @@ def _atomic_write(path: Path, write: Callable, overwrite: bool) -> None:
     replacing = path.exists()
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        # mkstemp makes an owner-only (0600) file: give it the mode of the file it
+        # replaces, or that of any new file of the user (0666 less the umask)
+        os.chmod(tmp, path.stat().st_mode & 0o777 if replacing else 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
             write(fh)
             if replacing:  # on disk before the rename, so a crash cannot lose the old file
