@@ -42,7 +42,15 @@ import numpy as np
 import dbn
 from dbn import Progress  # the engine's bar: one look for every bar of the CLI
 
-from ._atomic import atomic_directory, check_replaceable_directory
+from ._atomic import (
+    OutputRefused,
+    atomic_directory,
+    check_replaceable_directory,
+    give_user_mode,
+    is_our_picture,
+    refuse_inputs,
+)
+from ._sequence_obs import sequence_value
 from .hhmm import HHMM, from_spec
 from .recognizer import TASK_INDEPENDENT, Recognizer, as_columns, split_by_repetition, top_truth
 
@@ -157,6 +165,8 @@ def _number(cast: type, ok: Callable[[Any], bool], expected: str) -> Callable[[s
 _positive_int = _number(int, lambda v: v >= 1, "a positive integer")
 _seed = _number(int, lambda v: v >= 0, "an integer >= 0")
 _positive_float = _number(float, lambda v: bool(np.isfinite(v) and v > 0), "a positive number")
+#: playback speeds: 1e-300 would wait 1e300 s per frame
+_speed = _number(float, lambda v: bool(0.01 <= v <= 1000), "a speed between 0.01 and 1000")
 
 
 def _jobs(text: str) -> int:
@@ -217,6 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=EM_ITERATIONS,
         help=f"EM iterations ({EM_ITERATIONS})",
     )
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing folder not written by hhmm"
+    )
     p.add_argument("--jobs", type=_jobs, default=min(2, os.cpu_count() or 1), help="processes")
     p.set_defaults(run=_cmd_demo)
 
@@ -265,25 +278,34 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--tol", type=_positive_float, default=1e-4, help="EM relative tolerance")
     p.add_argument("--jobs", type=_jobs, default=1, help="processes for the E-step (1)")
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing --out that is not a model file"
+    )
     p.set_defaults(run=_cmd_train)
 
     p = command("infer", "per-frame task and primitive with posteriors, as CSV")
     p.add_argument("--model", required=True, help="model file from hhmm train")
     p.add_argument("--data", required=True, help="dataset folder or sequence file")
     p.add_argument("--out", required=True, help="output folder (one CSV per sequence)")
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing folder not written by hhmm"
+    )
     p.set_defaults(run=_cmd_infer)
 
     p = command("evaluate", "Tables IV/V on labelled sequences, and a report folder")
     p.add_argument("--model", required=True, help="model file from hhmm train")
     p.add_argument("--data", required=True, help="labelled dataset folder or sequence file")
     p.add_argument("--report", required=True, help="report folder to write")
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing folder not written by hhmm"
+    )
     p.set_defaults(run=_cmd_evaluate)
 
     p = command("stream", "online recognition of a sequence file, as its frames arrive")
     p.add_argument("--model", required=True, help="model file from hhmm train")
     p.add_argument("file", metavar="FILE", help="sequence file (.csv or .npz)")
     p.add_argument("--no-wait", action="store_true", help="do not wait for the file's fps")
-    p.add_argument("--speed", type=_positive_float, default=1.0, help="playback speed (1)")
+    p.add_argument("--speed", type=_speed, default=1.0, help="playback speed (1; 0.01 to 1000)")
     p.add_argument("--every", type=_positive_int, default=1, help="print every N-th frame")
     p.set_defaults(run=_cmd_stream)
 
@@ -291,6 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", default=None, help=spec_help + "; also kind: dbn, BN, BIF, model")
     p.add_argument("-o", "--out", required=True, help="picture to write (.png, .svg or .pdf)")
     p.add_argument("--title", default=None, help="title above the drawing")
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing picture not drawn by hhmm"
+    )
     p.set_defaults(run=_cmd_draw)
     return parser
 
@@ -434,6 +459,13 @@ def _check_against_model(seqs: Sequence[dict[str, Any]], rec: Recognizer, labels
                     raise BadInput(f"{where}: column '{col}' is missing (observation '{f.name}')")
             if f.states is not None:
                 _check_states(seq[f.columns[0]], f.states, where, f.columns[0])
+            else:
+                _check_feature_values(seq, f, where)
+        for obs in rec.sequence_observations:
+            try:
+                sequence_value(seq, obs)  # one object class per file, a known one
+            except dbn.errors.DBNError as exc:
+                raise BadInput(f"{where}: {exc}") from None
         if not labels:
             continue
         for level, column in levels.items():
@@ -445,6 +477,60 @@ def _check_against_model(seqs: Sequence[dict[str, Any]], rec: Recognizer, labels
                 # the top level's truth: APPRH/RETRT frames count as their own state
                 states = tuple(states) + TASK_INDEPENDENT
             _check_states(values, states, where, column)
+
+
+#: the largest magnitude a derived feature may have: standardisation and the Gaussians
+#: square it (after dividing by a scale that may be 1e-12), which must stay finite
+LARGEST_FEATURE = 1e100
+
+
+def _check_feature_values(seq: dict[str, Any], f, where: str) -> None:
+    """Refuse values whose derived features (differences, speeds, ...) overflow or are
+    too large to standardise, naming the file, the row and the observation."""
+    for col in tuple(f.columns) + tuple(f.relative_to or ()):
+        with np.errstate(invalid="ignore"):
+            raw = np.abs(np.asarray(seq[col], dtype=float))
+        big = np.flatnonzero(raw > LARGEST_FEATURE)
+        if big.size:
+            r = int(big[0])
+            raise BadInput(
+                f"{where}: column '{col}' row {r + 1} (line {r + 2}): {float(raw[r]):g} is too "
+                f"large (expected magnitudes below {LARGEST_FEATURE:.0e}: metres, radians)"
+            )
+    with np.errstate(all="ignore"):  # overflow is reported below, not as numpy warnings
+        try:
+            x = np.asarray(f.unscaled(seq), dtype=float).reshape(len(seq[f.columns[0]]), -1)
+        except dbn.errors.DBNError as exc:
+            raise BadInput(f"{where}: {exc}") from None
+        bad = ~np.isnan(x) & ~(np.abs(x) <= LARGEST_FEATURE)
+    if bad.any():
+        row = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise BadInput(
+            f"{where}: row {row + 1} (line {row + 2}): the values of columns "
+            f"{', '.join(f.columns)} give observation '{f.name}' a feature of "
+            f"{x[row][bad[row]][0]:.3g} (expected magnitudes below {LARGEST_FEATURE:.0e}: "
+            "are the units metres and radians?)"
+        )
+
+
+def _check_standardisable(seqs: Sequence[dict[str, Any]], rec: Recognizer, data: str) -> None:
+    """Every standardised feature needs an observed value in some training file."""
+    for f in rec.model.features.features.values():
+        if f.states is not None or not f.standardize or f.mean is not None:
+            continue
+        seen = None
+        with np.errstate(all="ignore"):
+            for seq in seqs:
+                x = np.asarray(f.unscaled(seq), dtype=float).reshape(len(seq[f.columns[0]]), -1)
+                now = ~np.isnan(x).all(axis=0)
+                seen = now if seen is None else seen | now
+        if seen is not None and not seen.all():
+            k = int(np.flatnonzero(~seen)[0])
+            raise BadInput(
+                f"{data}: observation '{f.name}' (columns {', '.join(f.columns)}): feature {k} "
+                f"is missing in every frame of all {len(seqs)} file(s), so it cannot be "
+                "standardised"
+            )
 
 
 def _check_states(values, states, where: str, column: str) -> None:
@@ -476,17 +562,26 @@ def _load_model(path: str | os.PathLike) -> HHMM:
     return HHMM.load(path)
 
 
-def _check_model_target(path: Path) -> None:
-    """A model file may replace a model file, never someone's other file."""
+def _check_model_target(path: Path, inputs: Sequence[Any], force: bool) -> None:
+    """A model file may replace a model file, never an input or (without ``force``)
+    someone's other file."""
+    refuse_inputs(path, inputs)
     if path.is_dir():
         raise IsADirectoryError(21, "is a folder, not a model file", str(path))
-    if path.exists():
+    if path.exists() and not force:
         try:
             dbn.load_model(path)
         except dbn.errors.DBNError:
-            raise BadInput(
-                f"{path}: exists and is not a model file; not replacing it (choose another --out)"
+            raise OutputRefused(
+                f"{path}: exists and is not a model file; not replacing it (choose another "
+                "--out, or --force to replace it)"
             ) from None
+
+
+def _check_output_folder(out: str | os.PathLike, inputs: Sequence[Any], force: bool) -> None:
+    """The one rule for a command's output folder (see :mod:`models._atomic`)."""
+    refuse_inputs(out, inputs)
+    check_replaceable_directory(out, force)
 
 
 def _predict(rec: Recognizer, seqs: list[dict[str, Any]], quiet: bool, desc: str) -> list:
@@ -746,6 +841,7 @@ def _cmd_simulate(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
+        give_user_mode(stage)  # mkdtemp makes it owner-only, and it becomes --out
         _simulate_into(
             stage,
             args.reps,
@@ -805,10 +901,12 @@ def _cmd_track(args) -> int:
 
 def _cmd_train(args) -> int:
     out = Path(args.out)
-    _check_model_target(out)
-    rec = Recognizer(resolve_spec(args.spec), top=args.top)
+    spec = resolve_spec(args.spec)
+    _check_model_target(out, [spec, args.data], args.force)
+    rec = Recognizer(spec, top=args.top)
     seqs = _read_data(args.data)
     _check_against_model(seqs, rec, labels=True)
+    _check_standardisable(seqs, rec, str(args.data))
     start = time.perf_counter()
     _fit(rec, seqs, args, jobs=args.jobs)
     rec.model.save(out)
@@ -823,13 +921,13 @@ def _cmd_train(args) -> int:
 def _cmd_infer(args) -> int:
     from .report import write_inference
 
-    check_replaceable_directory(args.out)
+    _check_output_folder(args.out, [args.model, args.data], args.force)
     rec = Recognizer(_load_model(args.model))
     seqs = _read_data(args.data)
     _check_against_model(seqs, rec, labels=False)
     preds = _predict(rec, seqs, args.quiet, "infer")
     top, bottom = rec.model.states(rec.top_level), rec.model.states(rec.bottom_level)
-    with atomic_directory(args.out) as tmp:
+    with atomic_directory(args.out, args.force) as tmp:
         write_inference(tmp, seqs, preds, top, bottom, rec.top_level, rec.bottom_level)
     for s, p in zip(seqs, preds, strict=True):
         print(f"{s['name']:<24} {len(p['task']):6d} frames   {rec.top_level} {p['sequence_task']}")
@@ -843,6 +941,7 @@ def _evaluate_and_report(
     report: str | os.PathLike,
     quiet: bool,
     in_place: bool = False,
+    force: bool = False,
     **extra: Any,
 ):
     """Predict, evaluate and write the report folder; returns the Evaluation.
@@ -856,7 +955,7 @@ def _evaluate_and_report(
     ev = rec.evaluate(seqs, preds)
     top, bottom = rec.model.states(rec.top_level), rec.model.states(rec.bottom_level)
     frames = sum(len(p["task"]) for p in preds)
-    folder = contextlib.nullcontext(Path(report)) if in_place else atomic_directory(report)
+    folder = contextlib.nullcontext(Path(report)) if in_place else atomic_directory(report, force)
     with folder as tmp:
         with _bar(len(seqs), "report", quiet) as bar:
             write_report(
@@ -883,13 +982,19 @@ def _require_labels(seqs: Sequence[dict[str, Any]], where: str) -> None:
 
 
 def _cmd_evaluate(args) -> int:
-    check_replaceable_directory(args.report)
+    _check_output_folder(args.report, [args.model, args.data], args.force)
     rec = Recognizer(_load_model(args.model))
     seqs = _read_data(args.data)
     _check_against_model(seqs, rec, labels=True)
     _require_labels(seqs, str(args.data))
     ev = _evaluate_and_report(
-        rec, seqs, args.report, args.quiet, model=str(args.model), data=str(args.data)
+        rec,
+        seqs,
+        args.report,
+        args.quiet,
+        force=args.force,
+        model=str(args.model),
+        data=str(args.data),
     )
     _print_tables(ev)
     print(f"report: {Path(args.report) / 'report.md'}")
@@ -903,10 +1008,10 @@ def _cmd_demo(args) -> int:
             f"--reps {args.reps}: the demo trains on half of every task's repetitions and "
             "tests on the rest, so it needs at least 2"
         )
-    check_replaceable_directory(args.out)
+    check_replaceable_directory(args.out, args.force)
     out = Path(args.out)
     spec = builtin_spec()
-    with atomic_directory(out) as tmp:
+    with atomic_directory(out, args.force) as tmp:
         data = tmp / "data"
         data.mkdir()
         log.info(
@@ -1018,6 +1123,14 @@ def _cmd_draw(args) -> int:
     if out.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise BadInput(f"{out}: -o must end in .png, .svg or .pdf")
     spec = resolve_spec(args.spec)
+    refuse_inputs(out, [spec])
+    if out.is_dir():
+        raise IsADirectoryError(21, "is a folder, not a picture", str(out))
+    if out.exists() and not args.force and not is_our_picture(out):
+        raise OutputRefused(
+            f"{out}: exists and was not drawn by hhmm; not replacing it (choose another -o, "
+            "or --force to replace it)"
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     draw_file(spec, out, args.title)
     print(f"drew {spec} -> {out}")

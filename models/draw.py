@@ -350,7 +350,7 @@ def draw_layout(layout: GraphLayout, path: str | os.PathLike) -> Path:
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle, FancyArrowPatch
 
-    from ._atomic import atomic_file
+    from ._atomic import PICTURE_MARK, atomic_file
 
     path = Path(path)
     xy = np.array([v["xy"] for v in layout.nodes.values()])
@@ -443,8 +443,11 @@ def draw_layout(layout: GraphLayout, path: str | os.PathLike) -> Path:
         fontsize=9,
         frameon=False,
     )
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    # the mark lets `hhmm draw` redraw its own picture but never replace a user's
+    metadata = {"Software" if fmt == "png" else "Creator": PICTURE_MARK}
     with atomic_file(path, "wb") as fh:
-        fig.savefig(fh, format=path.suffix.lstrip(".").lower() or "png")
+        fig.savefig(fh, format=fmt, metadata=metadata)
     return path
 
 

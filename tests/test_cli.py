@@ -237,7 +237,6 @@ def test_demo_prints_tables_and_writes_the_report(demo):
     out, res = demo
     assert "Traceback" not in res.stderr
     assert "Table IV" in res.stdout and "Table V" in res.stdout
-    assert "(paper 91 %)" in res.stdout and "(paper 88 %)" in res.stdout
     for name in ("POUR", "SPRINKLE", "APPRH", "PERLTGR"):
         assert name in res.stdout
     for f in (
@@ -258,9 +257,25 @@ def test_demo_prints_tables_and_writes_the_report(demo):
     for png in [out / "dbn.png", out / "task_confusion.png", *timelines[:1]]:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads((out / "summary.json").read_text())
-    assert 0.0 <= summary["task_accuracy"] <= 1.0
-    assert 0.0 <= summary["primitive_accuracy"] <= 1.0
     assert len(summary["task_labels"]) == 8 and len(summary["primitive_labels"]) == 19
+    # the printed figures are the summary's
+    for name in ("task", "primitive"):
+        printed = next(x for x in res.stdout.splitlines() if x.startswith(f"{name} accuracy"))
+        assert float(printed.split()[2]) == pytest.approx(
+            100 * summary[f"{name}_accuracy"], abs=0.05
+        )
+    # every labelled frame is in the primitive counts: the accuracy is their diagonal
+    counts = np.array(summary["primitive_counts"])
+    assert summary["primitive_accuracy"] == pytest.approx(np.trace(counts) / counts.sum())
+    seqs = summary["per_sequence"]
+    assert summary["sequence_accuracy"] == pytest.approx(
+        np.mean([s["task"] == s["predicted"] for s in seqs])
+    )
+    # a margin over the baseline that names every frame after the most frequent class
+    for name in ("task", "primitive"):
+        c = np.array(summary[f"{name}_counts"])
+        majority = c.sum(axis=1).max() / c.sum()
+        assert summary[f"{name}_accuracy"] > majority + 0.3, (name, summary[f"{name}_accuracy"])
     assert np.array(summary["task_confusion"]).shape == (8, 8)
     assert np.array(summary["primitive_counts"]).shape == (19, 19)
     md = (out / "report.md").read_text()
@@ -382,27 +397,39 @@ def test_draw_specs(tmp_path):
     assert b"<svg" in (tmp_path / "three.svg").read_bytes()[:500]
 
 
-def test_simulate_and_no_clobbering(tmp_path):
+@pytest.fixture()
+def umask_022():
+    old = os.umask(0o022)
+    yield
+    os.umask(old)
+
+
+def test_simulate_and_no_clobbering(tmp_path, umask_022):
     out = tmp_path / "sim"
     res = run("simulate", "--out", out, "--reps", "1", "--seed", "3")
     assert res.returncode == 0, res.stderr
     files = sorted(p.name for p in out.iterdir())
     assert len([f for f in files if f.endswith(".csv")]) == 8 and "dataset.yaml" in files
+    # the umask's permissions, not mkdtemp's 0700 and mkstemp's 0600
+    assert out.stat().st_mode & 0o777 == 0o755
+    assert {(out / f).stat().st_mode & 0o777 for f in files} == {0o644}
     before = snapshot(out)
     assert_bad_input(run("simulate", "--out", out, "--reps", "1"), str(out), "--force")
     assert snapshot(out) == before
     assert run("simulate", "--out", out, "--reps", "1", "--force", "-q").returncode == 0
 
 
-def test_track_a_recording(tmp_path):
+def test_track_a_recording(tmp_path, umask_022):
     pytest.importorskip("cv2")
     from tests.tracking_scenes import object_lift_tilt
     from tracking.render import write_recording
 
     rec = write_recording(tmp_path / "take", object_lift_tilt("MUG", 8), seed=1)
+    assert rec.stat().st_mode & 0o777 == 0o755  # what simulate --render writes
     out = tmp_path / "take.csv"
     res = run("track", rec, "--out", out, "--no-hand")
     assert res.returncode == 0, res.stderr
+    assert out.stat().st_mode & 0o777 == 0o644
     assert "tracked 8 frames" in res.stdout
     with open(out) as fh:
         rows = list(csv.DictReader(fh))
@@ -507,8 +534,79 @@ def bad_inputs(user_data, trained, tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
     w["empty"] = empty
+    # a demo's report folder: written by hhmm (it has the marker), and it holds the
+    # model and the data that a later command reads from it
+    own = tmp_path / "own"
+    shutil.copytree(good, own / "data")
+    shutil.copy(model, own / "model.npz")
+    (own / ".hhmm-output").write_text("written by the hhmm command line\n")
+    w["own"] = own
+    picture = tmp_path / "holiday.png"
+    picture.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4)
+    w["user_picture"] = picture
+    w["damaged_model"] = _flip_header_byte(model, tmp_path / "damaged.npz")
+    # the data-format cases of issue 10, each in its own folder
+    w["superscript"] = variant("sup", lambda ls: set_cell(ls, 3, "frame", "\u00b2"))
+    w["frame_digits"] = variant("digits", lambda ls: set_cell(ls, 3, "frame", "1" * 30))
+    w["mixed_objects"] = variant("mixed", lambda ls: set_cell(ls, 5, "object", "BOX"))
+
+    def huge(lines):
+        for r in range(1, len(lines)):
+            set_cell(lines, r, "hand_x", "1e300" if r % 2 else "-1e300")
+
+    w["huge_values"] = variant("huge", huge)
+
+    def no_fingers(lines):
+        for r in range(1, len(lines)):
+            for c in FINGER:
+                set_cell(lines, r, c, "")
+
+    w["no_fingers"] = variant("nofingers", no_fingers)
+    tiny_fps = variant("fps", lambda ls: None)
+    (tiny_fps / "dataset.yaml").write_text("fps: 1.0e-300\n")
+    w["tiny_fps"] = tiny_fps
+    w["npz_corrupt"] = _corrupt_npz_sequence(good / "pour_01.csv", tmp_path / "npzbad")
+    renamed = tmp_path / "npy"
+    renamed.mkdir()
+    with open(renamed / "pour_01.npz", "wb") as fh:
+        np.save(fh, np.zeros((5, 3)))
+    w["npy_renamed"] = renamed
     w["root"] = tmp_path
     return w
+
+
+def _flip_header_byte(model: Path, out: Path) -> Path:
+    """A copy of ``model`` with a byte flipped inside its compressed header."""
+    shutil.copy(model, out)
+    _flip_member_byte(out, "__header__.npy")
+    return out
+
+
+def _corrupt_npz_sequence(csv_path: Path, folder: Path) -> Path:
+    """A folder holding ``csv_path`` as a compressed NPZ with one member damaged."""
+    folder.mkdir()
+    with open(csv_path) as fh:
+        rows = list(csv.DictReader(fh))
+    cols = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+    for k in FEATURES:
+        cols[k] = np.array([float(v) if v else np.nan for v in cols[k]])
+    cols["frame"] = cols["frame"].astype(int)
+    path = folder / "pour_01.npz"
+    np.savez_compressed(path, **cols)
+    _flip_member_byte(path, "hand_y.npy")
+    return folder
+
+
+def _flip_member_byte(path: Path, member: str) -> None:
+    """Flip a byte in the middle of the stored (compressed) data of archive ``member``."""
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(member)
+    data = bytearray(path.read_bytes())
+    at = info.header_offset
+    start = at + 30 + int.from_bytes(data[at + 26 : at + 28], "little")
+    start += int.from_bytes(data[at + 28 : at + 30], "little")
+    data[start + info.compress_size // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
 
 
 # (command builder, fragments the one stderr line must contain)
@@ -609,6 +707,85 @@ BAD = {
         lambda w: ["draw", "-o", w["root"] / "x.txt"],
         ["x.txt", ".png"],
     ),
+    # issue 10: an output that holds the command's inputs, even with --force
+    "report over the folder of its own model and data": (
+        lambda w: ["evaluate", "--model", w["own"] / "model.npz", "--data", w["own"] / "data", "--report", w["own"], "--force"],
+        ["own", "holds the command's input", "--force does not change this"],
+    ),
+    "inference over the folder of its own model": (
+        lambda w: ["infer", "--model", w["own"] / "model.npz", "--data", w["good"], "--out", w["own"], "--force"],
+        ["own", "holds the command's input"],
+    ),
+    "inference over its data folder": (
+        lambda w: ["infer", "--model", w["model"], "--data", w["own"] / "data", "--out", w["own"] / "data", "--force"],
+        ["own/data", "is the command's input"],
+    ),
+    "inference inside its data folder": (
+        lambda w: ["infer", "--model", w["model"], "--data", w["good"], "--out", w["good"] / "pred"],
+        ["pred", "is inside the command's input"],
+    ),
+    "model into its data folder": (
+        lambda w: ["train", "--data", w["good"], "--out", w["good"] / "model.npz", "--force"],
+        ["model.npz", "is inside the command's input"],
+    ),
+    "report over a user's folder, even written into": (
+        lambda w: ["infer", "--model", w["model"], "--data", w["good"], "--out", w["user_folder"]],
+        ["my_folder", "not written by hhmm", "--force"],
+    ),
+    "drawing over a user's picture": (
+        lambda w: ["draw", "-o", w["user_picture"]],
+        ["holiday.png", "not drawn by hhmm", "--force"],
+    ),
+    "model over a model file with a damaged header": (
+        lambda w: ["train", "--data", w["good"], "--out", w["damaged_model"]],
+        ["damaged.npz", "not a model file", "not replacing"],
+    ),
+    "damaged model header": (
+        lambda w: ["infer", "--model", w["damaged_model"], "--data", w["good"], "--out", w["root"] / "o"],
+        ["damaged.npz", "corrupted model file"],
+    ),
+    # issue 10: sequence data
+    "a superscript digit as frame number": (
+        lambda w: ["infer", "--model", w["model"], "--data", w["superscript"], "--out", w["root"] / "o"],
+        ["pour_01.csv", "'frame'", "row 3", "\u00b2", "not an integer"],
+    ),
+    "a 30-digit frame number": (
+        lambda w: ["train", "--data", w["frame_digits"], "--out", w["root"] / "m.npz"],
+        ["pour_01.csv", "'frame'", "row 3", "1" * 30],
+    ),
+    "two object classes in one file": (
+        lambda w: ["infer", "--model", w["model"], "--data", w["mixed_objects"], "--out", w["root"] / "o"],
+        ["mixed/pour_01.csv", "'object'", "one value per sequence"],
+    ),
+    "values near 1e300": (
+        lambda w: ["train", "--data", w["huge_values"], "--out", w["root"] / "m.npz"],
+        ["huge/pour_01.csv", "column 'hand_x' row 1 (line 2)", "too large"],
+    ),
+    "values near 1e300 at inference": (
+        lambda w: ["evaluate", "--model", w["model"], "--data", w["huge_values"], "--report", w["root"] / "r"],
+        ["huge/pour_01.csv", "column 'hand_x' row 1 (line 2)", "too large"],
+    ),
+    "a feature never observed cannot be standardised": (
+        lambda w: ["train", "--data", w["no_fingers"], "--out", w["root"] / "m.npz"],
+        ["nofingers", "index_mcp_pitch", "standardised"],
+    ),
+    "a corrupted member of an npz sequence": (
+        lambda w: ["infer", "--model", w["model"], "--data", w["npz_corrupt"], "--out", w["root"] / "o"],
+        ["npzbad/pour_01.npz", "not a readable"],
+    ),
+    "an npy renamed npz": (
+        lambda w: ["infer", "--model", w["model"], "--data", w["npy_renamed"], "--out", w["root"] / "o"],
+        ["npy/pour_01.npz", "single .npy array"],
+    ),
+    # issue 10: numbers
+    "fps 1e-300": (
+        lambda w: ["infer", "--model", w["model"], "--data", w["tiny_fps"], "--out", w["root"] / "o"],
+        ["fps/dataset.yaml", "fps", "1e-300"],
+    ),
+    "playback speed 1e-300": (
+        lambda w: ["stream", "--model", w["model"], w["good"] / "pour_01.csv", "--speed", "1e-300"],
+        ["--speed", "1e-300"],
+    ),
 }  # fmt: skip
 
 
@@ -622,6 +799,23 @@ def test_bad_input_exits_2_and_touches_nothing(case, bad_inputs):
     assert_bad_input(res, *fragments)
     assert snapshot(w["root"]) == before  # nothing the user owns changed, nothing added
     assert not w["pickle_target"].exists()
+
+
+def test_force_replaces_what_the_user_allows_and_hhmm_redraws_its_own(bad_inputs):
+    w = bad_inputs
+    picture = w["user_picture"]
+    assert run("draw", "-o", picture, "--force").returncode == 0
+    assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and picture.stat().st_size > 1000
+    # now it is hhmm's drawing: drawn again without --force, as a report folder is
+    res = run("draw", "-o", picture, "--title", "again")
+    assert res.returncode == 0, res.stderr
+    svg = w["root"] / "dbn.svg"
+    assert run("draw", "-o", svg).returncode == 0 and run("draw", "-o", svg).returncode == 0
+    one = w["good"] / "pour_01.csv"
+    res = run("infer", "--model", w["model"], "--data", one, "--out", w["user_folder"], "--force")
+    assert res.returncode == 0, res.stderr
+    assert (w["user_folder"] / "pour_01.csv").is_file()
+    assert not (w["user_folder"] / "thesis.tex").exists()  # the user said --force
 
 
 def test_failed_training_keeps_the_good_model(bad_inputs):

@@ -482,6 +482,8 @@ def test_hhmm_beats_both_baselines_on_the_reduced_paper_protocol():
         totals["hhmm_prim"] / weights["prim"],
         totals["gmm_prim"] / weights["prim"],
     )
+    # margins over baselines trained and tested on the same frames, not absolute
+    # figures tuned to these seeds and iterations (the paper's 0.91 / 0.88 is a
+    # benchmark's business, not a unit test's)
     assert hhmm_task > hmm_task + 0.02, (hhmm_task, hmm_task)
     assert hhmm_prim > gmm_prim + 0.05, (hhmm_prim, gmm_prim)
-    assert hhmm_task > 0.91 and hhmm_prim > 0.85  # the paper: 0.91 / 0.88

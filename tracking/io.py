@@ -587,7 +587,7 @@ def read_metadata(folder: str | os.PathLike) -> dict[str, Any]:
             f"expected a mapping (fps: ...), got {type(meta).__name__}", file=path
         )
     meta = dict(meta)
-    meta["fps"] = _check_fps(meta.get("fps", DEFAULT_FPS), f"{path}: fps")
+    meta["fps"] = _check_fps(meta.get("fps", DEFAULT_FPS), str(path))
     return meta
 
 

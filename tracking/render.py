@@ -514,6 +514,9 @@ def write_recording(
     geometry = hand_geometry or HandGeometry()
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
+    mask = os.umask(0o022)  # reading the umask means setting it; put it back at once
+    os.umask(mask)
+    os.chmod(tmp, 0o777 & ~mask)  # mkdtemp makes it owner-only, and it becomes the recording
     try:
         (tmp / "color").mkdir()
         (tmp / "depth").mkdir()
