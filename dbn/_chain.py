@@ -123,11 +123,30 @@ class Chain:
         dbn = engine.dbn
         if not engine.interface:
             return False
-        n_J = int(np.prod([dbn.variables[v].card for v in engine.hidden], dtype=np.int64))
-        n_I = int(np.prod([dbn.variables[v].card for v in engine.interface], dtype=np.int64))
-        if n_I * n_J > MAX_CHAIN_ENTRIES:
+        if Chain.size(engine) > MAX_CHAIN_ENTRIES:
             return False
         return all(not dbn.previous[n] for n in engine.continuous)
+
+    @staticmethod
+    def size(engine) -> int:
+        """|I| x |J|: the entries of K, the work of one step per sequence."""
+        dbn = engine.dbn
+        n_J = int(np.prod([dbn.variables[v].card for v in engine.hidden], dtype=np.int64))
+        n_I = int(np.prod([dbn.variables[v].card for v in engine.interface], dtype=np.int64))
+        return n_I * n_J
+
+    @staticmethod
+    def preferred(engine) -> bool:
+        """The cost model of ``inference_path = "auto"``: the chain when it is eligible
+        and its step (|I| x |J| multiply-adds per sequence) costs no more than twice the
+        junction tree's (the sum of its cliques' sizes), or is tiny (per-step overhead
+        then dominates, and the chain has the fewest numpy calls).  A factored model
+        (an HHMM: cliques of 11,400 entries against 144,400 for K) keeps the trees."""
+        if not Chain.eligible(engine):
+            return False
+        tree = engine.slice1.tree
+        cliques = sum(tree.size(i) for i in range(len(tree.cliques)))
+        return Chain.size(engine) <= max(2 * cliques, 4096)
 
     # -------------------------------------------------------------- the model
     def _labels(self):

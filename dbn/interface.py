@@ -23,11 +23,17 @@ tracker glitch that makes the right task look impossible for a while).  Every sc
 forward pass therefore carries a bound on the mass it may have lost: with the factors
 scaled to maximum 1 the step operator never increases the L1 norm, so the relative
 error r_t of alpha_t obeys r_t <= (r_{t-1} + delta) / c~_t, where c~_t <= 1 is the
-scaled step normaliser and delta (1e-300) bounds what one step can flush.  Smoothing
-also checks that log P(y) computed through every time step agrees (sum_I alpha_t
-beta_t against the step normalisers).  A sequence whose bound exceeds 1e-9 or whose
-check fails is recomputed in the log domain (:meth:`JunctionTree.calibrate_log`),
-exact however far apart the hypotheses are, so probability zero is only ever said of
+scaled step normaliser and delta (1e-300) bounds what one step can flush (charged
+only at steps whose smallest positive product may underflow).  Smoothing also checks that log P(y) computed through every time step agrees (sum_I alpha_t
+beta_t against the step normalisers: a hypothesis flushed in one direction while it
+still matters makes that sum drop where the other direction needs it, as two long runs
+that favour different states do at their boundary; the check is necessary, and
+sufficient unless a hypothesis that matters is flushed in both directions at every
+step, which no test case reaches).  Filtering and log P(y) recompute
+a sequence whose bound exceeds 1e-9, smoothing one whose check fails (the bound grows
+with every surprising frame, so long recordings would always exceed it), in the log
+domain (:meth:`JunctionTree.calibrate_log`, or the chain's banded products), exact
+however far apart the hypotheses are, so probability zero is only ever said of
 evidence that is truly impossible.  Viterbi and the online filter run in the log
 domain throughout.
 
@@ -296,7 +302,8 @@ class InterfaceEngine:
         eligible = Chain.eligible(self)
         if path == "chain" and not eligible:
             raise ParameterError("this network cannot be flattened into a chain (see dbn._chain)")
-        self.chain = Chain(self) if eligible and path != "tree" else None
+        use = path == "chain" or (path == "auto" and Chain.preferred(self))
+        self.chain = Chain(self) if use else None
 
     # -------------------------------------------------------------- parameters
     def tables(self) -> tuple[list, list]:
@@ -632,12 +639,15 @@ class InterfaceEngine:
         domain.  Returns a :class:`SmoothResult`."""
         inputs = self.inputs(batch)
         fwd = self._scaled_forward(batch, inputs)
-        weight = (~fwd.uncertain).astype(float)
+        # the certificate of smoothing is the agreement of log P(y) through every step
+        # (see the module docstring); the forward bound alone is too loose for it
+        dead = ~np.isfinite(fwd.log_c).all(axis=0)
+        weight = (~dead).astype(float)
         smoothed, counts, posteriors, worst = self._backward(
             batch, inputs, fwd, beliefs, stats, weight
         )
-        redo = fwd.uncertain | ~(worst <= _CHECK_TOLERANCE)
-        if stats and (redo & ~fwd.uncertain).any():
+        redo = dead | ~(worst <= _CHECK_TOLERANCE)
+        if stats and (redo & ~dead).any():
             # a sequence failed the check after its statistics were added: add again
             # without it (rare: the check almost always fails with the bound)
             _, counts, _, _ = self._backward(batch, inputs, fwd, (), stats, (~redo).astype(float))
