@@ -346,6 +346,7 @@ class InterfaceEngine:
                 if rows.size:
                     ll0[rows] = weight * cpd0.log_likelihood(vals[0, rows])
                 peak0 = ll0.max(axis=1)
+                peak0 = np.where(np.isfinite(peak0), peak0, 0.0)
                 log0[node] = ll0.reshape(B, *cpd0.parent_cards)
                 scaled0[node] = np.exp(ll0 - peak0[:, None]).reshape(B, *cpd0.parent_cards)
                 log_scale[0] += peak0
@@ -371,6 +372,7 @@ class InterfaceEngine:
         self._merge_sub_scopes(groups)
         for node, ll in [*groups.values(), *alone]:
             peak = ll.max(axis=2)
+            peak = np.where(np.isfinite(peak), peak, 0.0)  # no configuration explains it
             shape = (T, B, *self.dbn.cpd_at(node, 1).parent_cards)
             scaled[node] = np.exp(ll - peak[..., None]).reshape(shape)
             log[node] = ll.reshape(shape)

@@ -10,6 +10,7 @@ flattened chain and the junction trees).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -342,3 +343,24 @@ def test_glitched_pour_equals_log_space_reference(tmp_path):
         states = rec.model.states(level)
         table = np.array([[float(r[f"p_{level}_{s}"]) for s in states] for r in rows])
         np.testing.assert_allclose(table, p, atol=2e-6)
+
+
+@pytest.mark.skipif(
+    not os.environ.get("HHMM_RUN_SLOW"),
+    reason="simulates and trains 32 sequences for 10 EM iterations (minutes); HHMM_RUN_SLOW=1",
+)
+def test_em_with_full_weight_finger_motion_trains(tmp_path):
+    """The shipped spec with finger_motion.weight 1.0 stopped EM on the seed-1 world with
+    'frame 78: probability zero' (a flushed state that the next label needed)."""
+    from models.cli import main
+
+    spec = (Path(__file__).parents[1] / "specs" / "activity.yaml").read_text()
+    at = spec.index("  finger_motion:")
+    cut = spec.index("    weight: 0.5", at)
+    (tmp_path / "w1.yaml").write_text(spec[:cut] + "    weight: 1.0" + spec[cut + 15 :])
+    data = tmp_path / "data"
+    assert main(["-q", "simulate", "--out", str(data), "--seed", "1"]) == 0
+    out = tmp_path / "w1.npz"
+    args = ["-q", "train", "--spec", str(tmp_path / "w1.yaml"), "--data", str(data)]
+    assert main([*args, "--out", str(out)]) == 0  # exit 2 (ZeroProbabilityError) before
+    assert out.is_file()
