@@ -8,10 +8,11 @@ The engine knows nothing of HHMMs, tasks or cameras.  Entry points:
   (batched interface algorithm);
 - :func:`load_model` / ``model.save`` for safe model files;
 - :mod:`dbn.cpds` for the CPD types and :func:`register_cpd`, :func:`register_kind` to
-  extend them; :mod:`dbn.errors` for the error hierarchy.
+  extend them; :mod:`dbn.errors` for the error hierarchy;
+- :mod:`dbn.hmm`: hmmlearn-compatible ``GaussianHMM``, ``GMMHMM``, ``CategoricalHMM``.
 """
 
-from . import cpds, errors
+from . import cpds, errors, hmm
 from ._progress import Progress
 from .cpds import CPD, register_cpd
 from .dynamic import DynamicBayesianNetwork, OnlineFilter
@@ -36,6 +37,7 @@ __all__ = [
     "Variable",
     "cpds",
     "errors",
+    "hmm",
     "load",
     "load_model",
     "read_spec",
