@@ -32,19 +32,40 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from .cpds import GMMCPD, GaussianCPD, TabularCPD
 from .dynamic import DynamicBayesianNetwork
-from .errors import EvidenceError, ParameterError
+from .errors import DBNError, EvidenceError, ParameterError
 from .variables import Variable
 
-__all__ = ["CategoricalHMM", "GMMHMM", "GaussianHMM"]
+__all__ = ["CategoricalHMM", "FitMonitor", "GMMHMM", "GaussianHMM"]
 
 _STATE, _OBS = "state", "X"
 _COVARIANCE_TYPES = ("spherical", "diag", "full", "tied")
+
+
+@dataclass(frozen=True)
+class FitMonitor:
+    """How ``fit`` ended (hmmlearn's ``monitor_``, as a named, immutable result).
+
+    Attributes
+    ----------
+    history : tuple of float
+        Log-likelihood before each M-step, then under the final parameters.
+    iter : int
+        EM iterations run.
+    converged : bool
+        The last iteration gained less than ``tol`` nats, or EM stopped before
+        ``n_iter`` iterations.
+    """
+
+    history: tuple[float, ...]
+    iter: int
+    converged: bool
 
 
 # ---------------------------------------------------------------------- helpers
@@ -409,7 +430,8 @@ class _BaseHMM:
         -------
         self
             With ``startprob_``, ``transmat_``, the emission parameters and
-            ``history_`` (the log-likelihood per EM iteration of the kept run).
+            ``history_`` (the log-likelihood before each M-step of the kept run, then
+            under the final parameters) and ``monitor_`` (a :class:`FitMonitor`).
 
         Raises
         ------
@@ -417,8 +439,13 @@ class _BaseHMM:
             Bad ``X``, ``lengths`` or constructor arguments.
         """
         self._check_hyper()
-        self._forget_for_fit()
-        X, parts = self._split(X, lengths)
+        saved = dict(self.__dict__)
+        try:
+            self._forget_for_fit()
+            X, parts = self._split(X, lengths)
+        except DBNError:
+            self.__dict__.update(saved)  # bad input leaves the model as it was
+            raise
         batch = self._batch(parts)
         rng = np.random.default_rng(_seed(self.random_state))
         user = {
@@ -434,6 +461,13 @@ class _BaseHMM:
             if best is None or history[-1] > best[0]:
                 best = (history[-1], net, history)
         _, net, self.history_ = best
+        iterations = len(self.history_) - 1
+        gain = self.history_[-1] - self.history_[-2] if iterations else np.inf
+        self.monitor_ = FitMonitor(
+            history=tuple(self.history_),
+            iter=iterations,
+            converged=bool(iterations < self.n_iter or abs(gain) < self.tol),
+        )
         self._read_back(net)
         return self
 
@@ -458,7 +492,12 @@ class _BaseHMM:
         if not (self._partial_emission() or self._projects()):
             # the engine's tolerance is relative: gain < tol_rel (1 + |log L|)
             ll0 = float(np.sum(net.log_probability(batch)))
-            net.fit(batch, max_iter=int(self.n_iter), tol=self.tol / (1.0 + abs(ll0)))
+            net.fit(
+                batch,
+                max_iter=int(self.n_iter),
+                tol=self.tol / (1.0 + abs(ll0)),
+                progress=bool(self.verbose),
+            )
             return net, list(net.history_)
         history: list[float] = []
         for _ in range(int(self.n_iter)):
@@ -562,7 +601,7 @@ class GaussianHMM(_GaussianFamily):
     tol : float
         Stop when an iteration gains less than ``tol`` nats.
     verbose : bool
-        Accepted for compatibility.
+        Show a progress bar of EM (the engine's).
     params, init_params : str
         Letters of the parameters EM updates / ``fit`` initialises: ``s`` start
         probabilities, ``t`` transitions, ``m`` means, ``c`` covariances.
@@ -583,6 +622,12 @@ class GaussianHMM(_GaussianFamily):
         after fitting).
     history_ : list of float
         Log-likelihood per EM iteration of the kept initialisation.
+    monitor_ : FitMonitor
+
+    Notes
+    -----
+    NaN in ``X`` marks a missing component; it is marginalised exactly (hmmlearn
+    refuses it).
     """
 
     _emission_letters = "mc"

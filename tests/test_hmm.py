@@ -27,11 +27,21 @@ def _three_state_model(covariance_type="full"):
     return model
 
 
-def _fitted_peer(make, X, lengths):
+def _fitted_peer(make, X, lengths=None):
     """An hmmlearn model fitted a few iterations (generic, non-symmetric parameters)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # hmmlearn's convergence chatter
         return make().fit(X, lengths)
+
+
+_PEERS: dict = {}
+
+
+def _peer(key, make, X):
+    """One fitted peer per model and covariance type, shared by the lengths cases."""
+    if key not in _PEERS:
+        _PEERS[key] = _fitted_peer(make, X)
+    return _PEERS[key]
 
 
 def _copy_parameters(ours, theirs, names):
@@ -69,10 +79,10 @@ def gaussian_data():
 @pytest.mark.parametrize("lengths", LENGTHS)
 def test_gaussian_hmm_equals_hmmlearn(gaussian_data, covariance_type, lengths):
     X = gaussian_data
-    theirs = _fitted_peer(
+    theirs = _peer(
+        ("gaussian", covariance_type),
         lambda: ref.GaussianHMM(3, covariance_type=covariance_type, n_iter=3, random_state=0),
         X,
-        lengths,
     )
     ours = hmm.GaussianHMM(3, covariance_type=covariance_type)
     _copy_parameters(ours, theirs, ["means_"])
@@ -87,13 +97,13 @@ def test_gaussian_hmm_equals_hmmlearn(gaussian_data, covariance_type, lengths):
 
 
 @pytest.mark.parametrize("covariance_type", COVARIANCE_TYPES)
-@pytest.mark.parametrize("lengths", LENGTHS[::2])
+@pytest.mark.parametrize("lengths", LENGTHS[1:])
 def test_gmm_hmm_equals_hmmlearn(gaussian_data, covariance_type, lengths):
     X = gaussian_data
-    theirs = _fitted_peer(
+    theirs = _peer(
+        ("gmm", covariance_type),
         lambda: ref.GMMHMM(2, n_mix=2, covariance_type=covariance_type, n_iter=3, random_state=0),
         X,
-        lengths,
     )
     ours = hmm.GMMHMM(2, n_mix=2, covariance_type=covariance_type)
     _copy_parameters(ours, theirs, ["weights_", "means_", "covars_"])
@@ -105,7 +115,7 @@ def test_gmm_hmm_equals_hmmlearn(gaussian_data, covariance_type, lengths):
 def test_categorical_hmm_equals_hmmlearn(lengths):
     rng = np.random.default_rng(3)
     X = rng.choice(4, size=(150, 1), p=[0.5, 0.2, 0.2, 0.1])
-    theirs = _fitted_peer(lambda: ref.CategoricalHMM(3, n_iter=3, random_state=0), X, lengths)
+    theirs = _peer("categorical", lambda: ref.CategoricalHMM(3, n_iter=3, random_state=0), X)
     ours = _copy_parameters(hmm.CategoricalHMM(3), theirs, ["emissionprob_"])
     _assert_same_inference(ours, theirs, X, lengths)
     assert ours.aic(X, lengths) == pytest.approx(theirs.aic(X, lengths), abs=1e-6)
@@ -130,6 +140,8 @@ def test_fit_reaches_the_best_of_five_hmmlearn_fits():
     assert score >= best - 0.01 * len(X)
     assert ours.history_[-1] == pytest.approx(score, abs=1e-6)
     assert np.all(np.diff(ours.history_) > -1e-8)  # EM never decreases
+    assert ours.monitor_.history == tuple(ours.history_)
+    assert ours.monitor_.iter == len(ours.history_) - 1
 
 
 @pytest.mark.parametrize(
@@ -218,6 +230,29 @@ def test_bad_input_raises_naming_the_parameter(call, message):
     X = np.zeros((30, 2))
     with pytest.raises(errors.DBNError, match=message):
         call(model, X)
+
+
+def test_failed_fit_leaves_the_model_unchanged(gaussian_data):
+    model = hmm.GaussianHMM(2, n_iter=2, random_state=0).fit(gaussian_data)
+    means = model.means_.copy()
+    with pytest.raises(errors.EvidenceError, match="lengths"):
+        model.fit(np.zeros((4, 3)), [1, 1])
+    np.testing.assert_array_equal(model.means_, means)
+
+
+def test_missing_components_are_marginalised(gaussian_data):
+    """NaN in X (refused by hmmlearn): the score of a frame with one component missing
+    equals the score of the model on the other component alone."""
+    X = gaussian_data[:20].copy()
+    X[3, 1] = np.nan
+    model = hmm.GaussianHMM(2, "diag")
+    model.startprob_, model.transmat_ = [0.5, 0.5], [[0.9, 0.1], [0.2, 0.8]]
+    model.means_, model.covars_ = [[0.0, 0.0], [2.0, 2.0]], [[1.0, 2.0], [0.5, 1.5]]
+    one = hmm.GaussianHMM(2, "diag")
+    one.startprob_, one.transmat_ = model.startprob_, model.transmat_
+    one.means_, one.covars_ = [[0.0], [2.0]], [[1.0], [0.5]]
+    assert np.isfinite(model.score(X))
+    assert model.score(X[3:4]) == pytest.approx(one.score(X[3:4, :1]), abs=1e-12)
 
 
 def test_bad_attribute_names_the_attribute():
