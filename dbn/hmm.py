@@ -10,15 +10,18 @@ fitted by the engine's public API (``predict_proba``, ``viterbi``, ``log_probabi
 
 Fitting follows hmmlearn's steps:
 
-1. parameters whose letter is in ``init_params`` are initialised from the data
-   (start and transition probabilities uniform; means by k-means++ and Lloyd
-   iterations written with numpy; covariances the data's, plus ``min_covar``);
-   the others must have been set by the user;
+1. parameters whose letter is in ``init_params`` are initialised from the data:
+   means by k-means (k-means++ seeding and Lloyd iterations, written with numpy) for
+   the first initialisation and by k-means++ seeding alone for the others (diverse
+   restarts); covariances those of each cluster plus ``min_covar``; transitions the
+   smoothed counts of consecutive cluster labels; start probabilities uniform; the
+   others must have been set by the user;
 2. EM (Baum-Welch) runs for at most ``n_iter`` iterations or until the gain of an
    iteration is below ``tol`` nats; parameters whose letter is not in ``params`` keep
    their value;
-3. steps 1-2 are repeated ``n_init`` times from seeds drawn from ``random_state`` and
-   the parameters of the best final log-likelihood are kept.
+3. ``3 n_init`` initialisations (seeds drawn from ``random_state``) each run two EM
+   iterations; the ``n_init`` best continue to ``n_iter`` iterations and the
+   parameters of the best final log-likelihood are kept.
 
 References
 ----------
@@ -45,6 +48,9 @@ from .variables import Variable
 __all__ = ["CategoricalHMM", "FitMonitor", "GMMHMM", "GaussianHMM"]
 
 _STATE, _OBS = "state", "X"
+#: fit screens this many initialisations per kept one (n_init), each by this many EM
+#: iterations, and continues the n_init best
+_SCREENED, _SCREEN_ITER = 3, 2
 _COVARIANCE_TYPES = ("spherical", "diag", "full", "tied")
 
 
@@ -84,14 +90,30 @@ def _seed(random_state, rng: np.random.Generator | None = None) -> int | None:
     )
 
 
-def _kmeans(x: np.ndarray, k: int, rng: np.random.Generator, n_iter: int = 30) -> np.ndarray:
-    """k-means++ seeding then Lloyd iterations: the centres, shape (k, D).
+def _kmeans(x: np.ndarray, k: int, rng: np.random.Generator, n_seeds: int = 10) -> np.ndarray:
+    """k-means: the centres of the lowest within-cluster sum of squares over
+    ``n_seeds`` k-means++ seedings, each refined by Lloyd iterations; shape (k, D).
 
     Parameters
     ----------
     x : ndarray, shape (N, D)
         Complete rows (no NaN).
+    k : int
+    rng : numpy Generator
+    n_seeds : int
+        Seedings tried (scikit-learn's ``n_init``).
     """
+    best = None
+    for _ in range(n_seeds):
+        centres = _lloyd(x, _kmeans_pp(x, k, rng))
+        inertia = ((x[:, None, :] - centres[None]) ** 2).sum(axis=2).min(axis=1).sum()
+        if best is None or inertia < best[0]:
+            best = (inertia, centres)
+    return best[1]
+
+
+def _kmeans_pp(x: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """k-means++ seeding (Arthur and Vassilvitskii 2007): k rows of x, shape (k, D)."""
     n = len(x)
     centres = np.empty((k, x.shape[1]))
     centres[0] = x[rng.integers(n)]
@@ -101,11 +123,15 @@ def _kmeans(x: np.ndarray, k: int, rng: np.random.Generator, n_iter: int = 30) -
         i = rng.choice(n, p=d2 / total) if total > 0 else rng.integers(n)
         centres[j] = x[i]
         d2 = np.minimum(d2, ((x - centres[j]) ** 2).sum(axis=1))
+    return centres
+
+
+def _lloyd(x: np.ndarray, centres: np.ndarray, n_iter: int = 50) -> np.ndarray:
+    """Lloyd iterations from ``centres`` (k, D) until the centres stop moving."""
     for _ in range(n_iter):
-        dist = ((x[:, None, :] - centres[None]) ** 2).sum(axis=2)
-        label = dist.argmin(axis=1)
+        label = ((x[:, None, :] - centres[None]) ** 2).sum(axis=2).argmin(axis=1)
         new = centres.copy()
-        for j in range(k):
+        for j in range(len(centres)):
             members = x[label == j]
             if len(members):
                 new[j] = members.mean(axis=0)
@@ -451,13 +477,22 @@ class _BaseHMM:
         user = {
             a: getattr(self, a, None) for a in ("startprob_", "transmat_", *self._emission_attrs)
         }
-        best = None
-        for _ in range(int(self.n_init)):
+        attrs = tuple(user)
+        screened = []
+        for i in range(_SCREENED * int(self.n_init)):
             run_rng = np.random.default_rng(rng.integers(2**63 - 1))
             for attr, value in user.items():
                 setattr(self, attr, value)
-            self._initialise(X, run_rng)
-            net, history = self._em(batch)
+            self._initialise(X, parts, run_rng, refine=(i == 0))
+            net, history = self._em(batch, min(_SCREEN_ITER, int(self.n_iter)))
+            self._read_back(net)
+            screened.append((history[-1], i, history, {a: getattr(self, a) for a in attrs}))
+        best = None
+        for _, _, history, values in sorted(screened, reverse=True)[: int(self.n_init)]:
+            for attr, value in values.items():
+                setattr(self, attr, value)
+            net, more = self._em(batch, int(self.n_iter) - (len(history) - 1))
+            history = history[:-1] + more
             if best is None or history[-1] > best[0]:
                 best = (history[-1], net, history)
         _, net, self.history_ = best
@@ -474,33 +509,50 @@ class _BaseHMM:
     def _forget_for_fit(self) -> None:
         """Drop parameters that ``fit`` re-initialises (their shapes may change)."""
 
-    def _initialise(self, X: np.ndarray, rng: np.random.Generator) -> None:
+    def _initialise(
+        self, X: np.ndarray, parts: list[np.ndarray], rng: np.random.Generator, refine: bool
+    ) -> None:
+        """Initial values of the parameters named in ``init_params``.
+
+        The emission's initialisation may label each frame with a state (its k-means
+        cluster); the transitions then start from the smoothed counts of consecutive
+        labels within each sequence (uniform otherwise, as hmmlearn's), which saves EM
+        the iterations it would spend finding how sticky the states are.
+        """
         k = self.n_components
+        labels = self._init_emission(X, rng, refine)
         if "s" in self.init_params:
             self.startprob_ = np.full(k, 1.0 / k)
         if "t" in self.init_params:
-            self.transmat_ = np.full((k, k), 1.0 / k)
-        self._init_emission(X, rng)
+            counts = np.ones((k, k))
+            if labels is not None:
+                for seq in np.split(labels, np.cumsum([len(p) for p in parts])[:-1]):
+                    np.add.at(counts, (seq[:-1], seq[1:]), 1.0)
+            self.transmat_ = counts / counts.sum(axis=1, keepdims=True)
 
     def _partial_emission(self) -> bool:
         """Whether EM must restore some emission parameters after each M-step."""
         trained = set(self.params) & set(self._emission_letters)
         return bool(trained) and trained != set(self._emission_letters)
 
-    def _em(self, batch: list[dict]) -> tuple[DynamicBayesianNetwork, list[float]]:
+    def _em(self, batch: list[dict], n_iter: int) -> tuple[DynamicBayesianNetwork, list[float]]:
+        """EM from the current attributes for at most ``n_iter`` iterations: the fitted
+        network and the log-likelihood history (``n_iter + 1`` entries at most)."""
         net = self._network(fitting=True)
+        if n_iter < 1:
+            return net, [float(np.sum(net.log_probability(batch)))]
         if not (self._partial_emission() or self._projects()):
             # the engine's tolerance is relative: gain < tol_rel (1 + |log L|)
             ll0 = float(np.sum(net.log_probability(batch)))
             net.fit(
                 batch,
-                max_iter=int(self.n_iter),
+                max_iter=n_iter,
                 tol=self.tol / (1.0 + abs(ll0)),
                 progress=bool(self.verbose),
             )
             return net, list(net.history_)
         history: list[float] = []
-        for _ in range(int(self.n_iter)):
+        for _ in range(n_iter):
             net.fit(batch, max_iter=1, tol=0.0)
             history.append(net.history_[0])
             self._read_back(net)
@@ -571,6 +623,27 @@ class _GaussianFamily(_BaseHMM):
     def _prior(self) -> dict[str, float]:
         return {"cov_floor": float(self.min_covar)}
 
+    def _labels(self, X: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        """The nearest centre (k, D) of every frame (n_samples,), over its observed
+        components."""
+        diff = X[:, None, :] - centres[None]
+        return np.nansum(diff**2, axis=2).argmin(axis=1)
+
+    def _cluster_covars(self, X: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
+        """Covariance (k, D, D) of each label's complete rows plus ``min_covar``; the
+        data's for a label with too few rows."""
+        complete = ~np.any(np.isnan(X), axis=1)
+        rows, fallback = self._data_cov(X)
+        d = X.shape[1]
+        covs = np.empty((k, d, d))
+        for j in range(k):
+            members = X[complete & (labels == j)]
+            if len(members) > d:
+                covs[j] = np.atleast_2d(np.cov(members.T)) + self.min_covar * np.eye(d)
+            else:
+                covs[j] = fallback
+        return covs
+
     def _data_cov(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         rows = X[~np.any(np.isnan(X), axis=1)]
         if len(rows) == 0:
@@ -606,8 +679,8 @@ class GaussianHMM(_GaussianFamily):
         Letters of the parameters EM updates / ``fit`` initialises: ``s`` start
         probabilities, ``t`` transitions, ``m`` means, ``c`` covariances.
     n_init : int
-        Initialisations (k-means++ seeds) tried by ``fit``; the best log-likelihood
-        is kept.
+        EM runs continued to ``n_iter`` by ``fit``, the best of ``3 n_init``
+        initialisations after two iterations; the best log-likelihood is kept.
 
     Attributes
     ----------
@@ -685,13 +758,26 @@ class GaussianHMM(_GaussianFamily):
         self.means_ = np.array(cpd.mean)
         self._covars_ = np.array(cpd.cov)
 
-    def _init_emission(self, X: np.ndarray, rng: np.random.Generator) -> None:
-        rows, cov = self._data_cov(X)
+    def _init_emission(self, X: np.ndarray, rng: np.random.Generator, refine: bool) -> np.ndarray:
+        """Means by k-means (``refine``) or k-means++ seeding alone (diverse restarts);
+        each cluster's covariance; returns the cluster of each frame."""
+        rows, _ = self._data_cov(X)
+        k = self.n_components
         if "m" in self.init_params:
-            self.means_ = _kmeans(rows, self.n_components, rng)
+            self.means_ = _kmeans(rows, k, rng) if refine else _kmeans_pp(rows, k, rng)
+        labels = self._labels(X, np.asarray(self.means_, dtype=float))
         if "c" in self.init_params:
-            self._covars_ = _covariance_storage(cov, self.covariance_type, (self.n_components,))
+            covs = self._cluster_covars(X, labels, k)
+            if self.covariance_type == "tied":
+                share = np.bincount(labels, minlength=k) / len(labels)
+                self._covars_ = np.einsum("k,kij->ij", share, covs)
+            elif self.covariance_type == "full":
+                self._covars_ = covs
+            else:
+                diag = np.einsum("kii->ki", covs)
+                self._covars_ = diag if self.covariance_type == "diag" else diag.mean(axis=1)
         self._frozen_values = {"means_": self.means_, "_covars_": self._covars_}
+        return labels
 
     def _emission_n_params(self) -> dict[str, int]:
         k, d = self.n_components, self.n_features
@@ -800,12 +886,15 @@ class GMMHMM(_GaussianFamily):
             cov = np.einsum("km,kmij->kij", self.weights_, cov)
         self.covars_ = cov
 
-    def _init_emission(self, X: np.ndarray, rng: np.random.Generator) -> None:
+    def _init_emission(self, X: np.ndarray, rng: np.random.Generator, refine: bool) -> np.ndarray:
+        """k-means over states (k-means++ seeding alone unless ``refine``), then over
+        each state's rows for its components; the data's covariance; returns the state
+        cluster of each frame."""
         k, m = self.n_components, self.n_mix
         rows, cov = self._data_cov(X)
         if "m" in self.init_params:
-            centres = _kmeans(rows, k, rng)
-            label = ((rows[:, None] - centres[None]) ** 2).sum(axis=2).argmin(axis=1)
+            centres = _kmeans(rows, k, rng) if refine else _kmeans_pp(rows, k, rng)
+            label = self._labels(rows, centres)
             means = np.empty((k, m, rows.shape[1]))
             for s in range(k):
                 members = rows[label == s]
@@ -815,6 +904,7 @@ class GMMHMM(_GaussianFamily):
             self.means_ = means
         if "w" in self.init_params:
             self.weights_ = np.full((k, m), 1.0 / m)
+        centres = np.einsum("km,kmd->kd", np.asarray(self.weights_), np.asarray(self.means_))
         if "c" in self.init_params:
             if self.covariance_type == "tied":  # one matrix per state
                 self.covars_ = np.broadcast_to(cov, (k, *cov.shape)).copy()
@@ -825,6 +915,7 @@ class GMMHMM(_GaussianFamily):
             "covars_": self.covars_,
             "weights_": self.weights_,
         }
+        return self._labels(X, centres)
 
     def _emission_n_params(self) -> dict[str, int]:
         k, m, d = self.n_components, self.n_mix, self.n_features
@@ -938,7 +1029,8 @@ class CategoricalHMM(_BaseHMM):
     def _read_emission(self, cpd: TabularCPD) -> None:
         self.emissionprob_ = np.array(cpd.table)
 
-    def _init_emission(self, X: np.ndarray, rng: np.random.Generator) -> None:
+    def _init_emission(self, X: np.ndarray, rng: np.random.Generator, refine: bool) -> None:
+        """Random rows around the symbol frequencies (no frame labels: returns None)."""
         if self._symbols() is None:  # n_features from the data (the parameter stays None)
             self._fit_symbols = int(X.max()) + 1
         if "e" in self.init_params:
