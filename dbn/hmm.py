@@ -214,6 +214,20 @@ class _BaseHMM:
             setattr(self, name, value)
         return self
 
+    def __sklearn_is_fitted__(self) -> bool:
+        """Whether every parameter is set (by ``fit`` or by hand)."""
+        return all(
+            getattr(self, a, None) is not None
+            for a in ("startprob_", "transmat_", *self._emission_attrs)
+        )
+
+    def __sklearn_tags__(self):
+        """scikit-learn's estimator tags (called by scikit-learn only, so it is
+        imported here): an unsupervised estimator that needs fitting."""
+        from sklearn.utils import Tags, TargetTags
+
+        return Tags(estimator_type=None, target_tags=TargetTags(required=False))
+
     def __repr__(self) -> str:
         sig = inspect.signature(type(self).__init__)
         shown = []
@@ -1030,13 +1044,17 @@ class CategoricalHMM(_BaseHMM):
         self.emissionprob_ = np.array(cpd.table)
 
     def _init_emission(self, X: np.ndarray, rng: np.random.Generator, refine: bool) -> None:
-        """Random rows around the symbol frequencies (no frame labels: returns None)."""
+        """Rows around the symbol frequencies (``refine``) or uniformly random rows (no
+        frame labels: returns None)."""
         if self._symbols() is None:  # n_features from the data (the parameter stays None)
             self._fit_symbols = int(X.max()) + 1
         if "e" in self.init_params:
             n = self._symbols()
-            freq = np.bincount(X[:, 0], minlength=n) + 1.0
-            e = freq / freq.sum() * rng.uniform(0.5, 1.5, size=(self.n_components, n))
+            if refine:  # the symbol frequencies, perturbed
+                freq = np.bincount(X[:, 0], minlength=n) + 1.0
+                e = freq / freq.sum() * rng.uniform(0.5, 1.5, size=(self.n_components, n))
+            else:  # uniformly random rows, as hmmlearn's
+                e = rng.uniform(size=(self.n_components, n))
             self.emissionprob_ = e / e.sum(axis=1, keepdims=True)
         self._frozen_values = {"emissionprob_": self.emissionprob_}
 

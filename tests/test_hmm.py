@@ -195,6 +195,15 @@ def test_clone_and_params():
         gmm.set_params(n_mixes=2)
 
 
+def test_in_a_scikit_learn_pipeline(gaussian_data):
+    pipeline = pytest.importorskip("sklearn.pipeline")
+    preprocessing = pytest.importorskip("sklearn.preprocessing")
+    steps = [("scale", preprocessing.StandardScaler()), ("hmm", hmm.GaussianHMM(2, n_iter=3))]
+    model = pipeline.Pipeline(steps).fit(gaussian_data)
+    assert model.predict(gaussian_data).shape == (len(gaussian_data),)
+    assert np.isfinite(model.score(gaussian_data))
+
+
 def test_parameters_set_by_hand_predict_without_fit():
     model = hmm.GaussianHMM(2, covariance_type="spherical")
     model.startprob_ = [0.5, 0.5]
