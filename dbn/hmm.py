@@ -34,6 +34,7 @@ D. Arthur and S. Vassilvitskii, "k-means++: the advantages of careful seeding", 
 from __future__ import annotations
 
 import inspect
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -42,6 +43,7 @@ import numpy as np
 
 from .cpds import GMMCPD, GaussianCPD, TabularCPD
 from .dynamic import DynamicBayesianNetwork
+from .em import EMDecreaseWarning
 from .errors import DBNError, EvidenceError, ParameterError
 from .variables import Variable
 
@@ -289,13 +291,12 @@ class _BaseHMM:
             expected = (k,) if not parents else (k, k)
             if table.shape != expected:
                 raise ParameterError(f"expected shape {expected}, got {table.shape}")
-            alpha = float(prior) - 1.0
             return TabularCPD(
                 _STATE,
                 table,
                 parents,
                 [k] * len(parents),
-                prior=alpha if alpha > 0 else None,
+                prior=_pseudo_counts(prior, table.reshape(-1, k).shape),
                 frozen=frozen,
             )
         except (ParameterError, ValueError, TypeError) as exc:
@@ -385,15 +386,15 @@ class _BaseHMM:
         """Smoothed state posteriors, shape (n_samples, n_components)."""
         return self.score_samples(X, lengths)[1]
 
-    def decode(self, X, lengths=None, algorithm: str = "viterbi") -> tuple[float, np.ndarray]:
+    def decode(self, X, lengths=None, algorithm: str | None = None) -> tuple[float, np.ndarray]:
         """The most probable state sequence.
 
         Parameters
         ----------
         X : array_like, shape (n_samples, n_features)
         lengths : array_like of int, shape (n_sequences,), optional
-        algorithm : {"viterbi", "map"}
-            ``viterbi``: the jointly most probable path, and log P(path, X).
+        algorithm : {"viterbi", "map"}, optional
+            The estimator's ``algorithm`` when None.  ``viterbi``: the jointly most probable path, and log P(path, X).
             ``map``: the most probable state per frame, and the sum of the maximum
             posteriors (hmmlearn's value).
 
@@ -402,6 +403,7 @@ class _BaseHMM:
         log_prob : float
         state_sequence : ndarray of int, shape (n_samples,)
         """
+        algorithm = self.algorithm if algorithm is None else algorithm
         if algorithm not in ("viterbi", "map"):
             raise ParameterError(f"algorithm must be 'viterbi' or 'map' (got {algorithm!r})")
         if algorithm == "map":
@@ -412,7 +414,7 @@ class _BaseHMM:
         return float(np.sum(log_p)), np.concatenate([p[_STATE] for p in paths]).astype(int)
 
     def predict(self, X, lengths=None) -> np.ndarray:
-        """The Viterbi state sequence, shape (n_samples,)."""
+        """The decoded state sequence (by ``algorithm``), shape (n_samples,)."""
         return self.decode(X, lengths)[1]
 
     def sample(self, n_samples: int = 1, random_state=None) -> tuple[np.ndarray, np.ndarray]:
@@ -555,6 +557,19 @@ class _BaseHMM:
         net = self._network(fitting=True)
         if n_iter < 1:
             return net, [float(np.sum(net.log_probability(batch)))]
+        with warnings.catch_warnings():
+            if any(
+                isinstance(c, TabularCPD) and c.prior is not None
+                for c in (*net.cpds.values(), *net.initial_cpds.values())
+            ):  # EM with Dirichlet priors raises the posterior, not the likelihood
+                warnings.simplefilter("ignore", EMDecreaseWarning)
+            return self._em_steps(net, batch, n_iter)
+
+    def _em_steps(
+        self, net: DynamicBayesianNetwork, batch: list[dict], n_iter: int
+    ) -> tuple[DynamicBayesianNetwork, list[float]]:
+        """The engine's EM; one iteration at a time when parameters must be restored
+        or pooled after each M-step (a ``params`` subset, GMMHMM's tied type)."""
         if not (self._partial_emission() or self._projects()):
             # the engine's tolerance is relative: gain < tol_rel (1 + |log L|)
             ll0 = float(np.sum(net.log_probability(batch)))
@@ -585,6 +600,15 @@ class _BaseHMM:
         for letter, attr in self._letter_attrs.items():
             if letter not in self.params:
                 setattr(self, attr, self._frozen_values[attr])
+
+
+def _pseudo_counts(concentration, shape: tuple) -> np.ndarray | None:
+    """Dirichlet pseudo-counts (concentration - 1, at least 0) broadcast to ``shape``;
+    None when every concentration is at most 1 (hmmlearn's default 1 = no prior)."""
+    alpha = np.broadcast_to(np.asarray(concentration, dtype=float) - 1.0, shape)
+    if not np.all(np.isfinite(alpha)):
+        raise ParameterError(f"prior concentrations must be finite (got {concentration!r})")
+    return np.maximum(alpha, 0.0) if np.any(alpha > 0) else None
 
 
 def _same(a, b) -> bool:
@@ -681,7 +705,7 @@ class GaussianHMM(_GaussianFamily):
     startprob_prior, transmat_prior : float
         Dirichlet concentrations (1 = none) of the start and transition rows.
     algorithm : {"viterbi", "map"}
-        Kept for hmmlearn compatibility; ``decode`` takes its own ``algorithm``.
+        The decoder of ``predict`` and of ``decode`` without ``algorithm``.
     random_state : None, int, RandomState or Generator
     n_iter : int
         EM iterations at most, per initialisation.
@@ -1035,10 +1059,8 @@ class CategoricalHMM(_BaseHMM):
             raise ParameterError(
                 f"emissionprob_ must have shape ({k}, n_features) (got {table.shape})"
             )
-        alpha = float(self.emissionprob_prior) - 1.0
-        return TabularCPD(
-            _OBS, table, [_STATE], [k], prior=alpha if alpha > 0 else None, frozen=frozen
-        )
+        prior = _pseudo_counts(self.emissionprob_prior, table.shape)
+        return TabularCPD(_OBS, table, [_STATE], [k], prior=prior, frozen=frozen)
 
     def _read_emission(self, cpd: TabularCPD) -> None:
         self.emissionprob_ = np.array(cpd.table)

@@ -182,6 +182,19 @@ def test_categorical_fit_and_sample():
     assert S.shape == (10, 1) and Z.shape == (10,)
 
 
+def test_priors_and_decoder_option():
+    """Array Dirichlet priors are accepted (EM then raises the posterior, without a
+    likelihood-decrease warning); ``algorithm`` picks the decoder of ``predict``."""
+    X = np.array([[0], [1], [1], [0], [2]] * 20)
+    prior = [[3.0, 1.0], [1.0, 3.0]]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model = hmm.CategoricalHMM(2, transmat_prior=prior, random_state=0, algorithm="map")
+        model.fit(X)
+    np.testing.assert_array_equal(model.predict(X), model.decode(X, algorithm="map")[1])
+    assert model.get_params()["transmat_prior"] is prior
+
+
 def test_clone_and_params():
     sklearn_base = pytest.importorskip("sklearn.base")
     model = hmm.GaussianHMM(4, covariance_type="full", random_state=3, n_iter=7)
