@@ -20,22 +20,31 @@ Exactness under underflow.  The scaled pass (one scale per sequence and message)
 to zero any configuration more than ~745 nats below the best one, which is harmless
 unless later evidence brings it back (two long runs that favour different states; a
 tracker glitch that makes the right task look impossible for a while).  Every scaled
-forward pass therefore carries a bound on the mass it may have lost: with the factors
-scaled to maximum 1 the step operator never increases the L1 norm, so the relative
-error r_t of alpha_t obeys r_t <= (r_{t-1} + delta) / c~_t, where c~_t <= 1 is the
-scaled step normaliser and delta (1e-300) bounds what one step can flush (charged
-only at steps whose smallest positive product may underflow).  Smoothing also checks that log P(y) computed through every time step agrees (sum_I alpha_t
-beta_t against the step normalisers: a hypothesis flushed in one direction while it
-still matters makes that sum drop where the other direction needs it, as two long runs
-that favour different states do at their boundary; the check is necessary, and
-sufficient unless a hypothesis that matters is flushed in both directions at every
-step, which no test case reaches).  Filtering and log P(y) recompute
-a sequence whose bound exceeds 1e-9, smoothing one whose check fails (the bound grows
-with every surprising frame, so long recordings would always exceed it), in the log
-domain (:meth:`JunctionTree.calibrate_log`, or the chain's banded products), exact
-however far apart the hypotheses are, so probability zero is only ever said of
-evidence that is truly impossible.  Viterbi and the online filter run in the log
-domain throughout.
+pass therefore carries a bound on the mass it may have lost, and a sequence it cannot
+certify is recomputed in the log domain (:meth:`JunctionTree.calibrate_log`, or the
+chain's banded products), exact however far apart the hypotheses are, so probability
+zero is only ever said of evidence that is truly impossible.
+
+Forward.  With the factors scaled to maximum 1 the step operator never increases the
+L1 norm, so the relative error r_t of alpha_t obeys r_t <= (r_{t-1} + delta_t) / z_t,
+where z_t <= 1 is the scaled step total and delta_t (1e-300, generous: a flushed
+product is below 1e-308) is charged only at steps whose smallest positive product may
+underflow (every step of a junction tree, whose products are not seen).  Filtering and
+log P(y) are certified when r_T <= 1e-9.
+
+Smoothing.  Flushing only loses mass, so the error of every smoothed marginal, relative
+to P(y), is at most the share of P(y) of the mass the two passes flushed.  Mass flushed
+forward at step s has the share (its product with the true beta_s) at most
+delta_s (max beta^_s + Q_s) / (z_s alpha^_s . beta^_s), where Q_s bounds the backward
+pass's own error (the backward step never increases the max norm, so Q obeys the
+forward's recursion with the backward's totals); mass flushed backward has at most
+(1 + r_{s-1}) delta_s / z^b_s.  The cross terms matter: a hypothesis can be flushed by
+the forward pass before it matters and by the backward pass after, and then both
+passes agree on a wrong answer (three runs, the middle one deciding: see
+tests/test_underflow.py).  Long recordings stay certified, since nothing here grows
+with T unless the two passes disagree.  Smoothing also checks that log P(y) through
+every step (sum_I alpha_t beta_t against the step totals) agrees with the forward's.
+Viterbi and the online filter run in the log domain throughout.
 
 References
 ----------
@@ -148,6 +157,11 @@ class Likelihoods(NamedTuple):
         The same for nodes whose slice-0 CPD has other parents (their own factor).
     log_scale : ndarray (T, B)
         Sum of the peaks subtracted at every frame.
+    log_floor : ndarray (T, B)
+        log of a lower bound on every positive product of the scaled factors at a
+        frame (the sum of each factor's smallest finite log entry, peak subtracted): a
+        step whose products stay above what a float holds cannot flush (the scaled
+        factors themselves may have flushed entries, which this counts).
     """
 
     log: dict
@@ -155,6 +169,7 @@ class Likelihoods(NamedTuple):
     log0: dict
     scaled0: dict
     log_scale: np.ndarray
+    log_floor: np.ndarray
 
     def subset(self, rows: np.ndarray, T: int) -> Likelihoods:
         return Likelihoods(
@@ -163,6 +178,7 @@ class Likelihoods(NamedTuple):
             {k: v[rows] for k, v in self.log0.items()},
             {k: v[rows] for k, v in self.scaled0.items()},
             self.log_scale[:T, rows],
+            self.log_floor[:T, rows],
         )
 
 
@@ -214,12 +230,20 @@ class ForwardResult(NamedTuple):
     uncertain : ndarray (B,) bool
         Sequences the scaled pass could not certify (recomputed in the log domain
         unless the caller asked for the scaled pass only).
+    log_flush : ndarray (T, B)
+        log of what step t may have flushed, relative to alpha_{t-1}'s total (-inf
+        where no product of the step can underflow).
+    log_error : ndarray (T, B)
+        log of the bound r_t on ||alpha_t - alpha^_t||_1 / ||alpha^_t||_1 (see the
+        module docstring).
     """
 
     alpha: np.ndarray
     log_c: np.ndarray
     filtered: dict
     uncertain: np.ndarray
+    log_flush: np.ndarray
+    log_error: np.ndarray
 
 
 class SmoothResult(NamedTuple):
@@ -329,6 +353,7 @@ class InterfaceEngine:
         T, B = batch.T, batch.B
         log, scaled, log0, scaled0 = {}, {}, {}, {}
         log_scale = np.zeros((T, B))
+        log_floor = np.zeros((T, B))
         valid = batch.valid()
         groups: dict = {}
         alone: list = []
@@ -347,6 +372,7 @@ class InterfaceEngine:
                     ll0[rows] = weight * cpd0.log_likelihood(vals[0, rows])
                 peak0 = ll0.max(axis=1)
                 peak0 = np.where(np.isfinite(peak0), peak0, 0.0)
+                log_floor[0] += _min_finite(ll0, axes=(1,)) - peak0
                 log0[node] = ll0.reshape(B, *cpd0.parent_cards)
                 scaled0[node] = np.exp(ll0 - peak0[:, None]).reshape(B, *cpd0.parent_cards)
                 log_scale[0] += peak0
@@ -377,7 +403,8 @@ class InterfaceEngine:
             scaled[node] = np.exp(ll - peak[..., None]).reshape(shape)
             log[node] = ll.reshape(shape)
             log_scale += peak
-        return Likelihoods(log, scaled, log0, scaled0, log_scale)
+            log_floor += _min_finite(ll, axes=(2,)) - peak
+        return Likelihoods(log, scaled, log0, scaled0, log_scale, log_floor)
 
     def _merge_sub_scopes(self, groups: dict) -> None:
         """Add each group's log-likelihood (T, B, P) whose parent scope is contained in
@@ -546,18 +573,14 @@ class InterfaceEngine:
             return self._chain_forward(batch, inputs, beliefs)
         T, B = batch.T, batch.B
         alpha = np.zeros((T, B, *self.I_shape))
-        log_c = np.zeros((T, B))
-        log_bound = np.full(B, -np.inf)
+        log_z = np.zeros((T, B))
         filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
         full = any(v not in self.interface for v in beliefs)
-        lik_scale = inputs.lik.log_scale
         for t in range(T):
             n = batch.active(t)
             sl, factors = self.factors(inputs, t, n, alpha[t - 1, :n] if t else None)
             cal = sl.tree.calibrate(factors, n, full=full)
-            log_c[t, :n] = cal.log_z + lik_scale[t, :n]
-            with np.errstate(invalid="ignore"):
-                log_bound[:n] = np.logaddexp(log_bound[:n], _LOG_FLUSH) - cal.log_z
+            log_z[t, :n] = cal.log_z
             alpha[t, :n] = cal.belief(self.interface)
             for v in beliefs:
                 filtered[v][t, :n] = (
@@ -565,8 +588,9 @@ class InterfaceEngine:
                     if v in self.interface
                     else cal.belief((v,))
                 )
-        uncertain = ~(np.isfinite(log_c).all(axis=0) & (log_bound <= _LOG_TOLERANCE))
-        return ForwardResult(alpha, log_c, filtered, uncertain)
+        # inside a tree the products are not seen: every step is charged
+        log_flush = np.where(batch.valid(), _LOG_FLUSH, -np.inf)
+        return _certified(alpha, log_z, filtered, log_flush, batch, inputs.lik.log_scale)
 
     # -------------------------------------------------------------- backward
     def _posterior_arrays(self, batch) -> dict:
@@ -593,27 +617,23 @@ class InterfaceEngine:
 
     def _tree_backward(self, batch, inputs, fwd, beliefs, stats, weight):
         """The scaled backward pass over the junction trees: (smoothed, counts,
-        posteriors, worst drift per sequence); see :meth:`_chain_backward`."""
+        posteriors, uncertain per sequence); see :meth:`_chain_backward`."""
         T, B = batch.T, batch.B
         alpha = fwd.alpha
         smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
         counts: dict = {}
         posteriors = self._posterior_arrays(batch) if stats else {}
         lik_scale = inputs.lik.log_scale
-        drift, worst = np.zeros(B), np.zeros(B)
+        log_z, log_dot, log_top = np.zeros((T, B)), np.zeros((T, B)), np.zeros((T, B))
         beta = np.ones((B, *self.I_shape))
         for t in range(T - 1, -1, -1):
             n = batch.active(t)
             sl, factors = self.factors(inputs, t, n, alpha[t - 1, :n] if t else None, beta[:n])
             cal = sl.tree.calibrate(factors, n, full=True, log_z=True)
-            # log P(y) through step t minus through step t+1: the scaled total of step t
-            # against alpha_t . beta_t times the step normaliser (see the module docstring)
-            step = (alpha[t, :n] * beta[:n]).reshape(n, -1).sum(axis=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                drift[:n] += cal.log_z + lik_scale[t, :n] - fwd.log_c[t, :n] - np.log(step)
-                worst[:n] = np.where(
-                    np.isfinite(drift[:n]), np.maximum(worst[:n], abs(drift[:n])), np.inf
-                )
+            log_z[t, :n] = cal.log_z
+            with np.errstate(divide="ignore"):
+                log_dot[t, :n] = np.log((alpha[t, :n] * beta[:n]).reshape(n, -1).sum(axis=1))
+                log_top[t, :n] = np.log(beta[:n].reshape(n, -1).max(axis=1))
             for v in beliefs:
                 if v in self.interface:
                     smoothed[v][t, :n] = marginal_of(alpha[t, :n] * beta[:n], self.interface, v)
@@ -624,16 +644,20 @@ class InterfaceEngine:
             if t:
                 beta = np.ones((B, *self.I_shape))
                 beta[:n] = cal.belief(sl.I_prev, exclude=(sl.alpha_index,))
-        return smoothed, counts, posteriors, worst
+        log_flush = np.where(batch.valid(), _LOG_FLUSH, -np.inf)  # every step charged
+        uncertain = _smoothing_uncertain(
+            BackwardTotals(log_z, log_dot, log_top, log_flush), fwd, batch, lik_scale
+        )
+        return smoothed, counts, posteriors, uncertain
 
     def _backward(self, batch, inputs, fwd, beliefs, stats, weight):
-        """(smoothed, counts, posteriors, worst drift) by the chain or the trees."""
+        """(smoothed, counts, posteriors, uncertain) by the chain or the trees."""
         if self.chain is None:
             return self._tree_backward(batch, inputs, fwd, beliefs, stats, weight)
-        smoothed, xi, xi0, posteriors, worst = self._chain_backward(
+        smoothed, xi, xi0, posteriors, uncertain = self._chain_backward(
             batch, inputs, fwd, beliefs, stats, weight
         )
-        return smoothed, self._chain_counts(xi, xi0) if stats else {}, posteriors, worst
+        return smoothed, self._chain_counts(xi, xi0) if stats else {}, posteriors, uncertain
 
     def smooth(self, batch: EncodedBatch, beliefs: Sequence[str] = (), stats: bool = False):
         """Forward-backward: a scaled pass, with the sequences it cannot certify (error
@@ -645,10 +669,10 @@ class InterfaceEngine:
         # (see the module docstring); the forward bound alone is too loose for it
         dead = ~np.isfinite(fwd.log_c).all(axis=0)
         weight = (~dead).astype(float)
-        smoothed, counts, posteriors, worst = self._backward(
+        smoothed, counts, posteriors, uncertain = self._backward(
             batch, inputs, fwd, beliefs, stats, weight
         )
-        redo = dead | ~(worst <= _CHECK_TOLERANCE)
+        redo = dead | uncertain
         if stats and (redo & ~dead).any():
             # a sequence failed the check after its statistics were added: add again
             # without it (rare: the check almost always fails with the bound)
@@ -689,7 +713,7 @@ class InterfaceEngine:
                 a = chain.interface_of(a)
             alpha[t, :n] = a
         # a step can flush only if its smallest positive product underflows
-        floor = _log_min_positive(e, axis=2) + np.where(
+        floor = inputs.lik.log_floor + np.where(
             np.arange(T)[:, None] > 0,
             np.concatenate([[np.zeros(B)], _log_min_positive(alpha[:-1], axis=2)]),
             0.0,
@@ -697,12 +721,15 @@ class InterfaceEngine:
         floor += np.where(
             np.arange(T)[:, None] > 0, inputs.chain.log_min_K, inputs.chain.log_min_K0
         )
-        log_c, uncertain = _certify(z, batch, inputs.lik.log_scale, floor < _LOG_FLUSH)
-        return ForwardResult(alpha.reshape(T, B, *self.I_shape), log_c, filtered, uncertain)
+        log_flush = np.where(batch.valid() & (floor < _LOG_FLUSH), _LOG_FLUSH, -np.inf)
+        with np.errstate(divide="ignore"):
+            log_z = np.log(z)
+        alpha = alpha.reshape(T, B, *self.I_shape)
+        return _certified(alpha, log_z, filtered, log_flush, batch, inputs.lik.log_scale)
 
     def _chain_backward(self, batch, inputs, fwd, beliefs, stats, weight):
         """The scaled backward pass over the chain: (smoothed, xi, xi0, posteriors,
-        worst drift per sequence); ``weight`` (B,) selects the sequences whose
+        uncertain per sequence); ``weight`` (B,) selects the sequences whose
         statistics are summed."""
         chain, (K0, K) = self.chain, inputs.chain[:2]
         T, B = batch.T, batch.B
@@ -711,7 +738,8 @@ class InterfaceEngine:
         posteriors = self._posterior_arrays(batch) if stats else {}
         scopes = {node: self.dbn.family_parents(node, 1) for node in posteriors}
         xi, xi0 = np.zeros((chain.n_I, chain.n_J)), np.zeros(chain.n_J)
-        z, dot = np.ones((T, B)), np.ones((T, B))
+        z, dot, top = np.ones((T, B)), np.ones((T, B)), np.ones((T, B))
+        floor = inputs.lik.log_floor.copy()  # of step t's products (see below)
         beta = np.ones((B, chain.n_I))
         alpha = fwd.alpha.reshape(T, B, -1)
         counts = batch.active_counts()
@@ -719,6 +747,12 @@ class InterfaceEngine:
             n = counts[t]
             b = beta[:n]
             dot[t, :n] = np.einsum("ij,ij->i", alpha[t, :n], b)
+            top[t, :n] = b.max(axis=1)
+            floor[t, :n] += _log_min_positive(b, axis=1) + (
+                _log_min_positive(alpha[t - 1, :n], axis=1) + inputs.chain.log_min_K
+                if t
+                else inputs.chain.log_min_K0
+            )
             w = e[t, :n] * (np.repeat(b, chain.n_H, axis=1) if chain.n_H > 1 else b)
             g = (alpha[t - 1, :n] @ K if t else K0) * w
             z[t, :n] = total = g.sum(axis=1)
@@ -737,8 +771,11 @@ class InterfaceEngine:
             if t:  # sequences that end at t - 1 keep beta = 1
                 nb = w @ K.T
                 beta[:n] = nb / np.where((s := nb.sum(axis=1)) > 0, s, 1.0)[:, None]
-        worst = _drift(z, dot, fwd, batch, inputs.lik.log_scale)
-        return smoothed, xi * K, xi0, posteriors, worst
+        log_flush = np.where(batch.valid() & (floor < _LOG_FLUSH), _LOG_FLUSH, -np.inf)
+        with np.errstate(divide="ignore"):
+            totals = BackwardTotals(np.log(z), np.log(dot), np.log(top), log_flush)
+        uncertain = _smoothing_uncertain(totals, fwd, batch, inputs.lik.log_scale)
+        return smoothed, xi * K, xi0, posteriors, uncertain
 
     def _chain_counts(self, xi, xi0) -> dict:
         counts: dict = {}
@@ -845,24 +882,24 @@ class InterfaceEngine:
         return path, log_m.sum(axis=0)
 
 
-def _certify(z: np.ndarray, batch: EncodedBatch, lik_scale: np.ndarray, flush=None):
-    """log c_t (T, B) from the scaled step normalisers z (T, B) (1 beyond a sequence's
-    end), and which sequences the bound of the module docstring cannot certify: with
-    S_s = sum_{u >= s} log z_u, r_T = delta * sum_s [step s may flush] exp(-S_s).
-
-    ``flush`` (T, B) bool marks the steps that may have flushed an entry (None: all)."""
+def _certified(alpha, log_z, filtered, log_flush, batch, lik_scale) -> ForwardResult:
+    """The scaled pass's :class:`ForwardResult` from its step totals log z_t (T, B)
+    and charges log delta_t (T, B): r_t = (r_{t-1} + delta_t) / z_t (the module
+    docstring), so with C_t = sum_{u <= t} log z_u,
+    log r_t = log sum_{s <= t} exp(log delta_s + C_{s-1}) - C_t."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        log_z = np.log(z)
         log_c = np.where(batch.valid(), log_z + lik_scale, 0.0)
-        tail = np.cumsum(log_z[::-1], axis=0)[::-1]
-        if flush is not None:
-            tail = np.where(flush, tail, np.inf)
-        peak = (-tail).max(axis=0)
-        safe = np.where(np.isfinite(peak), peak, 0.0)
-        log_bound = _LOG_FLUSH + peak + np.log(np.exp(-tail - safe).sum(axis=0))
-        log_bound = np.where(np.isnan(log_bound), -np.inf, log_bound)
-    uncertain = ~(np.isfinite(log_c).all(axis=0) & (log_bound <= _LOG_TOLERANCE))
-    return log_c, uncertain
+        C = np.cumsum(np.where(batch.valid(), log_z, 0.0), axis=0)
+        before = np.concatenate([np.zeros((1, C.shape[1])), C[:-1]])
+        log_error = np.logaddexp.accumulate(log_flush + before, axis=0) - C
+    certified = np.isfinite(log_c).all(axis=0) & (log_error[-1] <= _LOG_TOLERANCE)
+    return ForwardResult(alpha, log_c, filtered, ~certified, log_flush, log_error)
+
+
+def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
+    """Smallest finite entry over ``axes`` (0 where there is none)."""
+    m = np.where(np.isfinite(a), a, np.inf).min(axis=axes)
+    return np.where(np.isfinite(m), m, 0.0)
 
 
 def _log_min_positive(a: np.ndarray, axis: int) -> np.ndarray:
@@ -872,16 +909,62 @@ def _log_min_positive(a: np.ndarray, axis: int) -> np.ndarray:
     return np.where(np.isinf(m) & (m > 0), 0.0, m)
 
 
-def _drift(z, dot, fwd: ForwardResult, batch, lik_scale) -> np.ndarray:
-    """Largest disagreement (B,) between log P(y) through step t and through the last
-    step, from the backward pass's scaled totals z (T, B) and alpha_t . beta_t (T, B)
-    (see the module docstring); inf where a total vanished."""
+class BackwardTotals(NamedTuple):
+    """What a scaled backward pass measured at every step, each (T, B) in logs:
+    ``log_z`` its step total z^b_t = alpha^_{t-1} . beta~_{t-1} (beta~ before
+    normalisation; the slice-0 total at t = 0), ``log_dot`` alpha^_t . beta^_t,
+    ``log_top`` max beta^_t, ``log_flush`` the charge delta of steps whose products
+    may underflow (-inf elsewhere).  Messages are normalised to sum 1 (beta^ = 1 at a
+    sequence's last frame)."""
+
+    log_z: np.ndarray
+    log_dot: np.ndarray
+    log_top: np.ndarray
+    log_flush: np.ndarray
+
+
+def _smoothing_uncertain(bw: BackwardTotals, fwd: ForwardResult, batch, lik_scale):
+    """Which sequences (B,) a scaled forward-backward pass cannot certify.
+
+    Flushing only loses mass, so the error of every smoothed marginal and of log P(y),
+    relative to P(y), is at most eps_f + eps_b, the shares of P(y) of the mass each
+    pass flushed (module docstring):
+
+    - forward, at step s: at most delta_s / z^f_s in L1 against alpha^_s, whose share
+      is its product with the true beta_s <= max beta^_s + Q_s, over
+      P(y) >= alpha^_s . beta^_s;
+    - backward, at step s: at most delta_s / zb_s per entry against beta^_{s-1}
+      (zb_s = z^b_s / alpha^_{s-1} . beta^_{s-1}), whose share is at most
+      (1 + r_{s-1}) delta_s / z^b_s with r the forward's L1 bound;
+    - Q_t bounds max |beta_t - beta^_t| as r_t does for alpha (the backward step
+      never increases the max norm): Q_{t-1} = (Q_t + delta_t) / zb_t.
+
+    Each pass's own error may be large where the other's is (one hypothesis flushed in
+    both directions), which the cross terms r and Q carry.  Also required: log P(y)
+    through every step agrees with the forward's to ``_CHECK_TOLERANCE`` nats."""
+    valid = batch.valid()
+    T, B = valid.shape
     with np.errstate(divide="ignore", invalid="ignore"):
-        d = np.log(z) + lik_scale - fwd.log_c - np.log(dot)
-        d = np.where(batch.valid(), d, 0.0)
-        drift = np.cumsum(d[::-1], axis=0)[::-1]
-        worst = np.abs(drift).max(axis=0)
-    return np.where(np.isfinite(worst), worst, np.inf)
+        log_zf = fwd.log_c - lik_scale
+        d = np.where(valid, bw.log_z + lik_scale - fwd.log_c - bw.log_dot, 0.0)
+        worst = np.abs(np.cumsum(d[::-1], axis=0)[::-1]).max(axis=0)
+        # Q by a reversed scan: log Q_{t-1} = log sum_{s>=t} delta_s e^{D_{s+1}} - D_t,
+        # D_t = sum_{u>=t} log zb_u
+        log_zb = np.zeros((T, B))
+        log_zb[1:] = np.where(valid[1:], bw.log_z[1:] - bw.log_dot[:-1], 0.0)
+        D = np.concatenate([np.cumsum(log_zb[::-1], axis=0)[::-1], np.zeros((1, B))])
+        terms = bw.log_flush[1:] + D[2:]
+        acc = np.logaddexp.accumulate(terms[::-1], axis=0)[::-1]
+        log_Q = np.full((T, B), -np.inf)
+        log_Q[:-1] = acc - D[1:-1]
+        eps_f = fwd.log_flush - log_zf - bw.log_dot + np.logaddexp(bw.log_top, log_Q)
+        r_before = np.concatenate([np.full((1, B), -np.inf), fwd.log_error[:-1]])
+        eps_b = bw.log_flush - bw.log_z + np.logaddexp(0.0, r_before)
+        log_bound = np.logaddexp.reduce(
+            np.where(valid, np.logaddexp(eps_f, eps_b), -np.inf), axis=0
+        )
+    certified = (worst <= _CHECK_TOLERANCE) & (log_bound <= _LOG_TOLERANCE)
+    return ~certified
 
 
 def _exp_of(log_belief):

@@ -140,6 +140,26 @@ def test_possible_evidence_is_not_called_impossible(path):
     assert path_["Q"].tolist() == [1] * 171 and lp == pytest.approx(log_p, abs=1e-6)
 
 
+@pytest.mark.parametrize("path", PATHS)
+def test_a_hypothesis_flushed_in_both_directions_is_recovered(path):
+    """Identity transitions, three runs: at 8 (150 frames), at -6.5 (120), at 8 (80).
+    The state at 2 is the most likely path (the middle run decides), but the scaled
+    forward pass drops it during the first run (it trails the state at 5 by ~14 nats a
+    frame) and the backward pass during the last, so both passes agree on the wrong
+    state and log P(y) agrees through every step; only a bound that carries each
+    pass's error into the other's catches it (found by the hypothesis test below)."""
+    spec = _chain_spec(np.eye(4).tolist(), [-6.5, 2.0, 5.0, 8.0])
+    model = dbn.load(spec)
+    model.inference_path = path
+    y = np.r_[np.full(150, 8.0), np.full(120, -6.5), np.full(80, 8.0)]
+    seq = {"Y": y[:, None]}
+    ref = _reference(spec, y)
+    log_p, post, _ = log_forward_backward(*ref)
+    assert post[:, 1].min() > 1 - 1e-9  # the state at 2 holds every frame
+    np.testing.assert_allclose(model.predict_proba(seq)["Q"], post, atol=1e-6)
+    assert model.log_probability(seq) == pytest.approx(log_p, abs=1e-6)
+
+
 def test_truly_impossible_evidence_still_raises():
     spec = _chain_spec([[1.0, 0.0], [0.0, 1.0]], [0.0, 3.0], start=[1.0, 0.0])
     model = dbn.load(spec)
@@ -171,7 +191,14 @@ def conflicting_chains(draw):
     return _chain_spec(trans.tolist(), means.tolist()), y
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomized: CI runs the same examples every time (a failure reproduces); wider
+# searches run offline with HYPOTHESIS_UNDERFLOW_EXAMPLES=<n>
+@settings(
+    max_examples=int(os.environ.get("HYPOTHESIS_UNDERFLOW_EXAMPLES", 12)),
+    derandomize="HYPOTHESIS_UNDERFLOW_EXAMPLES" not in os.environ,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 @given(case=conflicting_chains(), path=st.sampled_from(PATHS))
 def test_random_chains_with_conflicting_runs_equal_log_space(case, path):
     spec, y = case
@@ -236,7 +263,12 @@ def _flat_reference(model, seq, T):
     return log_p, out
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=int(os.environ.get("HYPOTHESIS_UNDERFLOW_EXAMPLES", 8)),
+    derandomize="HYPOTHESIS_UNDERFLOW_EXAMPLES" not in os.environ,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 @given(seed=st.integers(0, 10_000), path=st.sampled_from(PATHS), run=st.integers(150, 400))
 def test_random_2tbns_with_conflicting_runs_equal_log_space(seed, path, run):
     """Random 2TBNs whose Gaussian node's means are pushed far apart, observed in two
