@@ -350,7 +350,7 @@ def draw_layout(layout: GraphLayout, path: str | os.PathLike) -> Path:
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle, FancyArrowPatch
 
-    from ._atomic import PICTURE_MARK, atomic_file
+    from .cli.outputs import PICTURE_MARK, atomic_file
 
     path = Path(path)
     xy = np.array([v["xy"] for v in layout.nodes.values()])

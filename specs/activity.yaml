@@ -308,7 +308,7 @@ observations:
     prior: {cov_prior_weight: 0.01, weight_prior: 1.0}
 
 # Obcl: the object class is constant over a sequence, so it is entered once, on the
-# task the sequence performs (models._sequence_obs: an exact h-transform of the top
+# task the sequence performs (models.hhmm.sequence_obs: an exact h-transform of the top
 # level), with P(object | task) learned from one count per training sequence; an
 # unseen task/object pair (a HANDOVER of the BOX) costs a bounded factor.  Entered in
 # every frame it multiplied its evidence by the sequence length (DESIGN.md).

@@ -1,4 +1,4 @@
-"""Tests of models.baselines on the tiny two-task world of test_recognizer."""
+"""Tests of models.activity.baselines on the tiny two-task world of test_recognizer."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from test_recognizer import TINY, tiny_sequence
 
-from models.baselines import FramewiseGMM, TaskHMMs
-from models.recognizer import split_by_repetition
+from models.activity.baselines import FramewiseGMM, TaskHMMs
+from models.activity.recognizer import split_by_repetition
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""End-to-end tests of the ``hhmm`` command line (models/cli.py, report.py, draw.py).
+"""End-to-end tests of the ``hhmm`` command line (models/cli/, activity/report.py, draw.py).
 
 Every command runs as a subprocess (``python -m models.cli``), as a user would run it.
 The recordings for ``train`` / ``evaluate`` / ``infer`` / ``stream`` are written here by
@@ -832,11 +832,12 @@ def test_failed_training_keeps_the_good_model(bad_inputs):
 
 def test_internal_error_exit_1_traceback_only_with_debug(monkeypatch, capsys, tmp_path):
     from models import cli
+    from models.cli import parser
 
     def boom(args):
         raise RuntimeError("something broke")
 
-    monkeypatch.setattr(cli, "_cmd_draw", boom)
+    monkeypatch.setattr(parser, "_cmd_draw", boom)
     assert cli.main(["draw", "-o", str(tmp_path / "x.png")]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "internal error" in err and "something broke" in err
@@ -846,7 +847,7 @@ def test_internal_error_exit_1_traceback_only_with_debug(monkeypatch, capsys, tm
 
 
 def test_atomic_directory_keeps_the_old_folder_on_failure(tmp_path):
-    from models._atomic import MARKER, atomic_directory
+    from models.cli.outputs import MARKER, atomic_directory
 
     target = tmp_path / "report"
     with atomic_directory(target) as tmp:

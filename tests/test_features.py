@@ -1,4 +1,4 @@
-"""Tests of models.features: the observation layer (quaternions, velocities, scaling)."""
+"""Tests of models.hhmm.features: the observation layer (quaternions, velocities, scaling)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import dbn
-from models.features import (
+from models.hhmm.features import (
     FeaturePipeline,
     ObservationFeatures,
     backward_difference,

@@ -339,7 +339,7 @@ def test_dataset_yaml(sequence_files, tmp_path, text):
 
 @pytest.fixture(scope="module")
 def recognizer():
-    from models.recognizer import Recognizer
+    from models.activity.recognizer import Recognizer
 
     return Recognizer()  # the built-in spec; the readers need its columns, not training
 
@@ -348,7 +348,7 @@ def recognizer():
 @given(data=st.data())
 def test_cli_data_checks(recognizer, sequence_files, tmp_path, data):
     """What ``hhmm train`` runs before EM: read the folder, check it against the model."""
-    from models import cli
+    from models.cli import common as cli
 
     with open(sequence_files["csv"], newline="") as fh:
         rows = list(csv.reader(fh))

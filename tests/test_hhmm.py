@@ -1,4 +1,4 @@
-"""Tests of models.hhmm: specs, compilation to a DBN, the flat HMM, and the engine.
+"""Tests of models.hhmm.model: specs, compilation to a DBN, the flat HMM, and the engine.
 
 References are independent of the code under test:
 
@@ -26,8 +26,8 @@ import yaml
 import dbn
 import dbn.cpds
 import models
-from models._compile import f_parents, q_parents
-from models.hhmm import HHMM, from_spec
+from models.hhmm.compile import f_parents, q_parents
+from models.hhmm.model import HHMM, from_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "specs" / "hhmm_bnt_reference.yaml"
@@ -482,7 +482,7 @@ def test_em_step_semantics_match_bnt_trace(reference, bnt):
                     node["initial"], n, node["parents"], [card[p] for p in node["parents"]]
                 )
                 init_tables[n] = c0.maximize({"counts": initial[n]}).table
-        from models._compile import read_parameters
+        from models.hhmm.compile import read_parameters
 
         read_parameters(model.structure, tables, init_tables)
         model.structure.observations[0].node["cpd"] = {"table": tables["O"].tolist()}

@@ -1,4 +1,4 @@
-"""Tests of models.recognizer: labels, splits, Tables IV/V, and learning on small data.
+"""Tests of models.activity.recognizer: labels, splits, Tables IV/V, and learning on small data.
 
 Small synthetic sequences generated here (a two-task world with 1-D Gaussian
 features) test the learning loop quickly; the simulator (tracking.world) gives one
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import dbn
-from models.recognizer import (
+from models.activity.recognizer import (
     DEFAULT_SPEC,
     Recognizer,
     confusion_matrix,
@@ -315,7 +315,7 @@ def test_sequence_observation_errors():
         Recognizer(spec)
     rec = Recognizer(_tiny_with_sequence_object())
     with pytest.raises(dbn.errors.EvidenceError, match="one value per sequence"):
-        from models._sequence_obs import sequence_value
+        from models.hhmm.sequence_obs import sequence_value
 
         sequence_value({"object": ["cup", "box"]}, rec.sequence_observations[0])
 
@@ -411,7 +411,7 @@ def _grammar_accepts(model, tasks_prims: list[tuple[str, str]]) -> bool:
 
 def test_activity_spec_accepts_every_simulated_task():
     world = pytest.importorskip("tracking.world")
-    from models.hhmm import from_spec
+    from models.hhmm.model import from_spec
 
     model = from_spec(DEFAULT_SPEC)
     assert model.levels == ["task", "primitive"]
@@ -432,7 +432,7 @@ def test_paper_protocol_on_the_simulator(tmp_path):
     world = pytest.importorskip("tracking.world")
     world.simulate_dataset(tmp_path / "data", reps=2, seed=3)
     rec = Recognizer()
-    from models.recognizer import load_sequences
+    from models.activity.recognizer import load_sequences
 
     seqs = load_sequences(tmp_path / "data")
     train, test = split_by_repetition(seqs)
@@ -455,8 +455,8 @@ def test_hhmm_beats_both_baselines_on_the_reduced_paper_protocol():
     1.0 (they give every frame the sequence's task, and APPRH / RETRT frames do not
     count), so the margin comes from sequences the HHMM gets right and they do not."""
     pytest.importorskip("tracking.world")
-    from models._paper_protocol import evaluate_split, simulate
-    from models.hhmm import load_spec
+    from models.activity.paper_protocol import evaluate_split, simulate
+    from models.hhmm.model import load_spec
 
     spec = load_spec(DEFAULT_SPEC)
     totals = {"hhmm_task": 0.0, "hmm_task": 0.0, "hhmm_prim": 0.0, "gmm_prim": 0.0}

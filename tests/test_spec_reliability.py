@@ -18,9 +18,9 @@ from dbn_helpers import UMBRELLA
 
 import dbn
 from dbn.errors import SpecError
-from models.features import ObservationFeatures
-from models.hhmm import from_spec
-from models.recognizer import Recognizer
+from models.activity.recognizer import Recognizer
+from models.hhmm.features import ObservationFeatures
+from models.hhmm.model import from_spec
 
 
 @contextmanager
@@ -619,7 +619,7 @@ def _reference_grammar(children, starts, exits, successors, self_loops, dur):
 @pytest.mark.parametrize("seed", range(12))
 def test_grammar_tables_equal_the_row_by_row_automaton(seed):
     """Sparse and dense grammars, with and without self loops: identical numbers."""
-    from models._spec import _Ctx, _grammar_tables
+    from models.hhmm.spec import _Ctx, _grammar_tables
 
     rng = np.random.default_rng(seed)
     n = int(rng.integers(1, 12))

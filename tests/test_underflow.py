@@ -300,10 +300,10 @@ GLITCH = Path(__file__).parent / "data" / "glitch"
 
 def _glitch_reference():
     """The recogniser's smoothed task and primitive posteriors on the glitched POUR, by
-    a log-space forward-backward over the model's flat HMM (models._flat), with the
+    a log-space forward-backward over the model's flat HMM (models.hhmm.flat), with the
     object class entered as the recogniser enters it."""
-    from models._sequence_obs import entry_factors, modulated_cpds, sequence_value
-    from models.recognizer import Recognizer, load_sequences
+    from models.activity.recognizer import Recognizer, load_sequences
+    from models.hhmm.sequence_obs import entry_factors, modulated_cpds, sequence_value
 
     model = dbn.load_model(GLITCH / "demo_model.npz")
     rec = Recognizer(model)

@@ -46,8 +46,8 @@ import numpy as np
 import dbn
 import dbn.cpds
 
-from ._compile import q_parents
-from ._spec import HHMMStructure, finish_node
+from .compile import q_parents
+from .spec import HHMMStructure, finish_node
 
 __all__ = [
     "SequenceObservation",

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ._atomic import atomic_file
+from ..cli.outputs import atomic_file
 from .recognizer import TASK_INDEPENDENT, Evaluation, top_truth
 
 __all__ = [
@@ -541,7 +541,7 @@ def write_report(
     Parameters
     ----------
     folder : path
-        An existing (normally temporary, see :func:`models._atomic.atomic_directory`)
+        An existing (normally temporary, see :func:`models.cli.outputs.atomic_directory`)
         folder.
     ev : Evaluation
         From :meth:`Recognizer.evaluate`.
@@ -604,7 +604,7 @@ def write_report(
             )
             files.append(f"{what}_confusion.png")
         if model_to_draw is not None:
-            from .draw import draw_model
+            from ..draw import draw_model
 
             draw_model(model_to_draw, folder / "dbn.png")
             files.append("dbn.png")

@@ -24,7 +24,7 @@ import numpy as np
 
 import dbn
 
-from .hhmm import HHMM, from_spec
+from ..hhmm.model import HHMM, from_spec
 from .recognizer import (
     DEFAULT_SPEC,
     TASK_INDEPENDENT,

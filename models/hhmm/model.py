@@ -31,10 +31,10 @@ import numpy as np
 import dbn
 import dbn.cpds
 
-from ._compile import compile_dbn, f_parents, q_parents, read_parameters
-from ._flat import FlatHMM, HiddenNode, build_flat_hmm
-from ._spec import FLAG_STATES, HHMMStructure, finish_node, parse_spec
+from .compile import compile_dbn, f_parents, q_parents, read_parameters
 from .features import FeaturePipeline, discrete_indices
+from .flat import FlatHMM, HiddenNode, build_flat_hmm
+from .spec import FLAG_STATES, HHMMStructure, finish_node, parse_spec
 
 __all__ = ["HHMM", "FlatHMM", "from_spec", "load_spec"]
 
@@ -397,7 +397,7 @@ class HHMM:
         return cpds, init
 
     def to_flat_hmm(self, finish_flags: bool = True, prune: bool = True) -> FlatHMM:
-        """The equivalent flat HMM over joint states (see :mod:`models._flat`).
+        """The equivalent flat HMM over joint states (see :mod:`models.hhmm.flat`).
 
         Parameters
         ----------

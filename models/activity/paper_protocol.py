@@ -1,7 +1,7 @@
 """The paper's evaluation on the simulator, with both baselines (a script).
 
-    python -m models._paper_protocol [--reps 4] [--seed 0] [--max-iter 10] [--tables]
-    python -m models._paper_protocol --seeds 1 2 3 4 5 6 --ablation --jobs 2
+    python -m models.activity.paper_protocol [--reps 4] [--seed 0] [--max-iter 10] [--tables]
+    python -m models.activity.paper_protocol --seeds 1 2 3 4 5 6 --ablation --jobs 2
 
 Simulates the 8 tasks x ``reps`` repetitions (tracking.world), trains on the first
 half of the repetitions of every task, tests on the rest, and prints the HHMM's

@@ -12,7 +12,7 @@ conventions of DATA_FORMAT.md and the evaluation protocol of the paper (sec. V):
   frame the top level gives to a task (``decode='sequence'``);
 * constant attributes of a sequence (the object class; the spec's
   ``sequence_observations``) are entered once, on the top level's choice
-  (:mod:`models._sequence_obs`);
+  (:mod:`models.hhmm.sequence_obs`);
 * observation nodes that depend on the task and the primitive back off to a shared
   primitive model for pairs the training data never showed (``backoff``);
 * evaluation gives Tables IV and V: row-normalised confusion matrices in percent,
@@ -39,14 +39,15 @@ import numpy as np
 import dbn
 import dbn.cpds
 
-from ._sequence_obs import (
+from ..hhmm.model import HHMM, from_spec
+from ..hhmm.sequence_obs import (
     SequenceObservation,
     entry_factors,
     modulated_cpds,
     parse_sequence_observations,
     sequence_value,
 )
-from .hhmm import HHMM, from_spec
+from ..resources import builtin_spec
 
 __all__ = [
     "DEFAULT_SPEC",
@@ -63,7 +64,7 @@ __all__ = [
 ]
 
 #: the paper's model
-DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "specs" / "activity.yaml"
+DEFAULT_SPEC = builtin_spec()
 #: primitives that belong to no task: the top level shows them too
 TASK_INDEPENDENT = ("APPRH", "RETRT")
 
@@ -328,7 +329,7 @@ class Recognizer:
                     f"level {name!r} is not in the spec {self.model.levels}"
                 )
         #: constant attributes of a sequence entered on the top-level choice (the spec's
-        #: ``sequence_observations``; see models._sequence_obs)
+        #: ``sequence_observations``; see models.hhmm.sequence_obs)
         self.sequence_observations: list[SequenceObservation] = parse_sequence_observations(
             self.model.structure.extra.get("sequence_observations"),
             self.model.structure,

@@ -169,7 +169,7 @@ class Observation:
     features : dict
         Observation-layer options (``derive``, ``lag``, ``quaternion``,
         ``standardize``, ``scaler``, ``weight``, ``every``) read by
-        :mod:`models.features`.
+        :mod:`models.hhmm.features`.
     """
 
     name: str

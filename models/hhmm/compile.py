@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ._spec import FLAG_STATES, HHMMStructure, finish_node
+from .spec import FLAG_STATES, HHMMStructure, finish_node
 
 __all__ = ["compile_dbn", "q_parents", "f_parents", "read_parameters"]
 
