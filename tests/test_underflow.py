@@ -298,16 +298,16 @@ def test_random_2tbns_with_conflicting_runs_equal_log_space(seed, path, run):
 GLITCH = Path(__file__).parent / "data" / "glitch"
 
 
-def _glitch_reference():
-    """The recogniser's smoothed task and primitive posteriors on the glitched POUR, by
-    a log-space forward-backward over the model's flat HMM (models.hhmm.flat), with the
-    object class entered as the recogniser enters it."""
+def _glitch_reference(path=GLITCH / "pour_03_glitch.csv"):
+    """The recogniser's smoothed task and primitive posteriors on the glitched POUR (or
+    the sequence in ``path``), by a log-space forward-backward over the model's flat HMM
+    (models.hhmm.flat), with the object class entered as the recogniser enters it."""
     from models.activity.recognizer import Recognizer, load_sequences
     from models.hhmm.sequence_obs import entry_factors, modulated_cpds, sequence_value
 
     model = dbn.load_model(GLITCH / "demo_model.npz")
     rec = Recognizer(model)
-    seq = load_sequences(GLITCH / "pour_03_glitch.csv")[0]
+    seq = load_sequences(path)[0]
     states = list(model.states(rec.top_level))
     key = tuple(sequence_value(seq, o) for o in rec.sequence_observations)
     factors = entry_factors(rec.sequence_observations, key, states)
@@ -375,6 +375,30 @@ def test_glitched_pour_equals_log_space_reference(tmp_path):
         states = rec.model.states(level)
         table = np.array([[float(r[f"p_{level}_{s}"]) for s in states] for r in rows])
         np.testing.assert_allclose(table, p, atol=2e-6)
+
+
+def test_two_glitched_pours_back_to_back_equal_log_space_reference(tmp_path):
+    """The glitched POUR twice in one file (446 frames; the scaled pass gave 360 rows of
+    zeros): the second POUR follows a task end, so the flushed hypothesis must come
+    back across a task boundary."""
+    import csv
+
+    with open(GLITCH / "pour_03_glitch.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    header, body = rows[0], rows[1:]
+    frame = header.index("frame")
+    path = tmp_path / "two_pours.csv"
+    with open(path, "w", newline="") as fh:
+        out = csv.writer(fh)
+        out.writerow(header)
+        for k, row in enumerate(body + body):
+            out.writerow([str(k) if i == frame else v for i, v in enumerate(row)])
+    rec, seq, ref = _glitch_reference(path)
+    got = rec.predict_proba([seq])[0]
+    assert len(got[rec.bottom_level]) == 2 * len(body)
+    for level, p in ref.items():
+        np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-9)
+        np.testing.assert_allclose(got[level], p, atol=1e-6)
 
 
 @pytest.mark.skipif(
