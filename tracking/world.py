@@ -51,7 +51,7 @@ from __future__ import annotations
 import itertools
 import os
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -97,11 +97,16 @@ GRASP = "GRASP"
 
 @dataclass(frozen=True)
 class Repeat:
-    """A group of primitives performed ``low`` to ``high`` times in a row."""
+    """A group of primitives performed ``low`` to ``high`` times in a row (``low = 0``
+    makes the group optional)."""
 
     primitives: tuple[str, ...]
     low: int
     high: int
+
+    def __post_init__(self):
+        if not (0 <= self.low <= self.high) or not self.primitives:
+            raise ValueError(f"Repeat: need primitives and 0 <= low <= high, got {self!r}")
 
 
 #: One grammar per task (Table II) over the primitives of Table III.
@@ -162,10 +167,17 @@ def _check_task(task: str, object_class: str | None = None, grasp: str | None = 
             raise ValueError(f"grasp: {grasp!r} is not allowed here (expected one of {allowed})")
 
 
-def _expand(task: str, grasp: str, repeats: dict[int, int]) -> list[str]:
-    """The grammar of ``task`` with ``grasp`` and a repeat count per Repeat position."""
+#: a task grammar: primitives (or GRASP) and Repeat groups, in order
+Grammar = tuple[str | Repeat, ...]
+
+
+def _expand(
+    task: str, grasp: str, repeats: dict[int, int], grammar: Grammar | None = None
+) -> list[str]:
+    """The grammar of ``task`` (default ``GRAMMARS[task]``) with ``grasp`` and a repeat
+    count per Repeat position."""
     out: list[str] = []
-    for k, step in enumerate(GRAMMARS[task]):
+    for k, step in enumerate(GRAMMARS[task] if grammar is None else grammar):
         if isinstance(step, Repeat):
             out.extend(list(step.primitives) * repeats[k])
         else:
@@ -173,7 +185,7 @@ def _expand(task: str, grasp: str, repeats: dict[int, int]) -> list[str]:
     return out
 
 
-def task_sequences(task: str) -> list[tuple[str, ...]]:
+def task_sequences(task: str, grammar: Grammar | None = None) -> list[tuple[str, ...]]:
     """Every primitive sequence the grammar of ``task`` allows (over all its objects,
     grasps and repeat counts).
 
@@ -181,6 +193,9 @@ def task_sequences(task: str) -> list[tuple[str, ...]]:
     ----------
     task : str
         One of TASKS.
+    grammar : tuple, optional
+        The task's grammar; default ``GRAMMARS[task]`` (a world's own grammar:
+        :attr:`tracking.worlds.World.grammars`).
 
     Returns
     -------
@@ -189,21 +204,26 @@ def task_sequences(task: str) -> list[tuple[str, ...]]:
     """
     _check_task(task)
     grasps = sorted({g for gs in TASK_GRASPS[task].values() for g in gs})
-    slots = [k for k, s in enumerate(GRAMMARS[task]) if isinstance(s, Repeat)]
-    ranges = [range(GRAMMARS[task][k].low, GRAMMARS[task][k].high + 1) for k in slots]
+    grammar = GRAMMARS[task] if grammar is None else grammar
+    slots = [k for k, s in enumerate(grammar) if isinstance(s, Repeat)]
+    ranges = [range(grammar[k].low, grammar[k].high + 1) for k in slots]
     out = set()
     for g in grasps:
         for counts in itertools.product(*ranges):
-            out.add(tuple(_expand(task, g, dict(zip(slots, counts, strict=True)))))
+            out.add(tuple(_expand(task, g, dict(zip(slots, counts, strict=True)), grammar)))
     return sorted(out)
 
 
-def grammar_transitions(task: str, *, independent: bool = True) -> dict:
+def grammar_transitions(
+    task: str, *, independent: bool = True, grammar: Grammar | None = None
+) -> dict:
     """The grammar of ``task`` as allowed starts, successors and ends.
 
     Parameters
     ----------
     task : str
+    grammar : tuple, optional
+        As :func:`task_sequences`.
     independent : bool
         Keep the task-independent APPRH / RETRT at the ends (default); with False they
         are dropped, which gives the task's sub-HMM of the paper's hierarchy.
@@ -216,7 +236,7 @@ def grammar_transitions(task: str, *, independent: bool = True) -> dict:
         run); ``end``: tuple of last primitives.
     """
     starts, ends, succ = set(), set(), {}
-    for seq in task_sequences(task):
+    for seq in task_sequences(task, grammar):
         if not independent:
             seq = tuple(p for p in seq if p not in ("APPRH", "RETRT"))
         starts.add(seq[0])
@@ -337,13 +357,15 @@ def _surface_points(name: str) -> np.ndarray:
 _POINTS = {name: _surface_points(name) for name in OBJECTS}
 
 
-def support_height(object_class: str, quaternion: np.ndarray) -> np.ndarray:
+def support_height(object_class: str, quaternion: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Height of the object's centre above the table when it rests in an orientation.
 
     Parameters
     ----------
     object_class : str
     quaternion : ndarray, shape (4,) or (T, 4)
+    scale : float
+        Size of the object instance relative to ``OBJECTS[object_class]`` (uniform).
 
     Returns
     -------
@@ -352,7 +374,8 @@ def support_height(object_class: str, quaternion: np.ndarray) -> np.ndarray:
         standing object this is ``OBJECTS[name].rest_height``.
     """
     q = np.asarray(quaternion, float)
-    z = np.einsum("...j,pj->...p", quat_to_matrix(q)[..., 2, :], _POINTS[object_class])
+    pts = _POINTS[object_class] if scale == 1.0 else _POINTS[object_class] * scale
+    z = np.einsum("...j,pj->...p", quat_to_matrix(q)[..., 2, :], pts)
     return -z.min(axis=-1)
 
 
@@ -448,8 +471,24 @@ _SHAPES: dict[tuple[str, str], _Shape] = {
 }
 
 
-def _top_of(object_class: str) -> float:
-    return float(_POINTS[object_class][:, 2].max())
+def _top_of(object_class: str, scale: float = 1.0) -> float:
+    top = float(_POINTS[object_class][:, 2].max())
+    return top if scale == 1.0 else top * scale
+
+
+def _scaled_shape(shape: _Shape, scale: float) -> _Shape:
+    """The grasp on an instance ``scale`` times the built-in size: distances from the
+    object's axis and heights scale, a top grasp's standoff above the lid does not."""
+    if scale == 1.0:
+        return shape
+    standoff = shape.standoff if shape.kind == "top" else shape.standoff * scale
+    return replace(
+        shape,
+        height=shape.height * scale,
+        standoff=standoff,
+        radius=shape.radius * scale,
+        grip=(shape.grip[0] * scale, shape.grip[1] * scale),
+    )
 
 
 #: the table area of tracking.render's default chessboard (9 x 6 inner corners of
@@ -457,10 +496,13 @@ def _top_of(object_class: str) -> float:
 _BOARD_AREA = ((-0.045, 0.245), (-0.045, 0.170))
 
 
-def _board_clearance(object_class: str, quaternion: np.ndarray, position: np.ndarray) -> float:
+def _board_clearance(
+    object_class: str, quaternion: np.ndarray, position: np.ndarray, scale: float = 1.0
+) -> float:
     """How far along +x the object must move for its outline to clear the board area
     by 2 cm (0 if it already does)."""
-    pts = _rotate(quaternion, _POINTS[object_class]) + position
+    pts = _POINTS[object_class] if scale == 1.0 else _POINTS[object_class] * scale
+    pts = _rotate(quaternion, pts) + position
     (x0, x1), (y0, y1) = _BOARD_AREA
     margin = 0.02
     if pts[:, 1].min() > y1 + margin or pts[:, 1].max() < y0 - margin:
@@ -477,14 +519,104 @@ _SECONDS = {
 }  # fmt: skip
 
 
-class _Performer:
-    """Builds one sequence segment by segment; the state is the last frame's pose."""
+#: direction names of :class:`Habits`, relative to the performer's body
+DIRECTIONS = ("left", "right", "away", "towards")
 
-    def __init__(self, task, object_class, grasp, rng: np.random.Generator, fps: float):
+
+@dataclass(frozen=True)
+class Habits:
+    """How one user performs the tasks (the defaults are the original world's user).
+
+    Directions are relative to the performer's body: ``left`` / ``right`` of it,
+    ``away`` from it / ``towards`` it, seen from the object.  They are given for the
+    right-handed performance this module simulates; a left-handed world
+    (:mod:`tracking.worlds`) mirrors the performance afterwards and swaps left and
+    right when it draws them.
+
+    Attributes
+    ----------
+    speed : float
+        Multiplies every duration (> 1 is slower).
+    duration_spread : float
+        Standard deviation of the log-normal factor on each segment's duration.
+    amplitude : float
+        Multiplies lift heights and carries.
+    tilt_scale : float
+        Multiplies tilt angles.
+    arc_scale : float
+        Multiplies the height of the reaching arcs.
+    pour_tilt, drink_tilt : str
+        Where the container's top tips when pouring / drinking (DIRECTIONS);
+        ``towards`` for drinking is to the mouth.
+    handover : str
+        Where the other person stands: ``across_or_right`` (either, per repetition),
+        ``away`` (across the table), ``left`` or ``right``.
+    shift : str
+        Where SHIFT puts the object (DIRECTIONS).
+    rack : str
+        Side of the dish rack (``left`` / ``right``).
+    """
+
+    speed: float = 1.0
+    duration_spread: float = 0.12
+    amplitude: float = 1.0
+    tilt_scale: float = 1.0
+    arc_scale: float = 1.0
+    pour_tilt: str = "left"
+    drink_tilt: str = "towards"
+    handover: str = "across_or_right"
+    shift: str = "away"
+    rack: str = "right"
+
+    def __post_init__(self):
+        for name in ("speed", "duration_spread", "amplitude", "tilt_scale", "arc_scale"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0 and (v > 0 or name == "duration_spread")):
+                raise ValueError(f"Habits.{name}: expected a positive number, got {v!r}")
+        allowed = {
+            "pour_tilt": DIRECTIONS,
+            "drink_tilt": DIRECTIONS,
+            "handover": ("across_or_right", "away", "left", "right"),
+            "shift": DIRECTIONS,
+            "rack": ("left", "right"),
+        }
+        for name, names in allowed.items():
+            if getattr(self, name) not in names:
+                raise ValueError(
+                    f"Habits.{name}: expected one of {names}, got {getattr(self, name)!r}"
+                )
+
+
+_DEFAULT_HABITS = Habits()
+
+
+class _Performer:
+    """Builds one sequence segment by segment; the state is the last frame's pose.
+
+    Everything the original world does is drawn from ``rng`` in the original order;
+    what other worlds add (habits, grammars, sizes) either multiplies by 1 there or
+    draws only where the original grammars never go, so the original world's
+    sequences stay bit-identical.
+    """
+
+    def __init__(
+        self,
+        task,
+        object_class,
+        grasp,
+        rng: np.random.Generator,
+        fps: float,
+        habits: Habits = _DEFAULT_HABITS,
+        grammar: Grammar | None = None,
+        scale: float = 1.0,
+    ):
         self.task, self.cls, self.grasp, self.rng, self.fps = task, object_class, grasp, rng, fps
+        self.habits, self.scale = habits, scale
+        self.grammar = GRAMMARS[task] if grammar is None else grammar
         self.chunks: list[tuple] = []
         self.grip = None  # (position (3,), quaternion (4,)) of the object in the palm frame
         self.params: dict = {}
+        self._placed = self._tilted = 0  # PUTBK / TILT segments so far
         self._plan()
 
     # ------------------------------------------------------------ sampling helpers
@@ -498,7 +630,10 @@ class _Performer:
 
     def _frames(self, seconds: float) -> int:
         # durations vary by about 12% between repetitions (log-normal)
-        return max(4, round(seconds * self.fps * self.rng.lognormal(0.0, 0.12)))
+        h = self.habits
+        return max(
+            4, round(seconds * h.speed * self.fps * self.rng.lognormal(0.0, h.duration_spread))
+        )
 
     def _move_frames(self, distance: float, extra: float = 0.0) -> int:
         # longer moves take longer (Fitts-like): ~1 s for a 35 cm reach
@@ -516,24 +651,25 @@ class _Performer:
         obj_xy = np.array([u(0.26, 0.48), u(0.06, 0.22)])
         # azimuth from the object towards the hand's rest: where the person is
         self.alpha = float(np.arctan2(*(self.rest[:2] - obj_xy)[::-1]))
-        shape = _SHAPES[(self.cls, self.grasp)]
+        shape = _scaled_shape(_SHAPES[(self.cls, self.grasp)], self.scale)
         # side grasps put the palm on the person's right of the object, thumb up; the
         # turned-over hand of APTWH (thumb down, forearm still from the person) can
         # only hold it from the left
-        twisted = "APTWH" in GRAMMARS[self.task]
+        twisted = "APTWH" in self.grammar
         side = -np.pi / 2 if twisted else np.pi / 2
         palm_az = self.alpha + side + shape.turn + rng.normal(0, 0.15)
         yaw = u(-np.pi, np.pi) if shape.yaw is None else palm_az + shape.yaw + rng.normal(0, 0.1)
         obj_q = _axis_angle(_UP, yaw)
-        obj_p = np.array([*obj_xy, support_height(self.cls, obj_q)])
+        obj_p = np.array([*obj_xy, support_height(self.cls, obj_q, self.scale)])
         # a user starts with the chessboard in view (DATA_FORMAT.md): an object that
         # would stand on it is pushed along +x, off the board
-        obj_p[0] += _board_clearance(self.cls, obj_q, obj_p)
+        obj_p[0] += _board_clearance(self.cls, obj_q, obj_p, self.scale)
 
         # the grasp pose in the table frame (the object stands upright)
         if shape.kind == "top":
             grip = _rotate(obj_q, np.array([*shape.grip, 0.0]))
-            pos = obj_p + grip + _UP * (_top_of(self.cls) + shape.standoff + u(-0.003, 0.005))
+            top = _top_of(self.cls, self.scale)
+            pos = obj_p + grip + _UP * (top + shape.standoff + u(-0.003, 0.005))
             quat = _frame(_horizontal(self.alpha + np.pi + rng.normal(0, 0.2)), _UP)
         else:
             out = _horizontal(palm_az)
@@ -631,7 +767,8 @@ class _Performer:
         extra = 0.3 if label == "APTWH" else 0.0  # turning the hand over takes time
         n = self._move_frames(np.linalg.norm(pos - self.hp), extra)
         fingers = self._jitter(_PRESHAPE)
-        self._free(label, n, pos, quat, fingers, arc=self._u(0.03, 0.08), finger_start=0.1)
+        arc = self._u(0.03, 0.08) * self.habits.arc_scale
+        self._free(label, n, pos, quat, fingers, arc=arc, finger_start=0.1)
 
     def grasp_object(self, label):
         pos, quat = self.grasp_pose
@@ -652,7 +789,10 @@ class _Performer:
         self._held(label, n, shift=shift, axis=axis, angle=angle)
 
     def putback(self, label):
-        target = np.array([*self.place, support_height(self.cls, self.oq)])
+        if self._placed:  # put down again (a world's grammar may repeat LIFT PUTBK)
+            self.place = self._place((0.08, 0.20), np.pi, 0.0)
+        self._placed += 1
+        target = np.array([*self.place, support_height(self.cls, self.oq, self.scale)])
         shift = target - self.op
         n = self._move_frames(np.linalg.norm(shift))
         self._held(label, n, shift=shift, arc=self.place_arc)
@@ -660,6 +800,9 @@ class _Performer:
     def tilt(self, label):
         # the top tips towards `tilt_dir`: rotation about the horizontal (z x dir)
         axis = np.cross(_UP, self.tilt_dir)
+        if self._tilted:  # tilting again (a world's grammar may repeat TILT UNTLT)
+            self.tilt_angle = self.first_tilt * self._u(0.6, 1.1)
+        self._tilted += 1
         angle, stop = self.tilt_angle, self.tilt_stop
         n = self._frames((0.5 + 0.35 * angle) / stop)
         self.tilt_pivot = self._wrist()
@@ -674,6 +817,10 @@ class _Performer:
         self._held(label, n, shift=drift, axis=axis, angle=-self.tilt_angle, pivot=self.tilt_pivot)
 
     def mvtou(self, label):
+        if self.task not in ("HNDOVR", "DRINK"):  # a world's grammar carries elsewhere
+            dist = self._u(0.12, 0.25) * self.habits.amplitude
+            shift = self.carry_dir * dist + _UP * self._u(0.0, 0.06)
+            self.carry_to = self.op + shift
         shift = self.carry_to - self.op
         n = self._move_frames(np.linalg.norm(shift))
         self._held(label, n, shift=shift, arc=self._u(0.0, 0.03))
@@ -757,47 +904,77 @@ class _Performer:
     }  # fmt: skip
 
     # --------------------------------------------------------------- task settings
-    def _task_settings(self):
+    def _task_settings(self, labels: list[str]):
         """Per-task amplitudes and targets (the variation between repetitions)."""
-        u, rng, task = self._u, self.rng, self.task
+        u, rng, task, h = self._u, self.rng, self.task, self.habits
         right = self.alpha + np.pi / 2  # the person's right, seen from the object
+        # azimuths (seen from the object) of the directions of Habits
+        toward = {"left": right + np.pi, "right": right, "away": right + np.pi / 2}
+        toward["towards"] = self.alpha
+
+        def lift(lo, hi):
+            return u(lo, hi) * h.amplitude
+
+        def tilt(lo, hi):
+            return np.radians(u(lo, hi)) * h.tilt_scale
+
         self.lift_lateral, self.aim, self.place_arc, self.inverted = np.zeros(3), 0.0, 0.0, None
+        self.carry_to, self.carry_dir, self.tilt_dir = None, None, None
         self.place = self._place()
-        self.lift_height = u(0.08, 0.14)
-        if task == "POUR":  # pour to the left into a glass next to the object
-            self.lift_height = u(0.16, 0.22)
-            self.tilt_dir = _horizontal(right + np.pi + rng.normal(0, 0.3))
+        self.lift_height = lift(0.08, 0.14)
+        if task == "POUR":  # pour (originally to the left) into a glass next to the object
+            self.lift_height = lift(0.16, 0.22)
+            self.tilt_dir = _horizontal(toward[h.pour_tilt] + rng.normal(0, 0.3))
             self.lift_lateral = self.tilt_dir * u(0.0, 0.05)
-            self.tilt_angle, self.tilt_stop = np.radians(u(70, 110)), u(0.5, 0.65)
-        elif task == "DRINK":  # to the mouth, tip towards the face, sip
+            self.tilt_angle, self.tilt_stop = tilt(70, 110), u(0.5, 0.65)
+        elif task == "DRINK":  # to the mouth, tip (originally) towards the face, sip
             mouth = np.array([self.rest[0] - u(0.05, 0.12), u(-0.28, -0.22), u(0.36, 0.43)])
             self.carry_to = mouth + np.array([0.0, u(0.05, 0.08), -u(0.05, 0.08)])
-            toward = (mouth - self.carry_to)[:2]
-            self.tilt_dir = np.array([*toward / np.linalg.norm(toward), 0.0])
-            self.tilt_angle, self.tilt_stop = np.radians(u(35, 60)), u(0.45, 0.6)
-        elif task == "HNDOVR":  # to someone across the table or on the right
-            az = rng.choice([right + np.pi / 2, right]) + rng.normal(0, 0.3)
+            to_mouth = (mouth - self.carry_to)[:2]
+            self.tilt_dir = np.array([*to_mouth / np.linalg.norm(to_mouth), 0.0])
+            if h.drink_tilt != "towards":
+                self.tilt_dir = _horizontal(toward[h.drink_tilt] + rng.normal(0, 0.3))
+            self.tilt_angle, self.tilt_stop = tilt(35, 60), u(0.45, 0.6)
+        elif task == "HNDOVR":  # to someone across the table or on the right (originally)
+            if h.handover == "across_or_right":
+                az = rng.choice([right + np.pi / 2, right]) + rng.normal(0, 0.3)
+            else:
+                az = toward[h.handover] + rng.normal(0, 0.3)
             self.carry_dir = _horizontal(az)
             lifted = self.op + _UP * self.lift_height
             self.carry_to = lifted + self.carry_dir * u(0.22, 0.32) + _UP * u(0.06, 0.14)
-        elif task == "SHIFT":  # somewhere else on the table, away from the person
-            self.lift_height = u(0.05, 0.10)
-            self.place = self._place((0.15, 0.30), np.pi / 2, right + np.pi / 2)
+        elif task == "SHIFT":  # somewhere else on the table (originally away from the person)
+            self.lift_height = lift(0.05, 0.10)
+            spread = np.pi / 2 if h.shift == "away" else 0.5
+            reach = (0.10, 0.20) if h.shift == "towards" else (0.15, 0.30)
+            self.place = self._place(reach, spread, toward[h.shift])
             self.place_arc = u(0.02, 0.05)
-        elif task == "DSHWSH":  # into the rack on the right, upside down
-            self.lift_height = u(0.10, 0.16)
-            self.place = self._place((0.18, 0.30), 0.4, right)
+        elif task == "DSHWSH":  # into the rack (originally on the right), upside down
+            self.lift_height = lift(0.10, 0.16)
+            self.place = self._place((0.18, 0.30), 0.4, toward[h.rack])
             self.place_arc = u(0.03, 0.06)
         elif task == "SPRAY":
-            self.lift_height, self.aim = u(0.12, 0.20), u(-0.4, 0.4)
+            self.lift_height, self.aim = lift(0.12, 0.20), u(-0.4, 0.4)
         elif task == "SPRINKLE":
-            self.lift_height = u(0.12, 0.18)
+            self.lift_height = lift(0.12, 0.18)
+        # what a world's grammar adds: drawn only then, so the original stream is kept
+        if "TILT" in labels and self.tilt_dir is None:  # a spray aimed down, a shaker tipped
+            self.tilt_dir = _horizontal(toward["away"] + rng.normal(0, 0.3))
+            big = task == "SPRINKLE"
+            self.tilt_angle = tilt(100, 140) if big else tilt(20, 45)
+            self.tilt_stop = u(0.5, 0.65)
+        if "MVTOU" in labels and self.carry_to is None:  # carried before the action
+            az = {"POUR": toward[h.pour_tilt], "DSHWSH": toward[h.rack]}.get(task)
+            az = toward[h.shift] if task == "SHIFT" else az
+            az = toward["away"] if az is None else az
+            self.carry_dir = _horizontal(az + rng.normal(0, 0.3))
         self.params.update(lift_height=float(self.lift_height))
-        if task in ("POUR", "DRINK"):
+        if "TILT" in labels:
+            self.first_tilt = self.tilt_angle
             self.params.update(tilt_degrees=float(np.degrees(self.tilt_angle)))
 
     def perform(self, labels: list[str]) -> None:
-        self._task_settings()
+        self._task_settings(labels)
         for label in labels:
             self._ACTIONS[label](self, label)
 
@@ -809,6 +986,9 @@ def simulate_task(
     *,
     grasp: str | None = None,
     fps: float = DEFAULT_FPS,
+    habits: Habits | None = None,
+    grammar: Grammar | None = None,
+    object_scale: float = 1.0,
 ) -> Trajectory:
     """Simulate one performance of ``task``: the ground truth of hand and object.
 
@@ -823,6 +1003,15 @@ def simulate_task(
     grasp : str, optional
         One of ``TASK_GRASPS[task][object_class]``; default drawn at random.
     fps : float
+    habits : Habits, optional
+        The user's speed, style and direction conventions; default the original
+        world's (``Habits()``).
+    grammar : tuple, optional
+        The task's grammar (primitives, ``GRASP`` and :class:`Repeat` groups); default
+        ``GRAMMARS[task]``.  Its primitives must be ones the simulator can perform
+        (any of the 19) and no primitive may follow itself.
+    object_scale : float
+        Size of the object instance relative to ``OBJECTS[object_class]``.
 
     Returns
     -------
@@ -846,13 +1035,26 @@ def simulate_task(
     if grasp is None:
         grasp = str(rng.choice(TASK_GRASPS[task][object_class]))
     _check_task(task, object_class, grasp)
+    if not (np.isfinite(object_scale) and object_scale > 0):
+        raise ValueError(f"object_scale must be a positive number, got {object_scale!r}")
+    grammar = GRAMMARS[task] if grammar is None else tuple(grammar)
     repeats = {
         k: int(rng.integers(s.low, s.high + 1))
-        for k, s in enumerate(GRAMMARS[task])
+        for k, s in enumerate(grammar)
         if isinstance(s, Repeat)
     }
-    performer = _Performer(task, object_class, grasp, rng, float(fps))
-    performer.perform(_expand(task, grasp, repeats))
+    labels = _expand(task, grasp, repeats, grammar)
+    bad = [p for p in labels if p not in _Performer._ACTIONS]
+    if bad or any(a == b for a, b in itertools.pairwise(labels)):
+        raise ValueError(
+            f"grammar of {task}: {' '.join(labels)} has "
+            + (f"unknown primitives {bad}" if bad else "a primitive following itself")
+        )
+    habits = _DEFAULT_HABITS if habits is None else habits
+    performer = _Performer(
+        task, object_class, grasp, rng, float(fps), habits, grammar, object_scale
+    )
+    performer.perform(labels)
 
     labels, hp, hq, fg, op, oq, held = zip(*performer.chunks, strict=True)
     lengths = [len(h) for h in hp]
