@@ -549,8 +549,9 @@ class Habits:
         Where the container's top tips when pouring / drinking (DIRECTIONS);
         ``towards`` for drinking is to the mouth.
     handover : str
-        Where the other person stands: ``across_or_right`` (either, per repetition),
-        ``away`` (across the table), ``left`` or ``right``.
+        Where the other person stands: ``across_or_right`` / ``across_or_left``
+        (across the table or on that side, drawn per repetition), ``away`` (across
+        the table), ``left`` or ``right``.
     shift : str
         Where SHIFT puts the object (DIRECTIONS).
     rack : str
@@ -576,7 +577,7 @@ class Habits:
         allowed = {
             "pour_tilt": DIRECTIONS,
             "drink_tilt": DIRECTIONS,
-            "handover": ("across_or_right", "away", "left", "right"),
+            "handover": ("across_or_right", "across_or_left", "away", "left", "right"),
             "shift": DIRECTIONS,
             "rack": ("left", "right"),
         }
@@ -938,6 +939,8 @@ class _Performer:
         elif task == "HNDOVR":  # to someone across the table or on the right (originally)
             if h.handover == "across_or_right":
                 az = rng.choice([right + np.pi / 2, right]) + rng.normal(0, 0.3)
+            elif h.handover == "across_or_left":
+                az = rng.choice([right + np.pi / 2, right + np.pi]) + rng.normal(0, 0.3)
             else:
                 az = toward[h.handover] + rng.normal(0, 0.3)
             self.carry_dir = _horizontal(az)

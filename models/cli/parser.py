@@ -75,8 +75,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = command("simulate", "simulate a labelled dataset folder (DATA_FORMAT.md)")
     p.add_argument("--out", required=True, help="dataset folder")
-    p.add_argument("--reps", type=_positive_int, default=4, help="repetitions per task (4)")
+    p.add_argument(
+        "--reps",
+        type=_positive_int,
+        default=None,
+        help="repetitions per task (4; 8 with --world W other than 0)",
+    )
     p.add_argument("--seed", type=_seed, default=0, help="seed (0)")
+    p.add_argument(
+        "--world",
+        type=_seed,
+        default=None,
+        help="simulated world (tracking.worlds; 0 is the original world, the default)",
+    )
     p.add_argument(
         "--render",
         action="store_true",

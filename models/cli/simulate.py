@@ -10,7 +10,7 @@ from pathlib import Path
 from dbn import Progress  # the engine's bar: one look for every bar of the CLI
 from tracking.pipeline import render_and_track, rig_calibration, write_named_recording
 
-from .common import EXIT_OK, _bar, log
+from .common import EXIT_OK, BadInput, _bar, log
 from .outputs import (
     give_user_mode,
 )
@@ -42,24 +42,39 @@ def _in_workers(fn, items: list[tuple], jobs: int, bar: Progress) -> list:
 
 
 def _simulate_into(
-    folder: Path, reps: int, seed: int, quiet: bool, render: str | None, jobs: int
+    folder: Path,
+    reps: int,
+    seed: int,
+    quiet: bool,
+    render: str | None,
+    jobs: int,
+    world: int | None = None,
 ) -> None:
     """Simulate a labelled dataset into ``folder`` (empty).
 
     ``render``: None writes the simulator's sensor-model features; ``'recordings'``
     also writes an RGB-D recording per sequence under ``recordings/``; ``'track'``
     replaces the features by those the tracker recovers from rendered frames.
+    ``world``: a world of :mod:`tracking.worlds` (its dataset.yaml records it); None
+    is the original world without the record.
     """
     from tracking.io import write_dataset
     from tracking.scene import TASKS
     from tracking.world import simulate_dataset, simulate_trajectories
+    from tracking.worlds import draw_world, simulate_world_dataset
 
+    if world is not None and world != 0 and render is not None:
+        raise BadInput("--render draws the original world's scene only: drop --world or --render")
+    drawn = None if world is None else draw_world(world)
     if render != "track":
         with _bar(len(TASKS), "simulate", quiet) as bar:
             for task in TASKS:
                 # one task at a time for the progress bar: sequence (task, r) depends only
                 # on the seed, the task and r, so the dataset is the same as in one call
-                simulate_dataset(folder, reps=reps, seed=seed, tasks=[task], overwrite=True)
+                if drawn is None:
+                    simulate_dataset(folder, reps=reps, seed=seed, tasks=[task], overwrite=True)
+                else:
+                    simulate_world_dataset(folder, drawn, reps, seed, [task], overwrite=True)
                 bar.update(1, task)
     if render is None:
         return
@@ -110,6 +125,9 @@ def _refuse_clash(out: Path, clash: list[str]) -> None:
 
 def _cmd_simulate(args) -> int:
     out = Path(args.out)
+    world = getattr(args, "world", None)
+    if args.reps is None:  # the original world's 4, 8 in any other (train 1-4, test 5-8)
+        args.reps = 4 if not world else 8
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(20, "exists and is not a folder", str(out))
     if out.is_dir() and not args.force:
@@ -129,6 +147,7 @@ def _cmd_simulate(args) -> int:
             args.quiet,
             "recordings" if args.render else None,
             args.jobs,
+            world,
         )
         made = sorted(p.name for p in stage.iterdir())
         if not out.exists():
