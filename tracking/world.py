@@ -34,8 +34,13 @@ and ends at rest:
   oscillation; PERLTGR flexes the index finger on the trigger 2-5 times; RELSE opens
   the hand and backs off.
 
-Durations are drawn around realistic means at 30 fps (moves grow with distance), and
-so are amplitudes, start poses, object placement and the grasp where the grammar
+Other worlds (:mod:`tracking.worlds`) pass their own grammar (optional and repeated
+:class:`Repeat` groups, other orders of the same primitives), :class:`Habits` (speed,
+style, direction conventions) and object sizes to :func:`simulate_task`; the
+defaults are the original world, whose sequences do not change.
+
+Durations are drawn around realistic means in seconds (moves grow with distance),
+and so are amplitudes, start poses, object placement and the grasp where the grammar
 allows several, so that repetitions differ.  :func:`trajectory_features` turns the
 ground truth into the DATA_FORMAT feature table with tracker-like noise (correlated
 mm-level position noise, small angle noise), NaN dropout runs and one-frame glitches.
@@ -75,6 +80,9 @@ from .scene import (
 __all__ = [
     "GRASP",
     "Repeat",
+    "Grammar",
+    "DIRECTIONS",
+    "Habits",
     "GRAMMARS",
     "TASK_OBJECTS",
     "TASK_GRASPS",

@@ -14,20 +14,21 @@ What a world draws (world 0's value first, then the range the others draw from)
   optional and repeated groups in orders the original grammars forbid, over the same
   19 primitives and 8 tasks (so the paper's spec can be trained on every world):
 
-  - POUR: the original; ``(TILT UNTLT){1,a}`` (pouring in two or three goes); a
-    carry to the glass first, ``MVTOU (TILT UNTLT){1,a}``;
-  - HNDOVR: the original; without the LIFT (straight into the carry);
+  - POUR: the original; ``(TILT UNTLT){1,a}`` (pouring in two or three goes);
+    ``LIFT (MVTOU){0,1} (TILT UNTLT){1,a}`` (carried to the glass, or not);
+  - HNDOVR: the original; ``(LIFT){0,1} MVTOU`` (straight into the carry, or not);
   - TLUSE: the original ``(RAITL LWRTL){2,4}`` or ``{l,h}`` with 1 <= l <= 3,
-    l <= h <= l + 3; a carry to the nail first;
+    l <= h <= l + 3, with or without an optional carry to the nail first;
   - SPRAY: the original; ``TILT PERLTGR UNTLT`` (tilting the bottle before
-    spraying); a carry first; ``(TILT PERLTGR UNTLT){1,2}``;
-  - DSHWSH: the original (APTWH first); a carry before the INVRT; APPRH instead of
-    APTWH (turning the object over only once it is held);
-  - DRINK: the original; ``(TILT UNTLT){1,a}`` (several sips); without the LIFT;
+    spraying); ``LIFT (MVTOU){0,1} PERLTGR``; ``(TILT PERLTGR UNTLT){1,2}``;
+  - DSHWSH: the original (APTWH first); ``LIFT (MVTOU){0,1} INVRT``; APPRH instead
+    of APTWH (turning the object over only once it is held);
+  - DRINK: the original; ``MVTOU (TILT UNTLT){1,a}`` (several sips);
+    ``(LIFT){0,1} MVTOU TILT UNTLT``;
   - SHIFT: the original; ``(LIFT PUTBK){1,2}`` (lifted and put down twice);
-    ``LIFT MVTOU PUTBK``; ``(LIFT MVTOU PUTBK){1,2}``;
+    ``LIFT (MVTOU){0,1} PUTBK``; ``(LIFT MVTOU PUTBK){1,2}``;
   - SPRINKLE: the original ``INVRT SHAKE INVRT``; ``TILT SHAKE UNTLT`` (tipped, not
-    turned over); a carry over the food first;
+    turned over); ``LIFT (MVTOU){0,1} INVRT SHAKE INVRT`` (over the food);
 
   with ``a`` in 2-3.  Grammars are written in ``dataset.yaml`` as strings:
   ``GRASP`` for the grasp, ``(A B){l,h}`` for a group performed l to h times.
