@@ -405,7 +405,14 @@ class DynamicBayesianNetwork:
             start = (dict(self.cpds), dict(self.initial_cpds))
             if uninitialised:
                 self._initialise(batch, rng)
-            monitor = run_em(self, chunks, max_iter, tol, n_jobs, executor, progress, "EM")
+            monotone = all(
+                c.em_monotone
+                for c in (*self.cpds.values(), *self.initial_cpds.values())
+                if c is not None
+            )
+            monitor = run_em(
+                self, chunks, max_iter, tol, n_jobs, executor, progress, "EM", monotone
+            )
             if best is None or monitor.history[-1] > best[0]:
                 best = (
                     monitor.history[-1],

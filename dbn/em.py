@@ -45,9 +45,12 @@ class ConvergenceMonitor:
     tol: float = 1e-4
     max_iter: int = 100
     history: list[float] = field(default_factory=list)
+    #: False when some CPD's M-step is not an EM step (``CPD.em_monotone``): a decrease
+    #: is then expected and not reported
+    monotone: bool = True
 
     def report(self, log_likelihood: float) -> None:
-        if self.history:
+        if self.history and self.monotone:
             prev = self.history[-1]
             if log_likelihood < prev - 1e-9 * max(1.0, abs(prev)):
                 warnings.warn(
@@ -98,19 +101,22 @@ def run_em(
     executor: cf.Executor | None = None,
     progress: bool = False,
     desc: str = "EM",
+    monotone: bool = True,
 ) -> ConvergenceMonitor:
     """Run EM on ``model`` in place.
 
     ``model`` provides ``_e_step(chunk) -> (stats, log_likelihood)``,
     ``_m_step(stats)`` and ``_spec_for_workers()``; ``chunks`` is a list of encoded data
     units (records batches or sequences), split over workers when parallel.
+    ``monotone`` False silences the decrease warning (a CPD whose M-step is not an EM
+    step, see ``CPD.em_monotone``).
 
     Returns the monitor; ``monitor.history[i]`` is the log-likelihood under the
     parameters before the i-th M-step (as BNT's ``LL`` trace), and the last entry is the
     log-likelihood of the final parameters.
     """
     _validate_fit_args(max_iter, tol, n_jobs)
-    monitor = ConvergenceMonitor(tol=tol, max_iter=max_iter + 1)
+    monitor = ConvergenceMonitor(tol=tol, max_iter=max_iter + 1, monotone=monotone)
     own_pool = None
     if executor is None and n_jobs != 1:
         import os

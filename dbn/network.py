@@ -431,7 +431,8 @@ class BayesianNetwork:
         ) and not any(c.has_latent for c in self.cpds.values())
         if complete:
             max_iter = min(max_iter, 1)  # the likelihood surface is concave per CPD: one M-step
-        monitor = run_em(self, chunks, max_iter, tol, n_jobs, executor, progress, "EM")
+        monotone = all(c.em_monotone for c in self.cpds.values() if c is not None)
+        monitor = run_em(self, chunks, max_iter, tol, n_jobs, executor, progress, "EM", monotone)
         self.history_ = monitor.history
         return self
 

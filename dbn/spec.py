@@ -280,21 +280,23 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
         path = f"nodes.{name}"
         if not isinstance(body, Mapping):
             raise SpecError(path, "must be a mapping (type, states/dim, parents, cpd)", source)
-        unknown = set(body) - _NODE_KEYS
-        if unknown:
-            raise SpecError(
-                path, f"unknown keys {sorted(unknown)} (allowed: {sorted(_NODE_KEYS)})", source
-            )
-        if not dynamic:
-            for key in ("previous", "initial"):
-                if key in body:
-                    raise SpecError(f"{path}.{key}", "only allowed in 'kind: dbn' specs", source)
         ntype = body.get("type", "discrete")
         if not isinstance(ntype, str) or ntype not in known_types:
             raise SpecError(
                 f"{path}.type", f"unknown type '{ntype}' (known: {sorted(known_types)})", source
             )
-        discrete = cpd_class(_TYPE_ALIASES.get(ntype, ntype)).discrete
+        cls = cpd_class(_TYPE_ALIASES.get(ntype, ntype))
+        allowed = _NODE_KEYS | set(cls.node_options)  # a CPD type may add node options
+        unknown = set(body) - allowed
+        if unknown:
+            raise SpecError(
+                path, f"unknown keys {sorted(unknown)} (allowed: {sorted(allowed)})", source
+            )
+        if not dynamic:
+            for key in ("previous", "initial"):
+                if key in body:
+                    raise SpecError(f"{path}.{key}", "only allowed in 'kind: dbn' specs", source)
+        discrete = cls.discrete
         if discrete:
             states = body.get("states")
             if states is None and "card" in body:
@@ -312,6 +314,9 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
             dim = count(body.get("dim"), f"{path}.dim", source, maximum=10**4)
             var = Variable(str(name), dim=dim, type=ntype)
         extra = _node_extra(body, path, source)
+        for key, check in cls.node_options.items():
+            if key in body:
+                extra[key] = check(body[key], f"{path}.{key}", source)
         cpd = body.get("cpd")
         initial = body.get("initial")
         for key, val in (("cpd", cpd), ("initial", initial)):

@@ -8,6 +8,16 @@ semantics (bad parameters, tabular fixed/tied rows, degenerate EM) follow.
 
 Tolerances on random quantities are a few standard errors of the estimate at the sample
 size used, with fixed seeds, so the tests are deterministic and not fragile.
+
+Where the contract cannot hold for a type, the suite says so where it branches:
+
+- ``hybrid`` (a classifier's posterior divided by the state prior) is a *scaled*
+  likelihood, not a density: ``sample`` refuses with a ParameterError, so its values are
+  drawn from the Gaussian mixture in the case's ``draw``; its statistics are gathered
+  rows (``Rows``) that grow with the data, compared as canonical tables; its M-step fits
+  a classifier, so the generative checks (parameters recovered, EM never decreasing the
+  likelihood) are replaced by their discriminative counterparts (posteriors recovered)
+  here and in tests/test_hybrid_cpd.py.
 """
 
 from __future__ import annotations
@@ -28,6 +38,7 @@ from dbn.cpds import (
     DegenerateEMWarning,
     DeterministicCPD,
     GaussianCPD,
+    HybridCPD,
     TabularCPD,
     add_stats,
     cpd_class,
@@ -50,6 +61,9 @@ class Case:
     parents: tuple[str, ...] = ()
     parent_cards: tuple[int, ...] = ()
     node: dict = field(default_factory=dict)
+    #: for a type that cannot sample (hybrid): a Gaussian mixture (means (P, D), shared
+    #: covariance (D, D)) whose components, one per parent configuration, give the values
+    draw: tuple | None = None
 
     def make(self, **overrides: Any) -> CPD:
         data = {**self.data, **overrides}
@@ -153,12 +167,60 @@ def _build_cases() -> list[Case]:
             node={"dim": 1, "components": 3, "covariance": "full"},
         )
     )
+    cases += _hybrid_cases(rng)
     return cases
+
+
+def _hybrid_cases(rng: np.random.Generator) -> list[Case]:
+    """Logistic regression whose posterior is exactly that of an equal-covariance
+    Gaussian mixture with uniform weights (linear discriminant analysis), so its scaled
+    likelihood is log N(x; mu_q, S) - log p(x); and a small MLP with random weights."""
+    D = 3
+    means = np.array([[0.0, 0.0, 0.0], [2.0, -1.0, 1.0], [-1.5, 1.5, 0.5]])
+    S = _spd(rng, D)
+    Si = np.linalg.inv(S)
+    W_x, b_x = Si @ means.T, -0.5 * np.einsum("pd,de,pe->p", means, Si, means)
+    m, sc = np.array([0.5, -0.2, 0.3]), np.array([1.5, 0.8, 1.2])
+    # logits = z W_z + b_z with z = (x - m) / sc
+    W_z, b_z = sc[:, None] * W_x, b_x + m @ W_x
+    linear = {
+        "W": W_z.tolist(),
+        "b": b_z.tolist(),
+        "mean": m.tolist(),
+        "scale": sc.tolist(),
+        "state_prior": [1 / 3] * 3,
+    }
+    H = 4
+    mlp = {
+        "W": rng.standard_normal((H, 4)).tolist(),
+        "b": rng.standard_normal(4).tolist(),
+        "mean": [0.1, -0.1],
+        "scale": [1.0, 2.0],
+        "state_prior": rng.dirichlet(np.ones(4) * 5).tolist(),
+        "W_hidden": rng.standard_normal((2, H)).tolist(),
+        "b_hidden": rng.standard_normal(H).tolist(),
+        "hidden": H,
+    }
+    mlp_means = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 2.0], [0.0, -2.0]])
+    return [
+        Case("hybrid-linear", "hybrid", linear, ("Q",), (3,), {"dim": D}, (means, S)),
+        Case(
+            "hybrid-mlp",
+            "hybrid",
+            mlp,
+            ("A", "B"),
+            (2, 2),
+            {"dim": 2, "hidden": H},
+            (mlp_means, np.eye(2)),
+        ),
+    ]
 
 
 CASES = _build_cases()
 CONTINUOUS = [c for c in CASES if not c.discrete]
 LEARNABLE = [c for c in CASES if c.type != "deterministic"]
+#: the generative types: EM on them is maximum likelihood and they can sample
+GENERATIVE = [c for c in LEARNABLE if c.type != "hybrid"]
 
 
 def _ids(cases):
@@ -210,6 +272,8 @@ def _reference_log_likelihood(case: Case, values: np.ndarray) -> np.ndarray:
             for n, v in enumerate(values):
                 out[n] = 0.0 if v < 0 else np.log(table[:, v])
         return out
+    if case.type == "hybrid":
+        return _hybrid_reference(case, values)
     w, mu, full = _mixture(case)
     for n, x in enumerate(values):
         o = ~np.isnan(x)
@@ -224,10 +288,28 @@ def _reference_log_likelihood(case: Case, values: np.ndarray) -> np.ndarray:
     return out
 
 
+def _hybrid_reference(case: Case, values: np.ndarray) -> np.ndarray:
+    """log softmax(logits) - log prior from the spec data, missing components imputed by
+    the standardisation's mean, wholly missing rows 0."""
+    d = case.data
+    z = (values - np.asarray(d["mean"])) / np.asarray(d["scale"])
+    z = np.nan_to_num(z, nan=0.0)
+    if "W_hidden" in d:
+        z = np.tanh(z @ np.asarray(d["W_hidden"]) + np.asarray(d["b_hidden"]))
+    logits = z @ np.asarray(d["W"]) + np.asarray(d["b"])
+    out = logits - logsumexp(logits, axis=1, keepdims=True) - np.log(d["state_prior"])
+    out[np.isnan(values).all(axis=1)] = 0.0
+    return out
+
+
 def _draw(case: Case, cpd: CPD, rng, n: int, missing: float = 0.0):
     """Parent configurations (n,) and child values with a fraction of missing entries."""
     config = rng.integers(case.n_configs, size=n)
-    values = cpd.sample(config, rng)
+    if case.draw is not None:  # a scaled likelihood cannot be sampled from
+        means, cov = case.draw
+        values = means[config] + rng.multivariate_normal(np.zeros(len(cov)), cov, size=n)
+    else:
+        values = cpd.sample(config, rng)
     if missing:
         if case.discrete:
             values = np.where(rng.random(n) < missing, -1, values)
@@ -312,6 +394,10 @@ def test_sample_frequencies(case):
     sample mean and covariance within 5 standard errors of the mixture's moments."""
     cpd = case.make()
     rng = np.random.default_rng(4)
+    if case.type == "hybrid":  # the contract does not hold: nothing to sample from
+        with pytest.raises(ParameterError, match="no distribution to sample from"):
+            cpd.sample(np.zeros(3, dtype=int), rng)
+        return
     n = 20_000
     for p in range(case.n_configs):
         x = cpd.sample(np.full(n, p), rng)
@@ -340,6 +426,8 @@ def test_sample_frequencies(case):
 def test_sample_is_reproducible(case):
     cpd = case.make()
     config = np.arange(10) % case.n_configs
+    if case.type == "hybrid":  # refuses to sample (test_sample_frequencies)
+        return
     a = cpd.sample(config, np.random.default_rng(5))
     b = cpd.sample(config, np.random.default_rng(5))
     np.testing.assert_array_equal(a, b)
@@ -366,7 +454,8 @@ def test_accumulate_in_chunks_equals_at_once(case):
         )
     assert set(whole) == set(cpd.init_stats())
     for key in whole:
-        assert whole[key].shape == cpd.init_stats()[key].shape
+        if case.type != "hybrid":  # gathered rows (Rows) grow with the data
+            assert whole[key].shape == cpd.init_stats()[key].shape
         np.testing.assert_allclose(parts[key], whole[key], rtol=1e-10, atol=1e-10)
 
 
@@ -397,13 +486,15 @@ def _params(cpd: CPD) -> dict[str, np.ndarray]:
     """Comparable parameters: tables, or weights / means / full covariance matrices."""
     if cpd.discrete:
         return {"table": cpd.table}
+    if isinstance(cpd, HybridCPD):
+        return cpd.arrays()
     out = {"mean": cpd.mean, "cov": cpd.covariance_matrices()}
     if isinstance(cpd, GMMCPD):
         out["weights"] = cpd.weights
     return out
 
 
-@pytest.mark.parametrize("case", LEARNABLE, ids=_ids(LEARNABLE))
+@pytest.mark.parametrize("case", GENERATIVE, ids=_ids(GENERATIVE))
 def test_maximize_recovers_parameters_from_a_large_sample(case):
     """One M-step from the truth on n = 40,000 rows: estimates within 6 standard errors
     of the truth (se of a mean: sqrt(var / n_eff); of a covariance: sqrt(2 / n_eff) var;
@@ -508,8 +599,9 @@ def _em(cpd: CPD, config, values, n_iter: int, P: int) -> tuple[CPD, list[float]
     return cpd, history
 
 
-@pytest.mark.parametrize("case", LEARNABLE, ids=_ids(LEARNABLE))
+@pytest.mark.parametrize("case", GENERATIVE, ids=_ids(GENERATIVE))
 def test_em_with_missing_values_never_decreases_the_likelihood(case):
+    # not hybrid: its M-step maximises a conditional likelihood (CPD.em_monotone False)
     """30% of the components missing, parents known: EM from a data-driven start must
     climb the observed-data likelihood (the exact E-step; an approximate one need not)."""
     truth = case.make()
@@ -587,7 +679,12 @@ def test_gmm_em_recovers_a_two_component_mixture(cov):
 
 # ---------------------------------------------------------------------- data
 def test_to_dict_from_dict_round_trip_through_json(case):
-    cpd = case.make(prior=_a_prior(case)) if case.type != "deterministic" else case.make()
+    if case.type == "hybrid":
+        cpd = case.make(l2=0.5)  # its regularisation is l2, not a covariance prior
+    elif case.type == "deterministic":
+        cpd = case.make()
+    else:
+        cpd = case.make(prior=_a_prior(case))
     data = json.loads(json.dumps(cpd.to_dict()))
     again = cpd_class(case.type).from_dict(data, "X", case.parents, case.parent_cards, **case.node)
     assert again.to_dict() == cpd.to_dict()
@@ -633,7 +730,11 @@ def test_initialize_is_reproducible_and_valid(case):
         assert a.parents == case.parents and a.n_parent_configs == case.n_configs
         ll = a.log_likelihood(values)
         assert np.all(np.isfinite(ll))
-        if not case.discrete:
+        if case.type == "hybrid":
+            assert a.dim == case.node["dim"] and a.hidden == case.node.get("hidden", 0)
+            # different configurations start apart, so EM can break the symmetry
+            assert not np.allclose(ll[:, 0], ll[:, 1])
+        elif not case.discrete:
             assert a.dim == case.node["dim"] and a.covariance == case.node["covariance"]
             # different configurations start apart, so EM can break the symmetry
             if case.n_configs > 1:

@@ -18,7 +18,8 @@ __all__ = [
 try:  # continuous CPDs (their own modules)
     from .gaussian import GaussianCPD  # noqa: F401
     from .gmm import GMMCPD  # noqa: F401
+    from .hybrid import HybridCPD  # noqa: F401
 
-    __all__ += ["GaussianCPD", "GMMCPD"]
+    __all__ += ["GaussianCPD", "GMMCPD", "HybridCPD"]
 except ImportError:  # pragma: no cover - during bootstrap only
     pass

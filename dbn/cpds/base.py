@@ -25,7 +25,7 @@ in chunks and summing equals summarising at once.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -84,6 +84,15 @@ class CPD(ABC):
     #: True if the CPD sums out a hidden variable of its own (a mixture component), so
     #: that even fully observed data need EM iterations rather than one closed-form pass.
     has_latent: ClassVar[bool] = False
+    #: False if EM need not increase the likelihood with this CPD (its M-step maximises
+    #: something else, e.g. a classifier's conditional likelihood): the engine then does
+    #: not report a decrease as a bug.
+    em_monotone: ClassVar[bool] = True
+    #: Node-level options of this type beyond the engine's own keys: YAML key ->
+    #: ``check(value, path, source) -> value`` raising SpecError.  Spec readers accept
+    #: these keys on nodes of this type and pass the checked values to ``from_dict`` /
+    #: ``initialize`` with the node's declaration.
+    node_options: ClassVar[Mapping[str, Callable[..., Any]]] = {}
 
     def __init__(
         self,
