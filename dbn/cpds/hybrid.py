@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping, Sequence
+from contextlib import nullcontext
 from typing import Any
 
 import numpy as np
@@ -58,11 +59,22 @@ from ..validate import boolean, count, number
 from . import _gaussian_math as gm
 from .base import CPD, DegenerateEMWarning, register_cpd
 
+try:  # optional (it comes with scikit-learn); see _fit
+    from threadpoolctl import threadpool_limits
+except ImportError:  # pragma: no cover
+
+    def threadpool_limits(*args, **kwargs):
+        return nullcontext()
+
+
 __all__ = ["HybridCPD", "Rows"]
 
-#: L-BFGS iterations of one M-step (EM warm-starts from the previous parameters)
+#: L-BFGS iterations of one M-step (EM warm-starts from the previous parameters): the
+#: convex logistic regression converges well within them; the MLP's M-step is partial
+#: (a generalised EM step), as is its first fit to the k-means assignments
 MAX_LBFGS_ITER = 500
-_ROWS_FOR_INIT = 5000  # k-means seeding and the MLP's first fit need the spread only
+MAX_LBFGS_ITER_MLP = 150
+_ROWS_FOR_INIT = 2000  # k-means seeding and the MLP's first fit need the spread only
 _PRIOR_TOL = 1e-6
 
 
@@ -178,7 +190,8 @@ def loss_and_grad(
     """
     params = _unpack(theta, shapes)
     logits, h = _logits(params, z)
-    logp = log_softmax(logits, axis=1)
+    logits -= logits.max(axis=1, keepdims=True)
+    logp = logits - np.log(np.exp(logits).sum(axis=1, keepdims=True))
     total = float(r.sum()) or 1.0
     weights = params[0::2]  # W and W_hidden
     f = -float(np.sum(r * logp)) + 0.5 * l2 * sum(float(np.sum(w * w)) for w in weights)
@@ -193,15 +206,21 @@ def loss_and_grad(
     return f / total, np.concatenate([g.ravel() for g in grads]) / total
 
 
-def _fit(theta0, z, r, shapes, l2, max_iter=MAX_LBFGS_ITER) -> np.ndarray:
-    res = minimize(
-        loss_and_grad,
-        theta0,
-        args=(z, r, shapes, l2),
-        jac=True,
-        method="L-BFGS-B",
-        options={"maxiter": max_iter, "ftol": 1e-12, "gtol": 1e-8},
-    )
+def _fit(theta0, z, r, shapes, l2, max_iter=None) -> np.ndarray:
+    if max_iter is None:
+        max_iter = MAX_LBFGS_ITER if len(shapes) == 2 else MAX_LBFGS_ITER_MLP
+    # scipy's L-BFGS-B calls BLAS on vectors of a few hundred entries at every step;
+    # multithreaded OpenBLAS makes each call cost milliseconds of thread hand-offs
+    # (50x slower on a busy 2-core machine), so the fit runs with one BLAS thread
+    with threadpool_limits(limits=1, user_api="blas"):
+        res = minimize(
+            loss_and_grad,
+            theta0,
+            args=(z, r, shapes, l2),
+            jac=True,
+            method="L-BFGS-B",
+            options={"maxiter": max_iter, "ftol": 1e-12, "gtol": 1e-8},
+        )
     return res.x
 
 
@@ -538,7 +557,7 @@ class HybridCPD(CPD):
                     np.zeros(H),
                 ]
             )
-            W, b, W1, b1 = _unpack(_fit(theta0, z, target, shapes, l2, max_iter=200), shapes)
+            W, b, W1, b1 = _unpack(_fit(theta0, z, target, shapes, l2), shapes)
             hidden = {"W_hidden": W1, "b_hidden": b1}
         params = [W, b] + ([hidden["W_hidden"], hidden["b_hidden"]] if H else [])
         state_prior = softmax(_logits(params, z)[0], axis=1).mean(axis=0)
