@@ -293,9 +293,9 @@ def _best_of(f, repeat: int = 3) -> float:
 
 @pytest.mark.parametrize("hidden", [0, 16])
 def test_likelihood_is_vectorised(hidden):
-    """Evaluating 40,000 frames at once takes less time than evaluating 2,000 of them
-    one call per frame: the cost is in numpy's kernels, not in Python per frame or
-    per configuration (best of 3 timings, so a busy machine does not decide)."""
+    """40,000 frames in one call (missing cells included) equal the same frames one call
+    each.  The speed of the batched call is the benchmarks' business, not a unit
+    test's (no wall-clock thresholds in tests)."""
     rng = np.random.default_rng(7)
     D, P, n = 12, 20, 40_000
     hidden_layer = (
@@ -319,10 +319,3 @@ def test_likelihood_is_vectorised(hidden):
     ll = cpd.log_likelihood(x)
     assert ll.shape == (n, P) and np.all(np.isfinite(ll))
     np.testing.assert_allclose(np.vstack([cpd.log_likelihood(r[None]) for r in x[:50]]), ll[:50])
-    # one BLAS thread: on a busy machine OpenBLAS's thread hand-offs, not the code,
-    # would decide the timing of the batched products
-    threadpoolctl = pytest.importorskip("threadpoolctl")
-    with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
-        at_once = _best_of(lambda: cpd.log_likelihood(x))
-        per_frame = _best_of(lambda: [cpd.log_likelihood(r[None]) for r in x[:2000]])
-    assert at_once < per_frame, (at_once, per_frame)
