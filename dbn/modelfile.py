@@ -22,9 +22,13 @@ import numpy as np
 
 from .errors import DBNError, ModelFileError
 
-__all__ = ["save_model", "load_model", "FORMAT", "VERSION", "MAX_ENTRIES"]
+__all__ = ["save_model", "load_model", "FORMAT", "READ_FORMATS", "VERSION", "MAX_ENTRIES"]
 
-FORMAT = "hhmm-dbn-model"
+#: the header's ``format``: the engine's name, whatever the kind of the model
+FORMAT = "dbn-model"
+#: the formats read: this one, and the name files were written under before the engine
+#: named the format after itself (same layout, so they load unchanged)
+READ_FORMATS = (FORMAT, "hhmm-dbn-model")
 VERSION = 1
 _INLINE_LIMIT = 32  # numeric lists with more entries than this go to arrays
 #: the most array entries a model file may declare in all (as the spec readers' limit
@@ -230,7 +234,7 @@ def read_model_file(path: str | os.PathLike) -> tuple[dict, dict]:
         NotImplementedError,  # an unsupported compression method
     ) as exc:
         raise ModelFileError(f"{path}: corrupted model file ({exc})") from None
-    if header.get("format") != FORMAT:
+    if header.get("format") not in READ_FORMATS:
         raise ModelFileError(
             f"{path}: not a model file of this library (format {header.get('format')!r})"
         )

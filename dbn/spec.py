@@ -1,7 +1,9 @@
 """YAML/dict specs: reading, validation with YAML paths, and the registry of kinds.
 
 ``load(path_or_dict)`` dispatches on the spec's ``kind``: ``bayesian_network`` and
-``dbn`` are built in; plugins (``models`` adds ``hhmm``) call :func:`register_kind`.
+``dbn`` are built in; a plugin names its kinds in the ``dbn.kinds`` entry-point group
+of its distribution (``[project.entry-points."dbn.kinds"] mykind = "pkg.mod:from_spec"``),
+loaded the first time a spec of that kind is read, or calls :func:`register_kind`.
 Every error is a :class:`~dbn.errors.SpecError` quoting the YAML path, e.g.
 ``nodes.Umbrella.parents[0]: unknown node 'Rian'``.
 """
@@ -13,6 +15,7 @@ import os
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +29,7 @@ from .variables import Variable
 __all__ = [
     "load",
     "register_kind",
+    "known_kinds",
     "read_spec_file",
     "NodeDecl",
     "parse_nodes",
@@ -35,6 +39,11 @@ __all__ = [
 ]
 
 _KINDS: dict[str, Callable[[dict, str | None], Any]] = {}
+#: the entry-point group in which plugins name their kinds
+ENTRY_POINT_GROUP = "dbn.kinds"
+#: the group's entry points by kind, read once (installed distributions do not change
+#: while a process runs; a test may reset it to None)
+_ENTRY_POINTS: dict[str, metadata.EntryPoint] | None = None
 
 #: node ``type`` aliases: the YAML type of a discrete node with a table is ``discrete``
 _TYPE_ALIASES = {"discrete": "tabular"}
@@ -57,8 +66,64 @@ _NODE_KEYS = {
 
 
 def register_kind(kind: str, from_spec: Callable[[dict, str | None], Any]) -> None:
-    """Register a plugin model kind: ``from_spec(spec_dict, source) -> model``."""
+    """Register a plugin model kind: ``from_spec(spec_dict, source) -> model``.
+
+    Installed plugins need not call this: their ``dbn.kinds`` entry points are loaded
+    when a spec of their kind is first read.  A kind registered here takes precedence
+    over an entry point of the same name."""
     _KINDS[kind] = from_spec
+
+
+def _plugin_entry_points() -> dict[str, metadata.EntryPoint]:
+    """The ``dbn.kinds`` entry points of the installed distributions, by kind (the first
+    of two that claim the same kind)."""
+    global _ENTRY_POINTS
+    if _ENTRY_POINTS is None:
+        found: dict[str, metadata.EntryPoint] = {}
+        for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+            found.setdefault(ep.name, ep)
+        _ENTRY_POINTS = found
+    return _ENTRY_POINTS
+
+
+def _plugin_kind(kind: str, source: str | None) -> bool:
+    """Register ``kind`` from its entry point if a plugin declares it; False if none does.
+
+    Raises
+    ------
+    SpecError
+        At ``kind``, naming the plugin, when its entry point cannot be loaded or is not
+        callable (the plugin's own exception is chained).
+    """
+    ep = _plugin_entry_points().get(kind)
+    if ep is None:
+        return False
+    dist = getattr(ep, "dist", None)
+    plugin = f"'{ep.name} = {ep.value}'" + (f" of {dist.name}" if dist is not None else "")
+    try:
+        from_spec = ep.load()
+    except Exception as exc:  # any failure of a third party's import is the plugin's
+        raise SpecError(
+            "kind",
+            f"the plugin for kind '{kind}' ({ENTRY_POINT_GROUP} entry point {plugin}) "
+            f"failed to load: {type(exc).__name__}: {exc}",
+            source,
+        ) from exc
+    if not callable(from_spec):
+        raise SpecError(
+            "kind",
+            f"the plugin for kind '{kind}' ({ENTRY_POINT_GROUP} entry point {plugin}) is "
+            f"a {type(from_spec).__name__}, not a callable from_spec(spec, source)",
+            source,
+        )
+    _KINDS.setdefault(kind, from_spec)  # loading it may have registered it already
+    return True
+
+
+def known_kinds() -> list[str]:
+    """Every kind a spec may declare: built in, registered, or named by an entry point."""
+    _builtin_kinds()
+    return sorted(set(_KINDS) | set(_plugin_entry_points()))
 
 
 def _builtin_kinds() -> None:
@@ -223,20 +288,14 @@ def load(spec: str | os.PathLike | Mapping) -> Any:
         spec = read_spec_file(spec)
     if not isinstance(spec, Mapping):
         raise SpecError("", f"a spec must be a mapping, got {type(spec).__name__}", source)
-    _builtin_kinds()
+    kinds = known_kinds()
     kind = spec.get("kind")
     if kind is None:
-        raise SpecError("kind", f"missing; one of {sorted(_KINDS)}", source)
+        raise SpecError("kind", f"missing; one of {kinds}", source)
     if not isinstance(kind, str):
-        raise SpecError("kind", f"expected a name, one of {sorted(_KINDS)}; got {kind!r}", source)
-    if kind not in _KINDS:
-        if kind == "hhmm":  # the plugin registers itself on import
-            try:
-                import models  # noqa: F401
-            except ImportError:
-                pass
-        if kind not in _KINDS:
-            raise SpecError("kind", f"unknown kind '{kind}' (known: {sorted(_KINDS)})", source)
+        raise SpecError("kind", f"expected a name, one of {kinds}; got {kind!r}", source)
+    if kind not in _KINDS and not _plugin_kind(kind, source):
+        raise SpecError("kind", f"unknown kind '{kind}' (known: {kinds})", source)
     return _KINDS[kind](dict(spec), source)
 
 

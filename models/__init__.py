@@ -1,8 +1,10 @@
 """models: the HHMM plugin of :mod:`dbn` and the paper's task/primitive recogniser.
 
-Importing this package registers ``kind: hhmm`` with :func:`dbn.register_kind`, so that
-``dbn.load("specs/activity.yaml")`` returns an :class:`HHMM` and
-``dbn.load_model(path)`` restores a saved one.  Uses only dbn's public API.
+The distribution names ``kind: hhmm`` in the ``dbn.kinds`` entry-point group
+(pyproject.toml), so ``dbn.load("specs/activity.yaml")`` returns an :class:`HHMM` and
+``dbn.load_model(path)`` restores a saved one without this package being imported
+first; importing it also registers the kind with :func:`dbn.register_kind` (for a
+checkout on ``sys.path`` that was never installed).  Uses only dbn's public API.
 """
 
 from __future__ import annotations

@@ -5,7 +5,10 @@ from __future__ import annotations
 import io
 import json
 import pickle
+import subprocess
+import sys
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -258,3 +261,74 @@ def test_a_stored_spec_the_reader_trips_on_is_a_model_file_error(tmp_path, spec)
     bad = tmp_path / "bad.npz"
     _with_header(bad, {"format": "hhmm-dbn-model", "version": 1, "spec": spec})
     refused(bad)
+
+
+def _raw_spec(path) -> dict:
+    """A model file's stored spec read with numpy and json alone (not dbn's reader):
+    every ``{"__array__": key}`` replaced by that array as a list."""
+    with np.load(path, allow_pickle=False) as data:
+        header = json.loads(bytes(data["__header__"]).decode())
+        arrays = {k: data[k].tolist() for k in data.files if k != "__header__"}
+
+    def restore(node):
+        if isinstance(node, dict):
+            if set(node) == {"__array__"}:
+                return arrays[node["__array__"]]
+            return {k: restore(v) for k, v in node.items()}
+        if isinstance(node, list):
+            return [restore(v) for v in node]
+        return node
+
+    return {**header, "spec": restore(header["spec"])}
+
+
+def test_files_are_written_under_the_engine_format_name(tmp_path):
+    _model_with_an_array(tmp_path / "m.npz")
+    assert _header_of(tmp_path / "m.npz")["format"] == "dbn-model"
+
+
+def test_a_model_file_saved_under_the_old_format_name_still_loads(tmp_path):
+    """tests/data/glitch/demo_model.npz was written by ``hhmm demo`` before the format
+    was renamed: it loads (through the plugin's entry point, models not imported first),
+    and saving it again writes the same spec under the new name."""
+    old = Path(__file__).parent / "data" / "glitch" / "demo_model.npz"
+    before = _raw_spec(old)
+    assert before["format"] == "hhmm-dbn-model" and before["kind"] == "hhmm"
+    code = (
+        "import sys, dbn\n"
+        "assert 'models' not in sys.modules\n"
+        f"m = dbn.load_model({str(old)!r})\n"
+        "assert type(m).__module__.startswith('models.'), type(m)\n"
+        f"m.save({str(tmp_path / 'again.npz')!r})\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path)
+    after = _raw_spec(tmp_path / "again.npz")
+    assert after["format"] == "dbn-model" and after["kind"] == "hhmm"
+    assert _dense_transitions(after["spec"]) == _dense_transitions(before["spec"])
+
+
+def _dense_transitions(spec: dict) -> dict:
+    """An hhmm spec with every ``transitions`` written as full rows (the writer now
+    gives a mapping of the non-zero moves; the old file has full rows)."""
+
+    def dense(body: dict, states: list[str]) -> None:
+        rows = body.get("transitions")
+        if isinstance(rows, dict):
+            body["transitions"] = [[rows[a].get(b, 0.0) for b in states] for a in states]
+
+    spec = json.loads(json.dumps(spec))
+    for level in spec["levels"]:
+        dense(level, level["states"])
+        for model in (level.get("models") or {}).values():
+            dense(model, model["children"])
+    return spec
+
+
+def test_an_unknown_format_name_is_refused(tmp_path):
+    _model_with_an_array(tmp_path / "m.npz")
+    members = _members(tmp_path / "m.npz")
+    header = _header_of(tmp_path / "m.npz")
+    header["format"] = "someone-elses-model"
+    members["__header__.npy"] = _header_npy(header)
+    _write_members(tmp_path / "other.npz", members)
+    refused(tmp_path / "other.npz", "not a model file of this library .*someone-elses-model")

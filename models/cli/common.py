@@ -23,20 +23,13 @@ from ..activity.recognizer import (
     Recognizer,
     as_columns,
 )
-from ..hhmm.model import HHMM, from_spec
+from ..hhmm.model import HHMM
 from ..hhmm.sequence_obs import sequence_value
 from .outputs import (
     OutputRefused,
     check_replaceable_directory,
     refuse_inputs,
 )
-
-# Model files name their kind; the CLI reads kind: hhmm files, so it registers the
-# plugin itself instead of relying on ``import models`` having run (an editable install
-# made while models/ had no __init__.py imports models as a namespace package, and the
-# registration in models/__init__.py never runs).
-dbn.register_kind("hhmm", from_spec)
-
 
 log = logging.getLogger("hhmm")
 
