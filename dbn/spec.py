@@ -21,7 +21,7 @@ from typing import Any
 
 import yaml
 
-from .cpds import CPD, cpd_class, cpd_types
+from .cpds import CPD, TYPE_ALIASES, cpd_class, node_types
 from .errors import ParameterError, SpecError
 from .validate import boolean, check_entries, count, number
 from .variables import Variable
@@ -46,7 +46,7 @@ ENTRY_POINT_GROUP = "dbn.kinds"
 _ENTRY_POINTS: dict[str, metadata.EntryPoint] | None = None
 
 #: node ``type`` aliases: the YAML type of a discrete node with a table is ``discrete``
-_TYPE_ALIASES = {"discrete": "tabular"}
+_TYPE_ALIASES = TYPE_ALIASES
 _NODE_KEYS = {
     "type",
     "states",
@@ -333,27 +333,29 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
     nodes = spec.get("nodes")
     if not isinstance(nodes, Mapping) or not nodes:
         raise SpecError("nodes", "must be a non-empty mapping of node name -> declaration", source)
-    known_types = {"discrete", *cpd_types()}
+    known_types = set(node_types())
     decls: dict[str, NodeDecl] = {}
     for name, body in nodes.items():
         path = f"nodes.{name}"
         if not isinstance(body, Mapping):
             raise SpecError(path, "must be a mapping (type, states/dim, parents, cpd)", source)
-        unknown = set(body) - _NODE_KEYS
-        if unknown:
-            raise SpecError(
-                path, f"unknown keys {sorted(unknown)} (allowed: {sorted(_NODE_KEYS)})", source
-            )
-        if not dynamic:
-            for key in ("previous", "initial"):
-                if key in body:
-                    raise SpecError(f"{path}.{key}", "only allowed in 'kind: dbn' specs", source)
         ntype = body.get("type", "discrete")
         if not isinstance(ntype, str) or ntype not in known_types:
             raise SpecError(
                 f"{path}.type", f"unknown type '{ntype}' (known: {sorted(known_types)})", source
             )
-        discrete = cpd_class(_TYPE_ALIASES.get(ntype, ntype)).discrete
+        cls = cpd_class(ntype)
+        allowed = _NODE_KEYS | set(cls.node_options)
+        unknown = set(body) - allowed
+        if unknown:
+            raise SpecError(
+                path, f"unknown keys {sorted(unknown)} (allowed: {sorted(allowed)})", source
+            )
+        if not dynamic:
+            for key in ("previous", "initial"):
+                if key in body:
+                    raise SpecError(f"{path}.{key}", "only allowed in 'kind: dbn' specs", source)
+        discrete = cls.discrete
         if discrete:
             states = body.get("states")
             if states is None and "card" in body:
@@ -370,7 +372,7 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
         else:
             dim = count(body.get("dim"), f"{path}.dim", source, maximum=10**4)
             var = Variable(str(name), dim=dim, type=ntype)
-        extra = _node_extra(body, path, source)
+        extra = _node_extra(body, path, source, cls.node_options)
         cpd = body.get("cpd")
         initial = body.get("initial")
         for key, val in (("cpd", cpd), ("initial", initial)):
@@ -399,12 +401,14 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
     return decls
 
 
-def _node_extra(body: Mapping, path: str, source: str | None) -> dict[str, Any]:
+def _node_extra(
+    body: Mapping, path: str, source: str | None, options: Sequence[str] = ()
+) -> dict[str, Any]:
     """A node's CPD options, checked: ``components`` a count, ``covariance`` a name,
-    ``frozen`` a boolean, ``weight`` a finite number > 0 (``prior`` is the CPD's)."""
-    extra = {
-        k: body[k] for k in ("components", "covariance", "prior", "frozen", "weight") if k in body
-    }
+    ``frozen`` a boolean, ``weight`` a finite number > 0 (``prior`` and the type's own
+    ``options`` are the CPD's to check)."""
+    keys = ("components", "covariance", "prior", "frozen", "weight", *options)
+    extra = {k: body[k] for k in dict.fromkeys(keys) if k in body}
     if "components" in extra:
         extra["components"] = count(extra["components"], f"{path}.components", source)
     if "covariance" in extra and not isinstance(extra["covariance"], str):

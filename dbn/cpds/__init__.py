@@ -1,17 +1,28 @@
 """CPD types, registered by their YAML ``type`` name (see :mod:`dbn.cpds.base`)."""
 
-from .base import CPD, DegenerateEMWarning, add_stats, cpd_class, cpd_types, register_cpd
+from .base import (
+    CPD,
+    TYPE_ALIASES,
+    DegenerateEMWarning,
+    add_stats,
+    cpd_class,
+    cpd_types,
+    node_types,
+    register_cpd,
+)
 from .deterministic import DeterministicCPD
 from .tabular import TabularCPD
 
 __all__ = [
     "CPD",
+    "TYPE_ALIASES",
     "DegenerateEMWarning",
     "DeterministicCPD",
     "TabularCPD",
     "add_stats",
     "cpd_class",
     "cpd_types",
+    "node_types",
     "register_cpd",
 ]
 

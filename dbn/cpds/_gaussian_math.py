@@ -922,8 +922,22 @@ class GaussianFamilyCPD(CPD):
     """
 
     discrete = False
+    node_options = ("covariance",)
     _ARRAYS: ClassVar[tuple[str, ...]] = ("mean", "cov")
     PRIOR_KEYS: ClassVar[dict[str, float]] = GAUSSIAN_PRIOR_KEYS
+
+    @classmethod
+    def check_options(cls, options, child):
+        """``covariance`` one of :data:`COVARIANCE_TYPES` (default full, not recorded)."""
+        out = dict(options)
+        cov = out.get("covariance", "full")
+        if not isinstance(cov, str) or cov not in COVARIANCE_TYPES:
+            raise ParameterError(
+                f"expected {', '.join(COVARIANCE_TYPES[:-1])} or {COVARIANCE_TYPES[-1]}, "
+                f"got {cov!r}",
+                key="covariance",
+            )
+        return out
 
     def _setup(self, prefix: tuple[int, ...], mean, cov, covariance: str, prior) -> None:
         self._prefix = tuple(int(p) for p in prefix)

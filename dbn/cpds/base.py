@@ -33,7 +33,16 @@ import numpy as np
 from ..errors import ParameterError
 from ..factor import Factor
 
-__all__ = ["CPD", "register_cpd", "cpd_class", "cpd_types", "add_stats", "DegenerateEMWarning"]
+__all__ = [
+    "CPD",
+    "TYPE_ALIASES",
+    "register_cpd",
+    "cpd_class",
+    "cpd_types",
+    "node_types",
+    "add_stats",
+    "DegenerateEMWarning",
+]
 
 
 class DegenerateEMWarning(UserWarning):
@@ -41,6 +50,9 @@ class DegenerateEMWarning(UserWarning):
 
 
 _REGISTRY: dict[str, type[CPD]] = {}
+#: node ``type`` names that stand for a registered type: a discrete node with a table
+#: is ``type: discrete`` in a spec
+TYPE_ALIASES = {"discrete": "tabular"}
 
 
 def register_cpd(cls: type[CPD]) -> type[CPD]:
@@ -50,12 +62,19 @@ def register_cpd(cls: type[CPD]) -> type[CPD]:
 
 
 def cpd_class(type_name: str) -> type[CPD]:
-    """The CPD class registered under ``type_name``; raises KeyError if unknown."""
-    return _REGISTRY[type_name]
+    """The CPD class registered under ``type_name`` or an alias of it
+    (:data:`TYPE_ALIASES`); raises KeyError if unknown."""
+    return _REGISTRY[TYPE_ALIASES.get(type_name, type_name)]
 
 
 def cpd_types() -> list[str]:
+    """The registered type names."""
     return sorted(_REGISTRY)
+
+
+def node_types() -> list[str]:
+    """Every ``type`` a spec's node may declare: the registered names and their aliases."""
+    return sorted({*_REGISTRY, *TYPE_ALIASES})
 
 
 def add_stats(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
@@ -84,6 +103,11 @@ class CPD(ABC):
     #: True if the CPD sums out a hidden variable of its own (a mixture component), so
     #: that even fully observed data need EM iterations rather than one closed-form pass.
     has_latent: ClassVar[bool] = False
+    #: the keys of a node's declaration this type reads besides ``states``/``dim``,
+    #: ``prior`` and ``frozen`` (``covariance``, ``components`` ...): spec readers accept
+    #: them on a node of this type and pass them to :meth:`from_dict` and
+    #: :meth:`initialize` as keywords, after :meth:`check_options`
+    node_options: ClassVar[tuple[str, ...]] = ()
 
     def __init__(
         self,
@@ -210,6 +234,12 @@ class CPD(ABC):
     ) -> CPD:
         """Build from a spec's ``cpd:`` mapping; ``node`` holds the node's declaration
         (``states``/``card``, ``dim``, ``components``, ``covariance``...)."""
+
+    @classmethod
+    def check_options(cls, options: Mapping[str, Any], child: str) -> dict[str, Any]:
+        """A node's :attr:`node_options` (those it gives), validated, with any default
+        the node should record; raises ParameterError whose ``key`` is the option."""
+        return dict(options)
 
     @classmethod
     def initialize(

@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ..errors import ParameterError
+from ..validate import count
 from . import _gaussian_math as gm
 from .base import DegenerateEMWarning, register_cpd
 
@@ -104,6 +105,7 @@ class GMMCPD(gm.GaussianFamilyCPD):
 
     type_name = "gmm"
     has_latent = True
+    node_options = ("components", "covariance")
     _ARRAYS = ("weights", "mean", "cov")
     PRIOR_KEYS = GMM_PRIOR_KEYS
 
@@ -206,6 +208,14 @@ class GMMCPD(gm.GaussianFamilyCPD):
         return self._replace(weights=weights, _g=g)
 
     # ------------------------------------------------------------------ data
+    @classmethod
+    def check_options(cls, options, child):
+        """``covariance`` as for a Gaussian; ``components`` a positive integer, recorded
+        (default 1)."""
+        out = super().check_options(options, child)
+        out["components"] = count(out.get("components", 1), "components")
+        return out
+
     @classmethod
     def from_dict(cls, data, child, parents=(), parent_cards=(), **node) -> GMMCPD:
         """Build from a spec's ``cpd:`` mapping (keys weights, mean, cov, covariance, prior,

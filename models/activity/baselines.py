@@ -42,7 +42,7 @@ def _observation_nodes(model: HHMM, parent: str, continuous_only: bool = True) -
     """The HHMM's continuous observation nodes re-parented on ``parent``."""
     nodes = {}
     for ob in model.structure.observations:
-        if continuous_only and ob.type == "discrete":
+        if continuous_only and ob.discrete:
             continue
         node = {k: copy.deepcopy(v) for k, v in ob.node.items() if k != "cpd"}
         node["parents"] = [parent]

@@ -394,7 +394,7 @@ class Recognizer:
         return [
             ob
             for ob in self.model.structure.observations
-            if ob.type != "discrete" and bottom in ob.depends_on and len(ob.depends_on) > 1
+            if not ob.discrete and bottom in ob.depends_on and len(ob.depends_on) > 1
         ]
 
     def _back_off(self, nodes, evidence, posterior, max_iter, tol, seed) -> None:

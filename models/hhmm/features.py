@@ -505,7 +505,7 @@ class FeaturePipeline:
                     ob.name,
                     ob.columns,
                     ob.features,
-                    states=ob.node.get("states") if ob.type == "discrete" else None,
+                    states=ob.node.get("states") if ob.discrete else None,
                 )
                 for ob in observations
             ]

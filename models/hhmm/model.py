@@ -118,7 +118,7 @@ class HHMM:
         if node in self.finish_flags:
             return FLAG_STATES
         for ob in self.structure.observations:
-            if ob.name == node and ob.type == "discrete":
+            if ob.name == node and ob.discrete:
                 return tuple(ob.node["states"])
         raise KeyError(node)
 
@@ -384,8 +384,7 @@ class HHMM:
             }
             if "cpd" not in node:
                 continue
-            kind = "tabular" if node["type"] == "discrete" else node["type"]
-            cls = dbn.cpds.cpd_class(kind)
+            cls = dbn.cpds.cpd_class(node["type"])
             cpds[name] = cls.from_dict(
                 node["cpd"], name, parents, [card[p] for p in parents], **decl
             )

@@ -45,7 +45,6 @@ __all__ = [
 #: the two states of a finish flag F^d_t; index 1 = true ("the level finished at t")
 FLAG_STATES = ("false", "true")
 
-_OBS_TYPES = ("discrete", "gaussian", "gmm")
 _LEVEL_KEYS = {
     "name",
     "states",
@@ -70,8 +69,6 @@ _OBS_KEYS = {
     "columns",
     "column",
     "depends_on",
-    "components",
-    "covariance",
     "cpd",
     "prior",
     "frozen",
@@ -157,7 +154,9 @@ class Observation:
     Attributes
     ----------
     name : str
-    type : {'discrete', 'gaussian', 'gmm'}
+    type : str
+        A node type of the engine's CPD registry (``dbn.cpds.node_types()``: discrete,
+        gaussian, gmm, or any type registered with :func:`dbn.register_cpd`).
     columns : tuple of str
         Data columns (one for a discrete node; D for a continuous one, before
         derivation).
@@ -178,6 +177,11 @@ class Observation:
     depends_on: tuple[str, ...]
     node: dict[str, Any] = field(default_factory=dict)
     features: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def discrete(self) -> bool:
+        """Whether the node's CPD type is discrete (one column of state names)."""
+        return dbn.cpds.cpd_class(self.type).discrete
 
 
 @dataclass
@@ -690,10 +694,14 @@ def _parse_level(
 
 def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]) -> Observation:
     ob = ctx.mapping(raw, path)
-    ctx.unknown_keys(ob, _OBS_KEYS, path)
+    # the type, its options and their checks come from the engine's CPD registry, so a
+    # CPD type registered there is an observation type here
     typ = ob.get("type")
-    if typ not in _OBS_TYPES:
-        ctx.fail(f"{path}.type", f"expected one of {list(_OBS_TYPES)}, got {typ!r}")
+    types = dbn.cpds.node_types()
+    if not isinstance(typ, str) or typ not in types:
+        ctx.fail(f"{path}.type", f"expected one of {types}, got {typ!r}")
+    cls = dbn.cpds.cpd_class(typ)
+    ctx.unknown_keys(ob, _OBS_KEYS | set(cls.node_options), path)
     level_names = [lv.name for lv in levels]
     depends = ctx.names(ob.get("depends_on", [levels[-1].name]), f"{path}.depends_on", level_names)
     if not depends:
@@ -703,23 +711,19 @@ def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]
     cols = ob.get("columns", ob.get("column", [name]))
     columns = ctx.names(cols, f"{path}.columns")
     node: dict[str, Any] = {"type": typ}
-    if typ == "discrete":
+    if cls.discrete:
         if len(columns) != 1:
             ctx.fail(f"{path}.columns", "a discrete observation reads exactly one column")
         if "states" not in ob:
             ctx.fail(f"{path}.states", "a discrete observation needs its state names")
         node["states"] = ctx.names(ob["states"], f"{path}.states")
-    else:
-        if "states" in ob:
-            ctx.fail(f"{path}.states", f"a {typ} observation has no states")
-        for key in ("components", "covariance"):
-            if key in ob:
-                node[key] = ob[key]
-        if typ == "gmm":
-            node["components"] = ctx.count(node.get("components", 1), f"{path}.components")
-        cov = node.get("covariance", "full")
-        if not isinstance(cov, str) or cov not in ("full", "diag", "spherical", "tied"):
-            ctx.fail(f"{path}.covariance", f"expected full, diag, spherical or tied, got {cov!r}")
+    elif "states" in ob:
+        ctx.fail(f"{path}.states", f"a {typ} observation has no states")
+    try:
+        node.update(cls.check_options({k: ob[k] for k in cls.node_options if k in ob}, name))
+    except dbn.errors.ParameterError as exc:
+        message = exc.message if isinstance(exc, dbn.errors.SpecError) else str(exc)
+        ctx.fail(f"{path}.{exc.key}" if exc.key in cls.node_options else path, message)
     for key in ("cpd", "prior", "frozen"):
         if key in ob:
             node[key] = ob[key]
@@ -735,7 +739,7 @@ def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]
             feats["standardize"] = ctx.boolean(ob[key], f"{path}.{key}")
     if feats.get("quaternion") is not None:  # null: inferred from the column names
         feats["quaternion"] = ctx.boolean(feats["quaternion"], f"{path}.quaternion")
-    if typ == "discrete" and (
+    if cls.discrete and (
         {"derive", "quaternion", "standardize", "transform", "origin", "relative_to"} & set(feats)
     ):
         ctx.fail(path, "derived features, quaternions and standardisation are for continuous nodes")
@@ -746,14 +750,14 @@ def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]
         # tempering: the engine multiplies the node's log-likelihood by the weight in
         # inference (speech recognisers scale their acoustic model the same way)
         w = ctx.number(ob["weight"], f"{path}.weight", positive=True)
-        if typ == "discrete":
-            ctx.fail(f"{path}.weight", "emission weights apply to continuous (gaussian, gmm) nodes")
+        if cls.discrete:
+            ctx.fail(f"{path}.weight", "emission weights apply to continuous nodes")
         node["weight"] = w
     if "derive" in feats and not isinstance(feats["derive"], str):
         feats["derive"] = list(ctx.names(feats["derive"], f"{path}.derive"))
     if "relative_to" in feats:
         feats["relative_to"] = list(ctx.names(feats["relative_to"], f"{path}.relative_to"))
-    if typ != "discrete":
+    if not cls.discrete:
         # the observation layer checks derive, transform and origin against the columns
         # and gives the node's dimension; its message is quoted with the YAML path
         try:
@@ -777,7 +781,7 @@ def _check_node(ctx: _Ctx, name: str, node: dict[str, Any], cards: list[int], pa
     dim = node.get("dim", 1)
     entries = configs * (len(node["states"]) if "states" in node else dim * (dim + 1))
     dbn.validate.check_entries(entries * node.get("components", 1), path, "its CPD", ctx.source)
-    cls = dbn.cpds.cpd_class("tabular" if node["type"] == "discrete" else node["type"])
+    cls = dbn.cpds.cpd_class(node["type"])
     decl = {k: v for k, v in node.items() if k not in ("type", "cpd", "weight", "frozen")}
     parents = [f"parent{i}" for i in range(len(cards))]
     try:
