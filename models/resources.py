@@ -7,6 +7,9 @@ editable install, where that package may not be importable, has it beside ``mode
 
 from __future__ import annotations
 
+import importlib.util
+import os
+from importlib.resources import files
 from pathlib import Path
 
 __all__ = ["spec_folders", "builtin_spec"]
@@ -14,19 +17,40 @@ __all__ = ["spec_folders", "builtin_spec"]
 #: the spec of the paper's recogniser
 DEFAULT_SPEC_NAME = "activity"
 
+#: the repository's specs/ folder (a checkout or an editable install)
+_CHECKOUT_SPECS = Path(__file__).resolve().parents[1] / "specs"
+
 
 def spec_folders() -> list[Path]:
-    """Where built-in specs may be, in order: the installed ``models.specs`` package,
-    then the repository's ``specs/`` folder."""
+    """Where built-in specs may be, in order: the folders of the installed
+    ``models.specs`` package, then the repository's ``specs/`` folder."""
     folders = []
     try:
-        from importlib.resources import files
-
-        folders.append(Path(str(files("models.specs"))))
-    except (ImportError, TypeError, ValueError):  # not packaged as models.specs
-        pass
-    folders.append(Path(__file__).resolve().parents[1] / "specs")
+        found = importlib.util.find_spec("models.specs")
+    except (ImportError, ValueError):  # not packaged as models.specs
+        found = None
+    # specs/ has no __init__.py: models.specs is a namespace package, whose folders are
+    # its search locations (importlib.resources gives a MultiplexedPath over them)
+    if found is not None and found.submodule_search_locations:
+        folders += [Path(p) for p in found.submodule_search_locations]
+    if _CHECKOUT_SPECS not in folders:
+        folders.append(_CHECKOUT_SPECS)
     return folders
+
+
+def _packaged(stem: str, package: str = "models.specs") -> Path | None:
+    """``package``'s ``<stem>.yaml`` through importlib.resources, if installed as a file
+    on disk (a spec is read by path)."""
+    try:
+        resource = files(package) / f"{stem}.yaml"
+    except (ImportError, TypeError, ValueError):  # not packaged as models.specs
+        return None
+    if not resource.is_file():
+        return None
+    try:
+        return Path(os.fspath(resource))
+    except TypeError:  # inside a zip archive: not a file of its own
+        return None
 
 
 def builtin_spec(name: str = DEFAULT_SPEC_NAME) -> Path:
@@ -34,6 +58,9 @@ def builtin_spec(name: str = DEFAULT_SPEC_NAME) -> Path:
 
     Raises FileNotFoundError naming the folders searched."""
     stem = Path(name).stem
+    packaged = _packaged(stem)
+    if packaged is not None:
+        return packaged
     for folder in spec_folders():
         path = folder / f"{stem}.yaml"
         if path.is_file():

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -500,6 +501,32 @@ def test_an_unregistered_observation_type_lists_the_registry():
 
 
 # ---------------------------------------------------------------------- a wheel install
+def test_packaged_specs_are_found_in_a_namespace_package(tmp_path, monkeypatch):
+    """A wheel installs specs/ as models/specs without an __init__.py: importlib.resources
+    gives a MultiplexedPath for it, whose str is no path (Recognizer() failed so in a
+    wheel install).  The same layout, built here: a package with a data-only folder."""
+    from models import resources
+
+    (tmp_path / "pkg_with_specs" / "specs").mkdir(parents=True)
+    (tmp_path / "pkg_with_specs" / "__init__.py").write_text("")
+    spec = tmp_path / "pkg_with_specs" / "specs" / "mine.yaml"
+    spec.write_text("kind: hhmm\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    found = resources._packaged("mine", package="pkg_with_specs.specs")
+    assert found is not None and found.samefile(spec)
+    assert resources._packaged("absent", package="pkg_with_specs.specs") is None
+    assert resources._packaged("mine", package="no_such_package_here.specs") is None
+
+
+def test_builtin_specs_in_a_checkout():
+    from models import resources
+
+    assert resources.builtin_spec("activity.yaml").samefile(ROOT / "specs" / "activity.yaml")
+    assert all(f.is_dir() for f in resources.spec_folders()), resources.spec_folders()
+    with pytest.raises(FileNotFoundError, match="built-in spec 'nope' not found .*specs"):
+        resources.builtin_spec("nope")
+
+
 @pytest.mark.skipif(
     not os.environ.get("HHMM_RUN_SLOW"),
     reason="builds a wheel and installs it with its dependencies in a new venv; HHMM_RUN_SLOW=1",
@@ -507,10 +534,16 @@ def test_an_unregistered_observation_type_lists_the_registry():
 def test_a_wheel_install_finds_its_specs_and_its_plugin(tmp_path):
     wheels = tmp_path / "wheels"
     run = lambda *cmd, **kw: subprocess.run(cmd, check=True, **kw)  # noqa: E731
-    run(sys.executable, "-m", "pip", "wheel", str(ROOT), "-w", str(wheels), "--no-deps", "-q")
+    # built from a copy: setuptools leaves build/ in the source tree, and a stale build/
+    # could put files in the wheel that the checkout no longer has
+    source = tmp_path / "source"
+    junk = shutil.ignore_patterns(".*", "build", "dist", "*.egg-info", "__pycache__", "tests")
+    shutil.copytree(ROOT, source, ignore=junk)
+    run(sys.executable, "-m", "pip", "wheel", str(source), "-w", str(wheels), "--no-deps", "-q")
     run(sys.executable, "-m", "venv", str(tmp_path / "venv"))
     bin_ = tmp_path / "venv" / "bin"
-    run(str(bin_ / "python"), "-m", "pip", "install", "-q", *map(str, wheels.glob("*.whl")))
+    (wheel,) = wheels.glob("*.whl")
+    run(str(bin_ / "python"), "-m", "pip", "install", "-q", f"{wheel}[plot]")  # draw: matplotlib
     away = tmp_path / "elsewhere"  # no checkout on the path: only the wheel's files
     away.mkdir()
     (away / "own.yaml").write_text((ROOT / "specs" / "hhmm_bnt_reference.yaml").read_text())
