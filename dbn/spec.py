@@ -1,7 +1,9 @@
 """YAML/dict specs: reading, validation with YAML paths, and the registry of kinds.
 
 ``load(path_or_dict)`` dispatches on the spec's ``kind``: ``bayesian_network`` and
-``dbn`` are built in; plugins (``models`` adds ``hhmm``) call :func:`register_kind`.
+``dbn`` are built in; a plugin names its kinds in the ``dbn.kinds`` entry-point group
+of its distribution (``[project.entry-points."dbn.kinds"] mykind = "pkg.mod:from_spec"``),
+loaded the first time a spec of that kind is read, or calls :func:`register_kind`.
 Every error is a :class:`~dbn.errors.SpecError` quoting the YAML path, e.g.
 ``nodes.Umbrella.parents[0]: unknown node 'Rian'``.
 """
@@ -13,12 +15,13 @@ import os
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from .cpds import CPD, cpd_class, cpd_types
+from .cpds import CPD, TYPE_ALIASES, cpd_class, node_types
 from .errors import ParameterError, SpecError
 from .validate import boolean, check_entries, count, number
 from .variables import Variable
@@ -26,6 +29,7 @@ from .variables import Variable
 __all__ = [
     "load",
     "register_kind",
+    "known_kinds",
     "read_spec_file",
     "NodeDecl",
     "parse_nodes",
@@ -35,9 +39,14 @@ __all__ = [
 ]
 
 _KINDS: dict[str, Callable[[dict, str | None], Any]] = {}
+#: the entry-point group in which plugins name their kinds
+ENTRY_POINT_GROUP = "dbn.kinds"
+#: the group's entry points by kind, read once (installed distributions do not change
+#: while a process runs; a test may reset it to None)
+_ENTRY_POINTS: dict[str, metadata.EntryPoint] | None = None
 
 #: node ``type`` aliases: the YAML type of a discrete node with a table is ``discrete``
-_TYPE_ALIASES = {"discrete": "tabular"}
+_TYPE_ALIASES = TYPE_ALIASES
 _NODE_KEYS = {
     "type",
     "states",
@@ -57,8 +66,64 @@ _NODE_KEYS = {
 
 
 def register_kind(kind: str, from_spec: Callable[[dict, str | None], Any]) -> None:
-    """Register a plugin model kind: ``from_spec(spec_dict, source) -> model``."""
+    """Register a plugin model kind: ``from_spec(spec_dict, source) -> model``.
+
+    Installed plugins need not call this: their ``dbn.kinds`` entry points are loaded
+    when a spec of their kind is first read.  A kind registered here takes precedence
+    over an entry point of the same name."""
     _KINDS[kind] = from_spec
+
+
+def _plugin_entry_points() -> dict[str, metadata.EntryPoint]:
+    """The ``dbn.kinds`` entry points of the installed distributions, by kind (the first
+    of two that claim the same kind)."""
+    global _ENTRY_POINTS
+    if _ENTRY_POINTS is None:
+        found: dict[str, metadata.EntryPoint] = {}
+        for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+            found.setdefault(ep.name, ep)
+        _ENTRY_POINTS = found
+    return _ENTRY_POINTS
+
+
+def _plugin_kind(kind: str, source: str | None) -> bool:
+    """Register ``kind`` from its entry point if a plugin declares it; False if none does.
+
+    Raises
+    ------
+    SpecError
+        At ``kind``, naming the plugin, when its entry point cannot be loaded or is not
+        callable (the plugin's own exception is chained).
+    """
+    ep = _plugin_entry_points().get(kind)
+    if ep is None:
+        return False
+    dist = getattr(ep, "dist", None)
+    plugin = f"'{ep.name} = {ep.value}'" + (f" of {dist.name}" if dist is not None else "")
+    try:
+        from_spec = ep.load()
+    except Exception as exc:  # any failure of a third party's import is the plugin's
+        raise SpecError(
+            "kind",
+            f"the plugin for kind '{kind}' ({ENTRY_POINT_GROUP} entry point {plugin}) "
+            f"failed to load: {type(exc).__name__}: {exc}",
+            source,
+        ) from exc
+    if not callable(from_spec):
+        raise SpecError(
+            "kind",
+            f"the plugin for kind '{kind}' ({ENTRY_POINT_GROUP} entry point {plugin}) is "
+            f"a {type(from_spec).__name__}, not a callable from_spec(spec, source)",
+            source,
+        )
+    _KINDS.setdefault(kind, from_spec)  # loading it may have registered it already
+    return True
+
+
+def known_kinds() -> list[str]:
+    """Every kind a spec may declare: built in, registered, or named by an entry point."""
+    _builtin_kinds()
+    return sorted(set(_KINDS) | set(_plugin_entry_points()))
 
 
 def _builtin_kinds() -> None:
@@ -223,20 +288,14 @@ def load(spec: str | os.PathLike | Mapping) -> Any:
         spec = read_spec_file(spec)
     if not isinstance(spec, Mapping):
         raise SpecError("", f"a spec must be a mapping, got {type(spec).__name__}", source)
-    _builtin_kinds()
+    kinds = known_kinds()
     kind = spec.get("kind")
     if kind is None:
-        raise SpecError("kind", f"missing; one of {sorted(_KINDS)}", source)
+        raise SpecError("kind", f"missing; one of {kinds}", source)
     if not isinstance(kind, str):
-        raise SpecError("kind", f"expected a name, one of {sorted(_KINDS)}; got {kind!r}", source)
-    if kind not in _KINDS:
-        if kind == "hhmm":  # the plugin registers itself on import
-            try:
-                import models  # noqa: F401
-            except ImportError:
-                pass
-        if kind not in _KINDS:
-            raise SpecError("kind", f"unknown kind '{kind}' (known: {sorted(_KINDS)})", source)
+        raise SpecError("kind", f"expected a name, one of {kinds}; got {kind!r}", source)
+    if kind not in _KINDS and not _plugin_kind(kind, source):
+        raise SpecError("kind", f"unknown kind '{kind}' (known: {kinds})", source)
     return _KINDS[kind](dict(spec), source)
 
 
@@ -274,7 +333,7 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
     nodes = spec.get("nodes")
     if not isinstance(nodes, Mapping) or not nodes:
         raise SpecError("nodes", "must be a non-empty mapping of node name -> declaration", source)
-    known_types = {"discrete", *cpd_types()}
+    known_types = set(node_types())
     decls: dict[str, NodeDecl] = {}
     for name, body in nodes.items():
         path = f"nodes.{name}"
@@ -285,8 +344,8 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
             raise SpecError(
                 f"{path}.type", f"unknown type '{ntype}' (known: {sorted(known_types)})", source
             )
-        cls = cpd_class(_TYPE_ALIASES.get(ntype, ntype))
-        allowed = _NODE_KEYS | set(cls.node_options)  # a CPD type may add node options
+        cls = cpd_class(ntype)
+        allowed = _NODE_KEYS | set(cls.node_options)
         unknown = set(body) - allowed
         if unknown:
             raise SpecError(
@@ -313,10 +372,14 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
         else:
             dim = count(body.get("dim"), f"{path}.dim", source, maximum=10**4)
             var = Variable(str(name), dim=dim, type=ntype)
-        extra = _node_extra(body, path, source)
-        for key, check in cls.node_options.items():
-            if key in body:
-                extra[key] = check(body[key], f"{path}.{key}", source)
+        extra = _node_extra(body, path, source, cls.node_options)
+        own = {k: extra[k] for k in cls.node_options if k in extra}
+        if own:  # the type's own options, checked by the type
+            try:
+                extra.update(cls.check_options(own, str(name)))
+            except ParameterError as exc:
+                message = exc.message if isinstance(exc, SpecError) else str(exc)
+                raise SpecError(_join(path, exc.key or ""), message, source) from None
         cpd = body.get("cpd")
         initial = body.get("initial")
         for key, val in (("cpd", cpd), ("initial", initial)):
@@ -345,12 +408,14 @@ def parse_nodes(spec: Mapping, dynamic: bool, source: str | None) -> dict[str, N
     return decls
 
 
-def _node_extra(body: Mapping, path: str, source: str | None) -> dict[str, Any]:
+def _node_extra(
+    body: Mapping, path: str, source: str | None, options: Sequence[str] = ()
+) -> dict[str, Any]:
     """A node's CPD options, checked: ``components`` a count, ``covariance`` a name,
-    ``frozen`` a boolean, ``weight`` a finite number > 0 (``prior`` is the CPD's)."""
-    extra = {
-        k: body[k] for k in ("components", "covariance", "prior", "frozen", "weight") if k in body
-    }
+    ``frozen`` a boolean, ``weight`` a finite number > 0 (``prior`` and the type's own
+    ``options`` are the CPD's to check)."""
+    keys = ("components", "covariance", "prior", "frozen", "weight", *options)
+    extra = {k: body[k] for k in dict.fromkeys(keys) if k in body}
     if "components" in extra:
         extra["components"] = count(extra["components"], f"{path}.components", source)
     if "covariance" in extra and not isinstance(extra["covariance"], str):

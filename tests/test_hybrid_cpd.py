@@ -319,3 +319,74 @@ def test_likelihood_is_vectorised(hidden):
     ll = cpd.log_likelihood(x)
     assert ll.shape == (n, P) and np.all(np.isfinite(ll))
     np.testing.assert_allclose(np.vstack([cpd.log_likelihood(r[None]) for r in x[:50]]), ll[:50])
+
+
+def _two_level_spec(obs: dict) -> dict:
+    """A 2-level HHMM (calm, busy over lo, mid, hi) observing one 2-D column pair."""
+    return {
+        "kind": "hhmm",
+        "levels": [
+            {
+                "name": "mood",
+                "states": ["calm", "busy"],
+                "start": [0.5, 0.5],
+                "transitions": [[0.5, 0.5], [0.5, 0.5]],
+            },
+            {
+                "name": "activity",
+                "states": ["lo", "mid", "hi"],
+                "models": {
+                    "calm": {
+                        "children": ["lo", "mid"],
+                        "start": [0.7, 0.3],
+                        "transitions": [[0.9, 0.1], [0.2, 0.8]],
+                        "end": [0.05, 0.1],
+                    },
+                    "busy": {
+                        "children": ["mid", "hi"],
+                        "start": [0.3, 0.7],
+                        "transitions": [[0.8, 0.2], [0.1, 0.9]],
+                        "end": [0.1, 0.05],
+                    },
+                },
+            },
+        ],
+        "observations": {"x": {"columns": ["x0", "x1"], "depends_on": ["activity"], **obs}},
+    }
+
+
+def test_a_hybrid_observation_in_a_kind_hhmm_spec_trains_and_recognises(tmp_path):
+    """``type: hybrid`` is usable in a kind: hhmm spec through the CPD registry (no
+    plugin edit): trained on labelled sequences drawn from a Gaussian-emission HHMM,
+    it recognises held-out ones with every label hidden about as well as the
+    generating model does, and survives a model file."""
+    from models.hhmm import from_spec
+
+    mean = [[-2.0, 0.0], [0.0, 2.0], [2.0, 0.0]]
+    cov = [np.eye(2).tolist()] * 3
+    truth = from_spec(_two_level_spec({"type": "gaussian", "cpd": {"mean": mean, "cov": cov}}))
+    samples = truth.sample(16, 100, seed=4)
+    states, moods = truth.states("activity"), truth.states("mood")
+
+    def as_seq(s, labels):
+        seq = {"x0": s["x"][:, 0], "x1": s["x"][:, 1]}
+        if labels:
+            seq["mood"] = [moods[i] for i in s["mood"]]
+            seq["activity"] = [states[i] for i in s["activity"]]
+        return seq
+
+    model = from_spec(_two_level_spec({"type": "hybrid", "l2": 1.0}))
+    assert isinstance(model.dbn.cpds.get("x"), HybridCPD) or model.dbn.cpds.get("x") is None
+    model.fit([as_seq(s, True) for s in samples[:10]], max_iter=3, seed=0)
+    assert isinstance(model.dbn.cpds["x"], HybridCPD)
+    test = [as_seq(s, False) for s in samples[10:]]
+    truth_acc = np.mean(
+        [np.mean(p["activity"] == s["activity"]) for p, s in zip(truth.predict(test), samples[10:])]
+    )
+    acc = np.mean(
+        [np.mean(p["activity"] == s["activity"]) for p, s in zip(model.predict(test), samples[10:])]
+    )
+    assert acc > truth_acc - 0.05, (acc, truth_acc)
+    model.save(tmp_path / "hybrid.npz")
+    back = dbn.load_model(tmp_path / "hybrid.npz")
+    np.testing.assert_allclose(back.log_probability(test), model.log_probability(test))

@@ -54,7 +54,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.special import log_softmax, softmax
 
-from ..errors import ParameterError
+from ..errors import ParameterError, SpecError
 from ..validate import boolean, count, number
 from . import _gaussian_math as gm
 from .base import CPD, DegenerateEMWarning, register_cpd
@@ -288,7 +288,8 @@ class HybridCPD(CPD):
 
     type_name = "hybrid"
     em_monotone = False
-    node_options = {"hidden": _hidden, "l2": _l2}
+    node_options = ("hidden", "l2")
+    _OPTION_CHECKS = {"hidden": _hidden, "l2": _l2}
     _ARRAYS = ("W", "b", "mean", "scale", "state_prior", "W_hidden", "b_hidden")
 
     def __init__(
@@ -472,6 +473,18 @@ class HybridCPD(CPD):
         return out
 
     @classmethod
+    def check_options(cls, options, child: str) -> dict:
+        """``hidden`` (a count >= 0) and ``l2`` (> 0), checked; ParameterError's key
+        names the option."""
+        out = {}
+        for key, value in options.items():
+            try:
+                out[key] = cls._OPTION_CHECKS[key](value, key)
+            except SpecError as exc:
+                raise ParameterError(f"{key} of '{child}': {exc.message}", key=key) from None
+        return out
+
+    @classmethod
     def from_dict(cls, data, child, parents=(), parent_cards=(), **node) -> HybridCPD:
         """Build from a spec's ``cpd:`` mapping (W, b, mean, scale, state_prior, and with
         a hidden layer W_hidden, b_hidden; ``hidden``, ``l2``, ``frozen``).  The node's
@@ -479,7 +492,7 @@ class HybridCPD(CPD):
         required = ("W", "b", "mean", "scale", "state_prior")
         gm.check_keys(child, data, required, cls._ARRAYS + ("hidden", "l2", "frozen"))
         options = {}
-        for key, check in cls.node_options.items():
+        for key, check in cls._OPTION_CHECKS.items():
             in_cpd = check(data[key], key) if key in data else None
             in_node = check(node[key], key) if node.get(key) is not None else None
             if in_cpd is not None and in_node is not None and in_cpd != in_node:
