@@ -13,7 +13,6 @@ import pytest
 
 from tracking.io import (
     DataFormatError,
-    DataFormatWarning,
     Sequence,
     read_dataset,
     read_metadata,
@@ -190,13 +189,8 @@ def test_reading_32_files_of_300_rows(tmp_path):
 # ------------------------------------------------------------------- malformed CSV
 
 BAD_CELLS = [
-    ("hand_qw", 17, "abc", "column 'hand_qw' row 17 (line 18): 'abc' is not a number"),
     ("object_x", 3, "inf", "column 'object_x' row 3 (line 4): 'inf' is infinite"),
     ("object_y", 9, "-Infinity", "column 'object_y' row 9 (line 10): '-Infinity' is infinite"),
-    ("task", 2, "POURING", "column 'task' row 2 (line 3): unknown task 'POURING'"),
-    ("primitive", 6, "LIFTT", "column 'primitive' row 6 (line 7): unknown primitive 'LIFTT'"),
-    ("object", 11, "CUP", "column 'object' row 11 (line 12): unknown object 'CUP'"),
-    ("primitive", 1, "lift", "unknown primitive 'lift'"),  # names are case-sensitive
     ("frame", 5, "7", "column 'frame' row 5 (line 6): frame 7 where 4 was expected"),
     ("frame", 8, "7.0", "column 'frame' row 8 (line 9): '7.0' is not an integer"),
     ("frame", 1, "1", "column 'frame' row 1 (line 2): frame 1 where 0 was expected"),
@@ -218,33 +212,40 @@ def test_bad_cell_is_reported_with_file_row_and_column(tmp_path, column, row, va
     assert info.value.column == column and info.value.row == row and info.value.line == row + 1
 
 
-def test_the_documented_example_message(tmp_path):
-    os.chdir(tmp_path)
-    write_text(tmp_path / "pour_01.csv", set_cell(csv_text(table()), "hand_qw", 17, "abc"))
-    with pytest.raises(DataFormatError) as info:
-        read_sequence("pour_01.csv")
-    assert (
-        str(info.value) == "pour_01.csv: column 'hand_qw' row 17 (line 18): 'abc' is not a number"
-    )
+def test_the_reader_knows_no_vocabulary(tmp_path):
+    """Any columns, any label values: which are required and allowed is the model's
+    business (tests/test_cli.py checks its messages)."""
+    cols = {"frame": np.arange(T), "temperature": np.arange(T) * 1.0}
+    cols["chore"] = np.array(["idle"] * 5 + ["water_plant"] * (T - 5))
+    cols["motion"] = np.array(["rest"] * 5 + ["reach", ""] * ((T - 5) // 2) + ["tilt"])
+    cols["task"] = np.array(["POURING"] * T)  # not one of the paper's tasks: fine here
+    seq = read_sequence(write_text(tmp_path / "s.csv", csv_text(cols)))
+    assert list(seq.features) == ["temperature"] and list(seq.labels) == ["chore", "motion", "task"]
+    assert seq.label("chore") == cols["chore"].tolist()
+    assert seq.label("motion") == [v or None for v in cols["motion"].tolist()]
+    assert seq.task == ["POURING"] * T and seq.object == [None] * T
+    assert seq.label("temperature") == [str(i) for i in range(T)]  # numbers read as labels
+    assert seq.label("absent") == [None] * T
 
 
-def test_missing_required_columns_are_named(tmp_path):
-    text = drop_column(drop_column(csv_text(table()), "hand_qw"), "object")
-    with pytest.raises(
-        DataFormatError, match=r"s\.csv: missing required column\(s\) 'hand_qw', 'object'"
-    ):
-        read_sequence(write_text(tmp_path / "s.csv", text))
+def test_a_column_with_a_non_number_is_a_label_column(tmp_path):
+    text = set_cell(csv_text(table()), "hand_qw", 17, "abc")
+    seq = read_sequence(write_text(tmp_path / "s.csv", text))
+    assert "hand_qw" not in seq.features and seq.labels["hand_qw"][16] == "abc"
+    # a column whose cells are all empty has nothing to say: NaN, or None as labels
+    cols = table()
+    cols["hand_qw"][:] = np.nan
+    seq = read_sequence(write_text(tmp_path / "t.csv", csv_text(cols)))
+    assert np.isnan(seq.features["hand_qw"]).all() and seq.label("hand_qw") == [None] * T
 
 
-def test_unknown_columns_are_ignored_with_a_warning(tmp_path):
+def test_extra_columns_are_kept(tmp_path):
     cols = table()
     cols["temperature"] = np.arange(T) * 1.0
     cols["note"] = np.array(["x"] * T)
-    with pytest.warns(
-        DataFormatWarning, match=r"s\.csv: ignoring unknown column\(s\) 'temperature', 'note'"
-    ):
-        seq = read_sequence(write_text(tmp_path / "s.csv", csv_text(cols)))
-    assert "temperature" not in seq.features
+    seq = read_sequence(write_text(tmp_path / "s.csv", csv_text(cols)))
+    assert np.array_equal(seq.features["temperature"], cols["temperature"])
+    assert seq.labels["note"] == ["x"] * T
     assert_same(seq, table())
 
 
@@ -317,7 +318,7 @@ def test_dataset_folder_errors(tmp_path):
 
 def test_dataset_reports_the_bad_file(tmp_path):
     write_sequence(tmp_path / "a.csv", table())
-    write_text(tmp_path / "b.csv", set_cell(csv_text(table()), "hand_x", 4, "x"))
+    write_text(tmp_path / "b.csv", set_cell(csv_text(table()), "hand_x", 4, "inf"))
     with pytest.raises(DataFormatError, match=r"b\.csv: column 'hand_x' row 4"):
         read_dataset(tmp_path)
 
@@ -350,19 +351,19 @@ def npz(path, cols):
     return path
 
 
-def test_npz_missing_column(tmp_path):
+def test_npz_columns_are_typed_by_their_dtype(tmp_path):
     cols = table()
     del cols["object_qz"]
-    with pytest.raises(DataFormatError, match=r"s\.npz: missing required column\(s\) 'object_qz'"):
-        read_sequence(npz(tmp_path / "s.npz", cols))
+    cols["hand_x"] = np.array(["a"] * T)
+    seq = read_sequence(npz(tmp_path / "s.npz", cols))
+    assert "object_qz" not in seq.features and seq.labels["hand_x"] == ["a"] * T
 
 
 @pytest.mark.parametrize(
     "column, value, message",
     [
-        ("hand_x", np.array(["a"] * T), "column 'hand_x': expected a numeric array, got dtype <U1"),
-        ("object", np.array([b"MUG"] * T), "column 'object': expected a unicode string array"),
-        ("hand_y", np.zeros(T - 1), "column 'hand_y': has 19 values where 'object' has 20"),
+        ("object", np.array([b"MUG"] * T), "column 'object': expected a numeric or a unicode"),
+        ("hand_y", np.zeros(T - 1), "column 'hand_y': has 19 values where 'frame' has 20"),
         ("hand_z", np.zeros((T, 2)), "column 'hand_z': expected a 1-D array"),
         ("frame", np.arange(T) * 1.0, "column 'frame': expected integer frame indices"),
         ("frame", np.arange(T)[::-1], "column 'frame' index 0: frame 19 where 0 was expected"),
@@ -381,10 +382,6 @@ def test_npz_infinite_value_and_unknown_label_name_their_index(tmp_path):
     cols["object_z"][12] = -np.inf
     with pytest.raises(DataFormatError, match=r"column 'object_z' index 12: -?inf is infinite"):
         read_sequence(npz(tmp_path / "s.npz", cols))
-    cols = table()
-    cols["task"] = np.array(["POUR"] * 3 + ["JUGGLE"] + ["POUR"] * (T - 4))
-    with pytest.raises(DataFormatError, match=r"column 'task' index 3: unknown task 'JUGGLE'"):
-        read_sequence(npz(tmp_path / "t.npz", cols))
 
 
 def test_npz_pickled_objects_are_refused(tmp_path):
@@ -442,7 +439,6 @@ def test_npz_arrays_are_checked_before_they_are_loaded(tmp_path):
         head, {"descr": "<f8", "fortran_order": False, "shape": (10**12,)}
     )
     members["hand_x.npy"] = head.getvalue() + bytes(64)  # declares 8 TB
-    members["unknown.npy"] = head.getvalue()  # an ignored column is never loaded
     with zipfile.ZipFile(path, "w") as zf:
         for n, data in members.items():
             zf.writestr(n, data)
@@ -458,11 +454,12 @@ def test_npz_not_an_archive(tmp_path):
 
 def test_in_memory_tables_are_validated_like_files():
     cols = table()
-    cols["primitive"] = ["APPRH"] * (T - 1) + ["WAVE"]
-    with pytest.raises(
-        DataFormatError, match="demo: column 'primitive' index 19: unknown primitive"
-    ):
+    cols["hand_z"] = [0.0] * (T - 1) + [np.inf]
+    with pytest.raises(DataFormatError, match="demo: column 'hand_z' index 19: inf is infinite"):
         sequence_from_columns(cols, name="demo")
+    cols = table()
+    cols["primitive"] = ["APPRH"] * (T - 1) + ["WAVE"]  # any name: the model checks them
+    assert sequence_from_columns(cols).primitive[-1] == "WAVE"
     cols["primitive"] = ["APPRH"] * (T - 1) + [None]
     assert sequence_from_columns(cols).primitive[-1] is None
 
@@ -525,8 +522,8 @@ def test_a_failure_while_writing_leaves_the_old_file(tmp_path, monkeypatch):
 
 def test_write_dataset_checks_everything_before_writing(tmp_path):
     bad = table()
-    bad["object"][0] = "SPOON"
-    with pytest.raises(DataFormatError, match="b_01: column 'object' index 0"):
+    bad["object_x"][0] = np.inf
+    with pytest.raises(DataFormatError, match="b_01: column 'object_x' index 0"):
         write_dataset(tmp_path, {"a_01": table(), "b_01": bad})
     assert list(tmp_path.iterdir()) == []
     write_sequence(tmp_path / "b_01.csv", table())

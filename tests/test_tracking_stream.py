@@ -101,7 +101,11 @@ def test_bad_input(tmp_path, recording):
     with pytest.raises(ValueError, match="fps must be positive"):
         replay(recording, fps=-30)
     bad = tmp_path / "bad.csv"
-    bad.write_text(recording.read_text().replace("SPRAY_BOTTLE", "SPOON", 1))
+    lines = recording.read_text().splitlines()
+    k = lines[0].split(",").index("hand_x")
+    cells = lines[1].split(",")
+    cells[k] = "inf"
+    bad.write_text("\n".join([lines[0], ",".join(cells), *lines[2:]]) + "\n")
     stream = replay(bad, realtime=False)
-    with pytest.raises(DataFormatError, match=r"bad\.csv: column 'object' row 1 \(line 2\)"):
+    with pytest.raises(DataFormatError, match=r"bad\.csv: column 'hand_x' row 1 \(line 2\)"):
         next(stream)

@@ -1,18 +1,23 @@
 """Read and write manipulation sequences in the format of DATA_FORMAT.md.
 
-A *sequence* is one recorded (or simulated) performance: one row per frame, the float
-feature columns of :data:`tracking.scene.FEATURE_COLUMNS`, the object class per frame
-and optional ``task`` / ``primitive`` labels.  It is stored as one CSV file (the
+A *sequence* is one recorded (or simulated) performance: one row per frame, any
+number of named columns.  A column is numeric (a feature: float64, NaN where a value
+was lost) or a label column (strings per frame, None where the cell is empty); a CSV
+column is numeric when every non-empty cell is a number, and an NPZ column by its
+dtype.  Which columns a sequence needs and which label values are allowed is the
+model's business (the spec says it: ``models.activity.Recognizer.check``), not this
+reader's: nothing here knows a vocabulary.  A sequence is stored as one CSV file (the
 default: people open it in a spreadsheet) or one NPZ archive (same column names as
 keys, string columns as unicode arrays, read with ``allow_pickle=False``).  A
 *dataset* is a folder of such files plus an optional ``dataset.yaml`` (``fps``,
 default 30).
 
-Every file that breaks the contract raises one :class:`DataFormatError` that names the
-file, the row or line, the column, and what was expected.  Rows are counted from 1 for
-the first data row; CSV messages also give the line of the file (the header is line
-1), which is what a spreadsheet or an editor shows.  NPZ messages give the 0-based
-array index.
+Every file that breaks the contract (unreadable, ragged, infinite values, a bad
+``frame`` column, ...) raises one :class:`DataFormatError` that names the file, the
+row or line, the column, and what was expected.  Rows are counted from 1 for the
+first data row; CSV messages also give the line of the file (the header is line 1),
+which is what a spreadsheet or an editor shows.  NPZ messages give the 0-based array
+index.
 
 Writers validate their input with the same rules as the readers (a file this module
 writes always reads back), write to a temporary file in the destination folder and
@@ -28,7 +33,6 @@ import math
 import os
 import re
 import tempfile
-import warnings
 import zipfile
 import zlib
 from collections.abc import Callable, Iterable, Mapping
@@ -39,14 +43,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .scene import FEATURE_COLUMNS, OBJECT_CLASSES, PRIMITIVES, TASKS
-
 __all__ = [
     "DataFormatError",
     "DataFormatWarning",
     "Sequence",
-    "REQUIRED_COLUMNS",
-    "OPTIONAL_COLUMNS",
     "SEQUENCE_SUFFIXES",
     "DEFAULT_FPS",
     "sequence_from_columns",
@@ -58,14 +58,9 @@ __all__ = [
 ]
 
 DEFAULT_FPS = 30.0
-#: the columns every sequence file must have
-REQUIRED_COLUMNS = FEATURE_COLUMNS + ("object",)
-#: the columns a sequence file may have; anything else is ignored with a warning
-OPTIONAL_COLUMNS = ("frame", "task", "primitive")
 SEQUENCE_SUFFIXES = (".csv", ".npz")
-#: label column -> its allowed values
-_LABELS = {"object": OBJECT_CLASSES, "task": TASKS, "primitive": PRIMITIVES}
-_KNOWN = frozenset(REQUIRED_COLUMNS + OPTIONAL_COLUMNS)
+#: the one column name the reader interprets: 0-based consecutive frame indices
+FRAME = "frame"
 #: an integer as CSV cells spell it: ASCII digits only (str.isdigit also accepts '²')
 _INTEGER = re.compile(r"[+-]?[0-9]+", re.ASCII)
 #: frame rates outside this range are not a camera's (1e-300 would make every time
@@ -119,25 +114,25 @@ class DataFormatError(ValueError):
 
 
 class DataFormatWarning(UserWarning):
-    """Something in a sequence file was ignored (for example an unknown column)."""
+    """Something in a sequence file was ignored."""
 
 
 @dataclass(frozen=True, eq=False)
 class Sequence:
-    """One validated sequence: float features per column and labels per frame.
+    """One validated sequence: numeric columns and label columns, per frame.
 
     Attributes
     ----------
     name : str
         The file name without its suffix (``pour_01``).
     features : dict of str -> ndarray, shape (T,)
-        Every column of :data:`~tracking.scene.FEATURE_COLUMNS` as float64; NaN where
-        the tracker lost the value.
-    object : list of (str or None), length T
-        Object class per frame (None where the cell is empty).
-    task, primitive : list of (str or None), length T
-        Labels per frame; None where unlabelled (all None if the file has no such
-        column).
+        The numeric columns as float64, in file order; NaN where a value was lost (a
+        column whose cells are all empty is numeric too: it has nothing to say).
+    labels : dict of str -> list of (str or None), length T
+        The string columns (``object``, ``task``, a user's ``chore`` ...), in file
+        order; None where the cell is empty.
+    length : int
+        Number of frames T.
     fps : float
     path : Path or None
         The file it was read from.
@@ -145,27 +140,50 @@ class Sequence:
 
     name: str
     features: dict[str, np.ndarray]
-    object: list[str | None]
-    task: list[str | None]
-    primitive: list[str | None]
+    labels: dict[str, list[str | None]]
+    length: int
     fps: float = DEFAULT_FPS
     path: Path | None = None
-
-    @property
-    def length(self) -> int:
-        """Number of frames T."""
-        return len(self.object)
 
     def __len__(self) -> int:
         return self.length
 
-    def as_array(self, columns: Iterable[str] = FEATURE_COLUMNS) -> np.ndarray:
+    def label(self, column: str) -> list[str | None]:
+        """The strings of a column per frame (None where empty; all None if absent).
+
+        A column whose every non-empty cell is a number was read as numeric; its
+        values are given back as the numbers' shortest text (``3`` for 3.0), so that
+        state names like ``1`` and ``2`` work as labels too.
+        """
+        if column in self.labels:
+            return list(self.labels[column])
+        if column in self.features:
+            return [_number_text(x) for x in self.features[column].tolist()]
+        return [None] * self.length
+
+    # the label columns of the paper's files (DATA_FORMAT.md); any other is ``label(name)``
+    @property
+    def object(self) -> list[str | None]:
+        """The ``object`` column per frame."""
+        return self.label("object")
+
+    @property
+    def task(self) -> list[str | None]:
+        """The ``task`` column per frame."""
+        return self.label("task")
+
+    @property
+    def primitive(self) -> list[str | None]:
+        """The ``primitive`` column per frame."""
+        return self.label("primitive")
+
+    def as_array(self, columns: Iterable[str] | None = None) -> np.ndarray:
         """The features of ``columns`` stacked as a matrix.
 
         Parameters
         ----------
-        columns : iterable of str
-            Feature column names (default: all of FEATURE_COLUMNS, in that order).
+        columns : iterable of str, optional
+            Numeric column names (default: every numeric column, in file order).
 
         Returns
         -------
@@ -175,12 +193,14 @@ class Sequence:
         Raises
         ------
         KeyError
-            If a name is not a feature column.
+            If a name is not a numeric column.
         """
-        columns = list(columns)
+        columns = list(self.features if columns is None else columns)
         unknown = [c for c in columns if c not in self.features]
         if unknown:
-            raise KeyError(f"{self.name}: no feature column(s) {unknown}; have {FEATURE_COLUMNS}")
+            raise KeyError(
+                f"{self.name}: no numeric column(s) {unknown}; have {list(self.features)}"
+            )
         if not columns:
             return np.empty((self.length, 0))
         return np.stack([self.features[c] for c in columns], axis=1)
@@ -199,13 +219,17 @@ class Sequence:
         """All columns as arrays (``frame``, features, labels as unicode with '' for
         missing), the form :func:`write_sequence` and :func:`sequence_from_columns` take.
         """
-        out: dict[str, np.ndarray] = {"frame": np.arange(self.length)}
-        out.update({c: self.features[c].copy() for c in FEATURE_COLUMNS})
-        for name in _LABELS:
-            values = getattr(self, name)
-            if name == "object" or any(v is not None for v in values):
-                out[name] = np.array(["" if v is None else v for v in values], dtype=str)
+        out: dict[str, np.ndarray] = {FRAME: np.arange(self.length)}
+        out.update({c: v.copy() for c, v in self.features.items()})
+        for name, values in self.labels.items():
+            out[name] = np.array(["" if v is None else v for v in values], dtype=str)
         return out
+
+
+def _number_text(x: float) -> str | None:
+    if x != x:
+        return None
+    return str(int(x)) if float(x).is_integer() and abs(x) < 2**53 else repr(x)
 
 
 def _constant(values: list[str | None]) -> str | None:
@@ -229,24 +253,6 @@ class _Where:
             return DataFormatError(message, file=self.file, column=column, index=i)
         return DataFormatError(
             message, file=self.file, column=column, row=i + 1, line=self.lines[i]
-        )
-
-
-def _check_columns(names: Iterable[str], where: _Where) -> None:
-    names = list(names)
-    missing = [c for c in REQUIRED_COLUMNS if c not in names]
-    if missing:
-        listed = ", ".join(repr(c) for c in missing)
-        raise where.error(
-            f"missing required column(s) {listed} (DATA_FORMAT.md lists the columns; "
-            f"found {len(names)} column(s))"
-        )
-    extra = [c for c in names if c not in _KNOWN]
-    if extra:
-        warnings.warn(
-            f"{where.file}: ignoring unknown column(s) {', '.join(repr(c) for c in extra)}",
-            DataFormatWarning,
-            stacklevel=4,
         )
 
 
@@ -274,23 +280,9 @@ def _check_frames(frames: np.ndarray, where: _Where) -> None:
         )
 
 
-def _check_labels(values: list[str], column: str, where: _Where) -> list[str | None]:
-    """Map '' to None and reject names outside the column's label set."""
-    allowed = _LABELS[column]
-    out: list[str | None] = []
-    for i, v in enumerate(values):
-        v = v.strip()
-        if not v:
-            out.append(None)
-        elif v in allowed:
-            out.append(v)
-        else:
-            raise where.error(
-                f"unknown {column} {v!r} (expected one of {' '.join(allowed)}, or an empty cell)",
-                column,
-                i,
-            )
-    return out
+def _strings(values: Iterable[str]) -> list[str | None]:
+    """A label column: blanks stripped, '' mapped to None."""
+    return [v.strip() or None for v in values]
 
 
 def _assemble(
@@ -300,16 +292,12 @@ def _assemble(
     length: int,
     fps: float,
     path: Path | None,
-    where: _Where,
 ) -> Sequence:
-    checked = {c: _check_labels(v, c, where) for c, v in labels.items()}
-    none = [None] * length
     return Sequence(
         name=name,
         features=features,
-        object=checked["object"],
-        task=checked.get("task", none),
-        primitive=checked.get("primitive", none),
+        labels={c: _strings(v) for c, v in labels.items()},
+        length=length,
         fps=fps,
         path=path,
     )
@@ -332,7 +320,9 @@ def _check_fps(fps: Any, source: str) -> float:
 # ---------------------------------------------------------------------------- CSV
 
 
-def _parse_floats(cells: list[str], column: str, where: _Where) -> np.ndarray:
+def _parse_floats(cells: list[str], column: str, where: _Where) -> np.ndarray | None:
+    """The cells as float64 (NaN where empty), or None if some cell is not a number
+    (then the column holds labels)."""
     try:
         # fast path: float() accepts 'nan'/'NaN' and surrounding blanks; '' is missing
         values = np.array([float(s) if s else math.nan for s in cells])
@@ -345,7 +335,7 @@ def _parse_floats(cells: list[str], column: str, where: _Where) -> np.ndarray:
             try:
                 values[i] = float(s)
             except ValueError:
-                raise where.error(f"{s!r} is not a number", column, i) from None
+                return None
     return _check_finite(values, column, where, cells)
 
 
@@ -410,13 +400,17 @@ def _read_csv(path: Path, name: str, fps: float) -> Sequence:
                 f"{len(row)} cells where the header has {len(header)}", file=source, line=line
             )
     where = _Where(source, body_lines)
-    _check_columns(header, where)
     cols = dict(zip(header, (list(c) for c in zip(*body, strict=True)), strict=True))
-    if "frame" in cols:
-        _parse_frames(cols["frame"], where)
-    features = {c: _parse_floats(cols[c], c, where) for c in FEATURE_COLUMNS}
-    labels = {c: cols[c] for c in _LABELS if c in cols}
-    return _assemble(name, features, labels, len(body), fps, path, where)
+    if FRAME in cols:
+        _parse_frames(cols.pop(FRAME), where)
+    features, labels = {}, {}
+    for c, cells in cols.items():
+        values = _parse_floats(cells, c, where)
+        if values is None:
+            labels[c] = cells
+        else:
+            features[c] = values
+    return _assemble(name, features, labels, len(body), fps, path)
 
 
 # ---------------------------------------------------------------------------- NPZ
@@ -426,37 +420,35 @@ def _validate_arrays(
     arrays: Mapping[str, Any], name: str, fps: float, path: Path | None, where: _Where
 ) -> Sequence:
     """Validate columns given as arrays (an NPZ archive or an in-memory table)."""
-    _check_columns(arrays.keys(), where)
-    known = {k: np.asarray(v) for k, v in arrays.items() if k in _KNOWN}
-    for k, v in known.items():
+    columns = {k: np.asarray(v) for k, v in arrays.items()}
+    for k, v in columns.items():
         if v.ndim != 1:
             raise where.error(f"expected a 1-D array of length T, got shape {v.shape}", k)
-    length = len(known["object"])
-    for k, v in known.items():
+    if not columns:
+        raise where.error("no columns")
+    first = next(iter(columns))
+    length = len(columns[first])
+    for k, v in columns.items():
         if len(v) != length:
-            raise where.error(f"has {len(v)} values where 'object' has {length}", k)
+            raise where.error(f"has {len(v)} values where {first!r} has {length}", k)
     if length == 0:
         raise where.error("no frames (every column has length 0)")
-    if "frame" in known:
-        frames = known["frame"]
+    if FRAME in columns:
+        frames = columns.pop(FRAME)
         if frames.dtype.kind not in "iu":
-            raise where.error(f"expected integer frame indices, got dtype {frames.dtype}", "frame")
+            raise where.error(f"expected integer frame indices, got dtype {frames.dtype}", FRAME)
         _check_frames(frames, where)
-    features = {}
-    for c in FEATURE_COLUMNS:
-        v = known[c]
-        if v.dtype.kind not in "fiu":
-            raise where.error(f"expected a numeric array, got dtype {v.dtype}", c)
-        features[c] = _check_finite(v.astype(np.float64), c, where)
-    labels = {}
-    for c in _LABELS:
-        if c not in known:
-            continue
-        v = known[c]
-        if v.dtype.kind != "U":
-            raise where.error(f"expected a unicode string array, got dtype {v.dtype}", c)
-        labels[c] = v.tolist()
-    return _assemble(name, features, labels, length, fps, path, where)
+    features, labels = {}, {}
+    for c, v in columns.items():
+        if v.dtype.kind in "fiu":
+            features[c] = _check_finite(v.astype(np.float64), c, where)
+        elif v.dtype.kind == "U":
+            labels[c] = v.tolist()
+        else:
+            raise where.error(
+                f"expected a numeric or a unicode string array, got dtype {v.dtype}", c
+            )
+    return _assemble(name, features, labels, length, fps, path)
 
 
 def _npz_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, key: str, source: str) -> np.ndarray:
@@ -502,8 +494,7 @@ def _read_npz(path: Path, name: str, fps: float) -> Sequence:
             if not members:
                 raise DataFormatError("empty archive (no arrays)", file=source)
             for key, info in members.items():
-                # columns the format does not know are named in a warning, never loaded
-                arrays[key] = _npz_member(zf, info, key, source) if key in _KNOWN else None
+                arrays[key] = _npz_member(zf, info, key, source)
     except DataFormatError:
         raise
     except (
@@ -529,8 +520,8 @@ def sequence_from_columns(
     Parameters
     ----------
     columns : mapping of str -> array_like, each of length T
-        Feature columns numeric (NaN = missing); ``object``, ``task``, ``primitive``
-        as strings ('' or None = missing); ``frame`` optional integers 0..T-1.
+        Numeric columns (NaN = missing) and label columns as strings ('' or None =
+        missing); ``frame`` optional integers 0..T-1.
     name : str
         Used in error messages and as the sequence name.
     fps : float
@@ -546,7 +537,8 @@ def sequence_from_columns(
     """
     fixed = {}
     for k, v in columns.items():
-        if k in _LABELS and not isinstance(v, np.ndarray):
+        if not isinstance(v, np.ndarray) and any(isinstance(x, str) or x is None for x in v):
+            # a list of names (None = unlabelled) is a label column
             v = np.array(["" if x is None else x for x in v], dtype=str)
         fixed[k] = v
     return _validate_arrays(fixed, name, _check_fps(fps, name), None, _Where(name))
@@ -676,7 +668,7 @@ def _write_csv(seq: Sequence, fh) -> None:
     cells = []
     for k in names:
         v = cols[k]
-        if k in FEATURE_COLUMNS:
+        if k in seq.features:
             # repr: the shortest string that reads back to the same double (exact
             # round trip); NaN (x != x) becomes an empty cell
             cells.append([repr(x) if x == x else "" for x in v.tolist()])

@@ -12,7 +12,6 @@ import time
 from collections.abc import Callable, Iterator
 
 from .io import Sequence, read_sequence
-from .scene import FEATURE_COLUMNS
 
 __all__ = ["replay"]
 
@@ -49,8 +48,8 @@ def replay(
     frame_index : int
         0-based.
     frame : dict
-        Every feature column (float, NaN where lost) plus ``object``, ``task`` and
-        ``primitive`` (str, or None where unlabelled).
+        Every numeric column (float, NaN where lost) and every label column (str, or
+        None where the cell is empty) of the sequence.
 
     Raises
     ------
@@ -75,7 +74,8 @@ def _frames(source, realtime, speed, fps, clock, sleep) -> Iterator[tuple[int, F
     seq = source if isinstance(source, Sequence) else read_sequence(source)
     period = 1.0 / ((fps or seq.fps) * speed)
     # plain Python values per frame: consumers index them without numpy scalars
-    columns = {c: seq.features[c].tolist() for c in FEATURE_COLUMNS}
+    columns = {c: v.tolist() for c, v in seq.features.items()}
+    columns.update(seq.labels)
     start = clock()
     for i in range(seq.length):
         if realtime:
@@ -83,5 +83,4 @@ def _frames(source, realtime, speed, fps, clock, sleep) -> Iterator[tuple[int, F
             if wait > 0:
                 sleep(wait)
         frame: Frame = {c: v[i] for c, v in columns.items()}
-        frame.update(object=seq.object[i], task=seq.task[i], primitive=seq.primitive[i])
         yield i, frame
