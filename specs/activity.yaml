@@ -14,6 +14,9 @@ levels:
   - name: task
     states: [APPRH, POUR, HNDOVR, TLUSE, SPRAY, DSHWSH, DRINK, SHIFT, SPRINKLE, RETRT]
     prior: 1.0   # pseudo-counts: a move the grammar allows but training never showed stays possible
+    # APPRH and RETRT belong to no task (the task cannot be known before the grasp or
+    # after the release): left out of task accuracy and of a sequence's task
+    independent: [APPRH, RETRT]
     # a sequence starts by approaching (or, for the dishwasher, approaching with the
     # hand turned, which already belongs to DSHWSH), performs one task, and retreats
     grammar:

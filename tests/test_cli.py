@@ -649,7 +649,7 @@ BAD = {
     ),
     "missing column": (
         lambda w: ["train", "--data", w["no_column"], "--out", w["root"] / "m.npz"],
-        ["pour_01.csv", "missing required column", "'hand_qw'"],
+        ["pour_01.csv", "column 'hand_qw' is missing", "observation"],
     ),
     "label the spec does not know": (
         lambda w: ["train", "--spec", w["spec_small"], "--data", w["good"], "--out", w["root"] / "m.npz"],

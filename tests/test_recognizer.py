@@ -34,6 +34,7 @@ TINY = {
                 "successors": {"APPRH": ["A", "B"], "A": ["RETRT"], "B": ["RETRT"], "RETRT": []},
             },
             "prior": 1.0,
+            "independent": ["APPRH", "RETRT"],
         },
         {
             "name": "primitive",
@@ -81,6 +82,8 @@ TINY = {
         },
     },
 }
+#: the paper's task-independent states (specs/activity.yaml: levels[0].independent)
+PAPER_INDEPENDENT = ("APPRH", "RETRT")
 MEANS = {"APPRH": (0, 0), "p1": (2, 0), "p2": (2, 2), "p3": (2, -2), "RETRT": (0, 1)}
 
 
@@ -109,8 +112,8 @@ def tiny_data():
 # ---------------------------------------------------------------------- protocol helpers
 def test_top_truth_follows_data_format():
     prim = ["APPRH", "GRMID", None, "LIFT", "RETRT"]
-    assert top_truth(prim, "POUR") == ["APPRH", "POUR", None, "POUR", "RETRT"]
-    assert top_truth(prim, [None, "POUR", None, None, None]) == [
+    assert top_truth(prim, "POUR", PAPER_INDEPENDENT) == ["APPRH", "POUR", None, "POUR", "RETRT"]
+    assert top_truth(prim, [None, "POUR", None, None, None], PAPER_INDEPENDENT) == [
         "APPRH",
         "POUR",
         None,
@@ -142,7 +145,9 @@ def test_confusion_and_accuracy_definitions():
             "sequence_task": "DRINK",
         },
     ]
-    ev = evaluate_predictions(seqs, preds, ["POUR", "DRINK"], ["APPRH", "LIFT", "TILT", "RETRT"])
+    ev = evaluate_predictions(
+        seqs, preds, ["POUR", "DRINK"], ["APPRH", "LIFT", "TILT", "RETRT"], PAPER_INDEPENDENT
+    )
     # task frames: pour 2 (1 right), drink 2 (2 right); APPRH/RETRT frames do not count
     assert ev.task_accuracy == pytest.approx(3 / 4)
     assert ev.primitive_accuracy == pytest.approx(5 / 7)
@@ -418,7 +423,8 @@ def test_activity_spec_accepts_every_simulated_task():
     assert len(model.states("task")) == 10 and len(model.states("primitive")) == 19
     for task in world.GRAMMARS:
         for prims in world.task_sequences(task):
-            labels = list(zip(top_truth(list(prims), task), prims, strict=True))
+            truth = top_truth(list(prims), task, model.structure.levels[0].independent)
+            labels = list(zip(truth, prims, strict=True))
             assert _grammar_accepts(model, labels), (task, prims)
     # and rejects a POUR that skips the tilt
     bad = [("APPRH", "APPRH"), ("POUR", "GRMID"), ("POUR", "LIFT"), ("POUR", "UNTLT")]

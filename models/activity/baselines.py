@@ -27,7 +27,6 @@ import dbn
 from ..hhmm.model import HHMM, from_spec
 from .recognizer import (
     DEFAULT_SPEC,
-    TASK_INDEPENDENT,
     Evaluation,
     _labels,
     evaluate_predictions,
@@ -105,8 +104,7 @@ class FramewiseGMM:
         preds = self.predict(seqs)
         for p in preds:  # no task prediction: every frame counts as wrong for tasks
             p["task"] = [None] * len(p["primitive"])
-        tasks = [s for s in self.hhmm.states(self.hhmm.levels[0]) if s not in TASK_INDEPENDENT]
-        return evaluate_predictions(seqs, preds, tasks, self.states)
+        return evaluate_predictions(seqs, preds, _tasks(self.hhmm), self.states, _skip(self.hhmm))
 
 
 class TaskHMMs:
@@ -115,7 +113,8 @@ class TaskHMMs:
     Parameters
     ----------
     spec : path, mapping or HHMM
-        Gives the task names (the top level minus APPRH / RETRT) and the features.
+        Gives the task names (the top level minus its ``independent`` states) and the
+        features.
     n_states : int
         Hidden states per task HMM, initialised left to right (each state stays or
         moves to the next), the usual choice for gestures.
@@ -123,7 +122,7 @@ class TaskHMMs:
 
     def __init__(self, spec: str | os.PathLike | Mapping | HHMM = DEFAULT_SPEC, n_states: int = 8):
         self.hhmm = spec if isinstance(spec, HHMM) else from_spec(spec)
-        self.tasks = [s for s in self.hhmm.states(self.hhmm.levels[0]) if s not in TASK_INDEPENDENT]
+        self.tasks = _tasks(self.hhmm)
         self.n_states = int(n_states)
         self.models: dict[str, Any] = {}
         self.names: list[str] = []
@@ -159,7 +158,8 @@ class TaskHMMs:
             self.hhmm.features.fit(seqs)
         spec = self._spec()
         for task in self.tasks:
-            mine = [s for s in seqs if sequence_task_of(s) == task]
+            top = self.hhmm.levels[0]
+            mine = [s for s in seqs if sequence_task_of(s, top, _skip(self.hhmm)) == task]
             if not mine:
                 raise dbn.errors.EvidenceError(f"no training sequence of task {task}")
             model = dbn.load(copy.deepcopy(spec))
@@ -195,5 +195,19 @@ class TaskHMMs:
         """Task confusion (Table IV) and sequence accuracy of the per-task HMMs."""
         seqs = load_sequences(data)
         return evaluate_predictions(
-            seqs, self.predict(seqs), self.tasks, list(self.hhmm.states(self.hhmm.levels[-1]))
+            seqs,
+            self.predict(seqs),
+            self.tasks,
+            list(self.hhmm.states(self.hhmm.levels[-1])),
+            _skip(self.hhmm),
         )
+
+
+def _skip(hhmm: HHMM) -> tuple[str, ...]:
+    """The top level's task-independent states (the spec's ``independent``)."""
+    return hhmm.structure.levels[0].independent
+
+
+def _tasks(hhmm: HHMM) -> list[str]:
+    skip = set(_skip(hhmm))
+    return [s for s in hhmm.states(hhmm.levels[0]) if s not in skip]

@@ -3,9 +3,13 @@
 Wraps an :class:`~models.hhmm.HHMM` (``specs/activity.yaml`` by default) with the data
 conventions of DATA_FORMAT.md and the evaluation protocol of the paper (sec. V):
 
-* training is semi-supervised: the primitive labels are observed and the top level
-  hidden (``top="unsupervised"``, the paper's setting), or both observed
-  (``top="supervised"``);
+* the labels come from the spec's vocabulary: one column per level, named after the
+  level (``task``, ``primitive``; a user's ``chore``, ``motion``), holding that
+  frame's state (:meth:`Recognizer.truth`); a level's ``independent`` states (the
+  paper's APPRH and RETRT, a user's ``idle``) belong to no task;
+* training is semi-supervised: the levels named in ``hide`` are hidden from EM (by
+  default the top level, the paper's ``top="unsupervised"``) and every other label
+  present is observed (``top="supervised"`` hides none);
 * prediction per frame is the marginal MAP of each level (the paper's "maximum
   likelihood estimator"), and also the Viterbi joint path; per sequence, the task
   whose posterior peaks highest (``sequence_rule``), and optionally that task in every
@@ -15,11 +19,11 @@ conventions of DATA_FORMAT.md and the evaluation protocol of the paper (sec. V):
   (:mod:`models.hhmm.sequence_obs`);
 * observation nodes that depend on the task and the primitive back off to a shared
   primitive model for pairs the training data never showed (``backoff``);
-* evaluation gives Tables IV and V: row-normalised confusion matrices in percent,
-  with the frame-level accuracies of DATA_FORMAT.md ("The hierarchy the labels
-  imply": a frame's top-level truth is APPRH or RETRT where its primitive is one of
-  those, and the sequence's task otherwise; task accuracy over frames whose truth is
-  a task, primitive accuracy over all labelled frames);
+* evaluation gives Tables IV and V, for every level: row-normalised confusion
+  matrices in percent, with the frame-level accuracies of DATA_FORMAT.md (a level's
+  accuracy counts the labelled frames whose truth is not one of its independent
+  states; for the paper's spec, task accuracy over frames whose truth is a task,
+  primitive accuracy over all labelled frames);
 * the split trains on half the repetitions of every task and tests on the rest.
 """
 
@@ -29,6 +33,7 @@ import os
 import re
 import time
 import warnings
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,9 +56,10 @@ from ..resources import builtin_spec
 
 __all__ = [
     "DEFAULT_SPEC",
-    "TASK_INDEPENDENT",
     "Recognizer",
     "Evaluation",
+    "evaluate_levels",
+    "evaluate_predictions",
     "as_columns",
     "load_sequences",
     "top_truth",
@@ -65,20 +71,19 @@ __all__ = [
 
 #: the paper's model
 DEFAULT_SPEC = builtin_spec()
-#: primitives that belong to no task: the top level shows them too
-TASK_INDEPENDENT = ("APPRH", "RETRT")
+#: keys of a sequence mapping that are neither columns nor levels
+_META = ("name", "fps", "path")
 
 
 def as_columns(seq: Any) -> dict[str, Any]:
-    """A sequence as ``{column: values}``: a :class:`tracking.io.Sequence` (anything
-    with ``features``, ``object``, ``task`` and ``primitive``) or a mapping already."""
+    """A sequence as ``{column: values}``: a :class:`tracking.io.Sequence` (numeric
+    columns as float arrays, label columns as lists of str or None) or a mapping
+    already."""
     if isinstance(seq, Mapping):
         return dict(seq)
-    if hasattr(seq, "features") and hasattr(seq, "primitive"):
+    if hasattr(seq, "features") and hasattr(seq, "labels"):
         out: dict[str, Any] = dict(seq.features)
-        out["object"] = list(seq.object)
-        out["task"] = list(seq.task)
-        out["primitive"] = list(seq.primitive)
+        out.update({c: list(v) for c, v in seq.labels.items()})
         out["name"] = getattr(seq, "name", None)
         return out
     raise dbn.errors.EvidenceError(
@@ -111,15 +116,62 @@ def _labels(values: Any, T: int) -> list[str | None]:
     return out
 
 
-def top_truth(primitive: Sequence[str | None], task: Sequence[str | None] | str | None):
-    """Top-level truth per frame: APPRH / RETRT where the primitive is one of those,
-    the sequence's task elsewhere, None where unlabelled."""
+def _check_states(values, states, where: str, column: str, what: str) -> None:
+    allowed = set(states)
+    for i, v in enumerate(_labels(values, 0)):
+        if v is not None and v not in allowed:
+            raise dbn.errors.EvidenceError(
+                f"{where}: column {column!r} frame {i} (row {i + 1}, line {i + 2}): {v!r} is "
+                f"not a state of {what} (the spec's states: {' '.join(states)})"
+            )
+
+
+def _check_numeric(values, where: str, column: str) -> None:
+    if isinstance(values, np.ndarray) and values.dtype.kind in "fiu":
+        return
+    for i, v in enumerate(list(values)):
+        if v is None or v == "":
+            continue
+        try:
+            float(v)
+        except (TypeError, ValueError):
+            raise dbn.errors.EvidenceError(
+                f"{where}: column {column!r} row {i + 1} (line {i + 2}): {v!r} is not a number"
+            ) from None
+
+
+def top_truth(
+    primitive: Sequence[str | None],
+    task: Sequence[str | None] | str | None,
+    independent: Iterable[str] = (),
+) -> list[str | None]:
+    """A level's truth per frame in the paper's files, whose ``task`` column holds the
+    sequence's task and whose APPRH / RETRT frames show in the ``primitive`` column.
+
+    Parameters
+    ----------
+    primitive : sequence of (str or None), length T
+        The level below's labels.
+    task : str, None or sequence of (str or None), length T
+        The level's own column (one value: every frame).
+    independent : iterable of str
+        The level's independent states that the level below names too (the paper's
+        APPRH and RETRT).
+
+    Returns
+    -------
+    list of (str or None), length T
+        The independent state where the level below shows one; None where the level
+        below is unlabelled (it might have been one); else the level's own label, and
+        where that is empty the sequence's (most frequent) one.
+    """
+    independent = set(independent)
     T = len(primitive)
     tasks = [task] * T if task is None or isinstance(task, str) else list(task)
-    seq_task = next((t for t in tasks if t), None)
+    seq_task = _most_frequent(tasks, independent)
     out = []
     for p, t in zip(primitive, tasks, strict=True):
-        if p in TASK_INDEPENDENT:
+        if p in independent:
             out.append(p)
         elif p is None:
             out.append(None)
@@ -128,16 +180,20 @@ def top_truth(primitive: Sequence[str | None], task: Sequence[str | None] | str 
     return out
 
 
-def sequence_task_of(seq: Mapping[str, Any]) -> str | None:
-    """The sequence's task label (the first non-empty ``task`` cell)."""
-    return next(
-        (
-            t
-            for t in _labels(seq.get("task"), 0 if seq.get("task") is None else len(seq["task"]))
-            if t
-        ),
-        None,
-    )
+def _most_frequent(values: Iterable[str | None], independent: Iterable[str] = ()) -> str | None:
+    """The most frequent label that is not empty nor independent (ties: the first)."""
+    skip = set(independent)
+    counts = Counter(v for v in values if v and v not in skip)
+    return counts.most_common(1)[0][0] if counts else None
+
+
+def sequence_task_of(
+    seq: Mapping[str, Any], level: str = "task", independent: Iterable[str] = ()
+) -> str | None:
+    """The sequence's task: the most frequent non-independent label of the column
+    named ``level`` (None if it has none)."""
+    values = seq.get(level)
+    return None if values is None else _most_frequent(_labels(values, 0), independent)
 
 
 def repetition_of(name: str | None) -> int | None:
@@ -149,17 +205,22 @@ def repetition_of(name: str | None) -> int | None:
 
 
 def split_by_repetition(
-    sequences: Sequence[Mapping[str, Any]], train_fraction: float = 0.5
+    sequences: Sequence[Mapping[str, Any]],
+    train_fraction: float = 0.5,
+    level: str = "task",
+    independent: Iterable[str] = (),
 ) -> tuple[list, list]:
     """Train on the first half of the repetitions of every task, test on the rest.
 
     Repetitions are ordered by the number at the end of the sequence's name
-    (``pour_01`` ...), else by their order in the list.
+    (``pour_01`` ...), else by their order in the list; a sequence's task is
+    :func:`sequence_task_of` its column ``level``.
     """
     by_task: dict[str, list] = {}
     for i, s in enumerate(sequences):
         rep = repetition_of(s.get("name"))
-        by_task.setdefault(sequence_task_of(s) or "", []).append((rep if rep is not None else i, i))
+        task = sequence_task_of(s, level, independent) or ""
+        by_task.setdefault(task, []).append((rep if rep is not None else i, i))
     train, test = [], []
     for items in by_task.values():
         items.sort()
@@ -191,64 +252,119 @@ def _percent(C: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Evaluation:
-    """Tables IV and V of the paper on a test set.
+    """Tables IV and V of the paper on a test set, for every level of the spec.
 
     Attributes
     ----------
-    task_labels, primitive_labels : list of str
-        Row/column order of the matrices.
-    task_counts, primitive_counts : ndarray of int
-        Confusion counts (truth rows, prediction columns).
-    task_accuracy, primitive_accuracy : float
-        Frame-level accuracies in [0, 1] (DATA_FORMAT.md definitions).
+    levels : list of str
+        The levels, top to bottom, under the spec's names.
+    labels : dict of str -> list of str
+        Row/column order of each level's matrix (its states less its independent ones).
+    counts : dict of str -> ndarray of int, shape (K, K)
+        Confusion counts per level (truth rows, prediction columns).
+    accuracy : dict of str -> float
+        Frame-level accuracy per level in [0, 1], over the labelled frames whose truth
+        is one of ``labels[level]`` (NaN where there are none).
+    viterbi_accuracy : dict of str -> float
+        The same for the Viterbi joint path (NaN where it was not computed).
     sequence_accuracy : float
-        Fraction of sequences whose predicted task is right.
-    viterbi_task_accuracy, viterbi_primitive_accuracy : float
-        The same frame accuracies for the Viterbi joint path.
+        Fraction of sequences whose predicted task (top level) is right.
     per_sequence : list of dict
-        Name, true and predicted task of each test sequence.
+        Name, true and predicted task of each test sequence (keys ``name``, the top
+        level's name, ``predicted``).
+
+    The paper's names stay as properties: ``task_*`` is the top level, ``primitive_*``
+    the bottom one.
     """
 
-    task_labels: list[str]
-    primitive_labels: list[str]
-    task_counts: np.ndarray
-    primitive_counts: np.ndarray
-    task_accuracy: float
-    primitive_accuracy: float
+    levels: list[str]
+    labels: dict[str, list[str]]
+    counts: dict[str, np.ndarray]
+    accuracy: dict[str, float]
+    viterbi_accuracy: dict[str, float]
     sequence_accuracy: float
-    viterbi_task_accuracy: float
-    viterbi_primitive_accuracy: float
     per_sequence: list[dict[str, Any]] = field(default_factory=list)
+
+    def confusion(self, level: str) -> np.ndarray:
+        """A level's confusion matrix as row-normalised percentages."""
+        return _percent(self.counts[level])
+
+    @property
+    def task_labels(self) -> list[str]:
+        return self.labels[self.levels[0]]
+
+    @property
+    def primitive_labels(self) -> list[str]:
+        return self.labels[self.levels[-1]]
+
+    @property
+    def task_counts(self) -> np.ndarray:
+        return self.counts[self.levels[0]]
+
+    @property
+    def primitive_counts(self) -> np.ndarray:
+        return self.counts[self.levels[-1]]
+
+    @property
+    def task_accuracy(self) -> float:
+        return self.accuracy[self.levels[0]]
+
+    @property
+    def primitive_accuracy(self) -> float:
+        return self.accuracy[self.levels[-1]]
+
+    @property
+    def viterbi_task_accuracy(self) -> float:
+        return self.viterbi_accuracy[self.levels[0]]
+
+    @property
+    def viterbi_primitive_accuracy(self) -> float:
+        return self.viterbi_accuracy[self.levels[-1]]
 
     @property
     def task_confusion(self) -> np.ndarray:
         """Table IV: row-normalised percentages."""
-        return _percent(self.task_counts)
+        return self.confusion(self.levels[0])
 
     @property
     def primitive_confusion(self) -> np.ndarray:
         """Table V: row-normalised percentages."""
-        return _percent(self.primitive_counts)
+        return self.confusion(self.levels[-1])
+
+    @property
+    def paper_levels(self) -> bool:
+        """Whether the levels are the paper's (``task`` over ``primitive``)."""
+        return self.levels == ["task", "primitive"]
 
     def summary(self) -> dict[str, Any]:
-        """Plain data for ``summary.json``."""
-        return {
-            "task_accuracy": self.task_accuracy,
-            "primitive_accuracy": self.primitive_accuracy,
+        """Plain data for ``summary.json``: per level under its name (``accuracy``,
+        ``viterbi_accuracy``, ``labels``, ``confusion``), and for the paper's levels
+        also the flat ``task_*`` / ``primitive_*`` keys."""
+        out: dict[str, Any] = {
+            "levels": list(self.levels),
+            "accuracy": dict(self.accuracy),
+            "viterbi_accuracy": dict(self.viterbi_accuracy),
             "sequence_accuracy": self.sequence_accuracy,
-            "viterbi_task_accuracy": self.viterbi_task_accuracy,
-            "viterbi_primitive_accuracy": self.viterbi_primitive_accuracy,
-            "task_labels": self.task_labels,
-            "primitive_labels": self.primitive_labels,
-            "task_confusion": self.task_confusion.round(2).tolist(),
-            "primitive_confusion": self.primitive_confusion.round(2).tolist(),
-            "per_sequence": self.per_sequence,
+            "labels": {lv: list(self.labels[lv]) for lv in self.levels},
+            "confusion": {lv: self.confusion(lv).round(2).tolist() for lv in self.levels},
         }
+        if self.paper_levels:
+            for lv in self.levels:
+                out[f"{lv}_accuracy"] = self.accuracy[lv]
+                out[f"viterbi_{lv}_accuracy"] = self.viterbi_accuracy[lv]
+                out[f"{lv}_labels"] = list(self.labels[lv])
+                out[f"{lv}_confusion"] = out["confusion"][lv]
+        out["per_sequence"] = self.per_sequence
+        return out
 
     def format_table(self, which: str = "task") -> str:
-        """A confusion matrix as text, as the paper prints it."""
-        labels = self.task_labels if which == "task" else self.primitive_labels
-        M = self.task_confusion if which == "task" else self.primitive_confusion
+        """A confusion matrix as text, as the paper prints it (``which``: a level's
+        name, or the paper's ``task`` / ``primitive`` for the top / bottom level)."""
+        if which in self.labels:
+            level = which
+        else:
+            level = {"task": self.levels[0], "primitive": self.levels[-1]}[which]
+        labels, M = self.labels[level], self.confusion(level)
         width = max(7, max(len(x) for x in labels) + 1)
         lines = [" " * width + "".join(f"{x:>{width}}" for x in labels)]
         for lab, row in zip(labels, M, strict=True):
@@ -266,13 +382,19 @@ class Recognizer:
     Parameters
     ----------
     spec : path, mapping or HHMM
-        A ``kind: hhmm`` spec with a top level named ``task`` and a bottom level named
-        ``primitive`` (level names are configurable below); default the paper's
-        ``specs/activity.yaml``.
-    top : {'unsupervised', 'supervised'}
-        Whether the top-level truth is given to EM (default: hidden, as the paper).
+        A ``kind: hhmm`` spec of any depth and vocabulary; default the paper's
+        ``specs/activity.yaml``.  Its labels are read from columns named after its
+        levels (:meth:`truth`).
+    top : {'unsupervised', 'supervised'}, optional
+        The paper's option: the top level hidden from EM (``'unsupervised'``) or given
+        (``'supervised'``); the same as ``hide=[top_level]`` / ``hide=[]``.
     top_level, bottom_level : str, optional
-        Level names (default: the spec's first and last levels).
+        Level names (default: the spec's first and last levels): the top level's
+        states are the "tasks" of the sequence-level decision.
+    hide : str or sequence of str, optional
+        Levels whose labels EM does not see (a comma-separated string or a list);
+        default the top level.  Every other level's labels present in the data are
+        observed.
     decode : {'frame', 'sequence'}
         Per-frame task: the marginal MAP of the top level ('frame', the paper's
         protocol), or the sequence's task wherever the top level's marginal MAP is a
@@ -293,15 +415,16 @@ class Recognizer:
     def __init__(
         self,
         spec: str | os.PathLike | Mapping[str, Any] | HHMM = DEFAULT_SPEC,
-        top: str = "unsupervised",
+        top: str | None = None,
         top_level: str | None = None,
         bottom_level: str | None = None,
         decode: str = "frame",
         sequence_rule: str = "peak",
         backoff: bool = True,
         backoff_min_count: float = 0.5,
+        hide: str | Sequence[str] | None = None,
     ):
-        if top not in ("unsupervised", "supervised"):
+        if top is not None and top not in ("unsupervised", "supervised"):
             raise dbn.errors.ParameterError(
                 f"top: expected 'unsupervised' or 'supervised', got {top!r}"
             )
@@ -314,7 +437,6 @@ class Recognizer:
                 f"sequence_rule: expected 'peak' or 'mass', got {sequence_rule!r}"
             )
         self.model = spec if isinstance(spec, HHMM) else from_spec(spec)
-        self.top = top
         self.decode = decode
         self.sequence_rule = sequence_rule
         self.backoff = dbn.validate.boolean(backoff, "backoff")
@@ -328,6 +450,9 @@ class Recognizer:
                 raise dbn.errors.ParameterError(
                     f"level {name!r} is not in the spec {self.model.levels}"
                 )
+        self.hide = self._hidden_levels(hide, top)
+        #: the paper's name for the choice: the top level hidden or given
+        self.top = "unsupervised" if self.top_level in self.hide else "supervised"
         #: constant attributes of a sequence entered on the top-level choice (the spec's
         #: ``sequence_observations``; see models.hhmm.sequence_obs)
         self.sequence_observations: list[SequenceObservation] = parse_sequence_observations(
@@ -337,23 +462,112 @@ class Recognizer:
         )
         self.fit_time_: float | None = None
 
+    def _hidden_levels(self, hide, top) -> tuple[str, ...]:
+        """``hide`` as level names, checked; by default (and with the paper's
+        ``top='unsupervised'``) the top level."""
+        if hide is None:
+            return () if top == "supervised" else (self.top_level,)
+        names = [h.strip() for h in hide.split(",")] if isinstance(hide, str) else list(hide)
+        names = [h for h in names if h]
+        for name in names:
+            if name not in self.model.levels:
+                raise dbn.errors.ParameterError(
+                    f"hide: {name!r} is not a level of the spec (levels: "
+                    f"{', '.join(self.model.levels)})"
+                )
+        if top is not None and (self.top_level in names) != (top == "unsupervised"):
+            raise dbn.errors.ParameterError(
+                f"top={top!r} contradicts hide={names}: give one of them"
+            )
+        return tuple(dict.fromkeys(names))
+
+    def independent(self, level: str) -> tuple[str, ...]:
+        """The level's task-independent states (the spec's ``independent``)."""
+        return self.model.structure.level(level).independent
+
+    @property
+    def tasks(self) -> list[str]:
+        """The top level's states that belong to a task (not independent)."""
+        skip = set(self.independent(self.top_level))
+        return [s for s in self.model.states(self.top_level) if s not in skip]
+
     # ------------------------------------------------------------------ evidence
     def _frames(self, seq: Mapping[str, Any]) -> int:
         for f in self.model.features.features.values():
             for c in f.columns:
                 if c in seq:
                     return len(seq[c])
+        for level in self.model.levels:
+            if seq.get(level) is not None:
+                return len(seq[level])
         raise dbn.errors.EvidenceError("the sequence has none of the model's feature columns")
 
-    def _evidence(self, seq: Mapping[str, Any], labels: bool) -> dict[str, Any]:
+    def truth(self, seq: Mapping[str, Any]) -> dict[str, list[str | None]]:
+        """Every level's labels per frame, ``{level: [state or None] * T}``.
+
+        A level reads the column of its name: each cell is that frame's state (empty =
+        unlabelled; frames of an independent state hold its name).  The paper's files
+        keep working: where a level's independent states are also states of a level
+        below (APPRH and RETRT are tasks and primitives), a frame takes such a state
+        from the level below (the ``primitive`` column shows APPRH where the ``task``
+        column holds the sequence's task) and is unlabelled where the level below is
+        (:func:`top_truth`).
+        """
         T = self._frames(seq)
-        ev = {k: v for k, v in seq.items() if k not in ("task", "primitive", "name")}
+        levels = self.model.levels
+        out = {lv: _labels(seq.get(lv), T) for lv in levels}
+        for d, lv in enumerate(levels):
+            shared = set(self.independent(lv))
+            for below in levels[d + 1 :]:
+                common = shared & set(self.model.states(below))
+                if common and seq.get(below) is not None:
+                    out[lv] = top_truth(out[below], out[lv], common)
+                    break
+        return out
+
+    def sequence_label(self, seq: Mapping[str, Any]) -> str | None:
+        """The sequence's task: its most frequent non-independent top-level label."""
+        return _most_frequent(self.truth(seq)[self.top_level], self.independent(self.top_level))
+
+    def _evidence(self, seq: Mapping[str, Any], labels: bool) -> dict[str, Any]:
+        levels = self.model.levels
+        ev = {k: v for k, v in seq.items() if k not in levels and k not in _META}
         if labels:
-            prim = _labels(seq.get("primitive"), T)
-            ev[self.bottom_level] = prim
-            if self.top == "supervised":
-                ev[self.top_level] = top_truth(prim, _labels(seq.get("task"), T))
+            for level, values in self.truth(seq).items():
+                if level not in self.hide and any(v is not None for v in values):
+                    ev[level] = values
         return ev
+
+    def check(self, seqs: Sequence[Mapping[str, Any]], labels: bool = True) -> None:
+        """Refuse data this model cannot read, naming the file, frame, column and value.
+
+        Every column the spec observes must be present and numeric (a discrete
+        observation's column holds its states); with ``labels``, every label column
+        named after a level must hold that level's states (or be empty).
+
+        Raises
+        ------
+        dbn.errors.EvidenceError
+            The first problem, as ``FILE: column 'c' ...``.
+        """
+        for seq in seqs:
+            where = seq.get("path") or seq.get("name") or "<sequence>"
+            for f in self.model.features.features.values():
+                for col in tuple(f.columns) + tuple(f.relative_to or ()):
+                    if col not in seq:
+                        raise dbn.errors.EvidenceError(
+                            f"{where}: column {col!r} is missing (observation {f.name!r} "
+                            f"reads columns {', '.join(f.columns)})"
+                        )
+                    if f.states is not None:
+                        _check_states(seq[col], f.states, where, col, f"observation {f.name!r}")
+                    else:
+                        _check_numeric(seq[col], where, col)
+            if labels:  # bottom up: the labels a user gives most often first
+                for level in reversed(self.model.levels):
+                    if seq.get(level) is not None:
+                        states = self.model.states(level)
+                        _check_states(seq[level], states, where, level, f"level {level!r}")
 
     # ------------------------------------------------------------------ learning
     def fit(
@@ -470,7 +684,7 @@ class Recognizer:
         if self.top == "supervised":
             out = np.zeros((len(seqs), len(states)))
             for i, s in enumerate(seqs):
-                task = sequence_task_of(s)
+                task = self.sequence_label(s)
                 if task in states:
                     out[i, states.index(task)] = 1.0
             return out
@@ -528,62 +742,139 @@ class Recognizer:
         """P(task = k | y) over the tasks (the top-level states that are not task
         independent) from a sequence's top-level marginals (T, K), by the
         ``sequence_rule``; sums to 1."""
-        states = self.model.states(self.top_level)
-        tasks = [i for i, s in enumerate(states) if s not in TASK_INDEPENDENT]
+        skip = set(self.independent(self.top_level))
+        tasks = [i for i, s in enumerate(self.model.states(self.top_level)) if s not in skip]
         pt = proba_top[:, tasks]
         score = pt.max(axis=0) if self.sequence_rule == "peak" else pt.sum(axis=0)
         total = score.sum()
         return score / total if total > 0 else np.full(len(tasks), 1.0 / len(tasks))
 
     def predict(self, data: Any) -> list[dict[str, Any]]:
-        """Per sequence: per-frame ``task`` and ``primitive`` (marginal MAP; with
-        ``decode='sequence'`` the frames of a task carry the sequence's task),
-        ``task_viterbi`` and ``primitive_viterbi`` (the joint path), ``sequence_task``,
-        ``sequence_proba`` ({task: P(task | y)}) and the posteriors ``proba``."""
+        """Per sequence: every level's per-frame states under its name in ``levels``
+        (marginal MAP; with ``decode='sequence'`` the top level's task frames carry the
+        sequence's task) and in ``viterbi`` (the joint path), ``sequence_task``,
+        ``sequence_proba`` ({task: P(task | y)}) and the posteriors ``proba``
+        ({level: (T, card)}).  The paper's keys ``task``, ``primitive``,
+        ``task_viterbi`` and ``primitive_viterbi`` name the top and bottom levels."""
         seqs = load_sequences(data)
         proba, paths = self._infer(seqs, viterbi=True)
-        top_states = self.model.states(self.top_level)
-        bottom_states = self.model.states(self.bottom_level)
-        tasks = [i for i, s in enumerate(top_states) if s not in TASK_INDEPENDENT]
+        levels = self.model.levels
+        names = {lv: self.model.states(lv) for lv in levels}
+        top_states = names[self.top_level]
+        skip = set(self.independent(self.top_level))
+        tasks = [i for i, s in enumerate(top_states) if s not in skip]
         out = []
         for p, v in zip(proba, paths, strict=True):
-            pt, pb = p[self.top_level], p[self.bottom_level]
+            pt = p[self.top_level]
             post = self.sequence_posterior(pt) if tasks else np.zeros(0)
             best = tasks[int(post.argmax())] if tasks else None
-            frame_top = pt.argmax(axis=1)
+            frame = {lv: p[lv].argmax(axis=1) for lv in levels}
             if self.decode == "sequence" and tasks:
                 # collapse the tasks into one "some task" state, then name it
                 indep = np.array([i for i in range(len(top_states)) if i not in tasks], int)
                 merged = np.column_stack([pt[:, indep], pt[:, tasks].sum(axis=1)])
                 pick = merged.argmax(axis=1)
                 named = np.append(indep, best)  # the last column is "some task"
-                frame_top = named[pick]
+                frame[self.top_level] = named[pick]
+            by_level = {lv: [names[lv][i] for i in frame[lv]] for lv in levels}
+            viterbi = {lv: [names[lv][i] for i in v[lv]] for lv in levels}
             out.append(
                 {
-                    "task": [top_states[i] for i in frame_top],
-                    "primitive": [bottom_states[i] for i in pb.argmax(axis=1)],
-                    "task_viterbi": [top_states[i] for i in v[self.top_level]],
-                    "primitive_viterbi": [bottom_states[i] for i in v[self.bottom_level]],
+                    "levels": by_level,
+                    "viterbi": viterbi,
+                    "task": by_level[self.top_level],
+                    "primitive": by_level[self.bottom_level],
+                    "task_viterbi": viterbi[self.top_level],
+                    "primitive_viterbi": viterbi[self.bottom_level],
                     "sequence_task": top_states[best] if tasks else None,
                     "sequence_proba": {
                         top_states[k]: float(x) for k, x in zip(tasks, post, strict=True)
                     },
-                    "proba": {self.top_level: pt, self.bottom_level: pb},
+                    "proba": {lv: p[lv] for lv in levels},
                 }
             )
         return out
 
     # ------------------------------------------------------------------ evaluation
+    def labels(self, level: str) -> list[str]:
+        """A level's evaluated states: all but its independent ones."""
+        skip = set(self.independent(level))
+        return [s for s in self.model.states(level) if s not in skip]
+
     def evaluate(self, data: Any, predictions: list[dict[str, Any]] | None = None) -> Evaluation:
-        """Tables IV and V on labelled sequences (see the module docstring)."""
+        """Tables IV and V, for every level, on labelled sequences (see the module
+        docstring)."""
         seqs = load_sequences(data)
         preds = predictions if predictions is not None else self.predict(seqs)
-        return evaluate_predictions(
-            seqs,
+        return evaluate_levels(
+            [self.truth(s) for s in seqs],
             preds,
-            [s for s in self.model.states(self.top_level) if s not in TASK_INDEPENDENT],
-            list(self.model.states(self.bottom_level)),
+            {lv: self.labels(lv) for lv in self.model.levels},
+            [self.sequence_label(s) for s in seqs],
+            [s.get("name") for s in seqs],
+            top_key=self.top_level,
         )
+
+
+def evaluate_levels(
+    truths: Sequence[Mapping[str, Sequence[str | None]]],
+    preds: Sequence[Mapping[str, Any]],
+    labels: Mapping[str, Sequence[str]],
+    sequence_truth: Sequence[str | None],
+    names: Sequence[str | None] | None = None,
+    top_key: str | None = None,
+) -> Evaluation:
+    """Confusion matrices and accuracies of every level from per-frame predictions.
+
+    Parameters
+    ----------
+    truths : sequence of mappings level -> labels per frame (None = unlabelled)
+    preds : sequence of mappings
+        ``preds[i]['levels'][level]`` (and optionally ``['viterbi'][level]``) per
+        frame, and ``sequence_task``; a level a prediction does not give is skipped.
+    labels : mapping level -> sequence of str
+        The states each level is scored on, in matrix order (levels top to bottom);
+        frames whose truth is not one of them (independent or unlabelled) do not count.
+    sequence_truth : sequence of (str or None)
+        Each sequence's true task.
+    names : sequence of (str or None), optional
+    top_key : str, optional
+        Key of the true task in ``per_sequence`` (default the first level's name).
+    """
+    levels = list(labels)
+    labels = {lv: list(labels[lv]) for lv in levels}
+    counts = {lv: np.zeros((len(labels[lv]),) * 2, dtype=np.int64) for lv in levels}
+    vcounts = {lv: c.copy() for lv, c in counts.items()}
+    frames = dict.fromkeys(levels, 0)
+    vframes = dict.fromkeys(levels, 0)
+    right = 0
+    per_sequence = []
+    names = list(names) if names is not None else [None] * len(truths)
+    for truth, p, seq_truth, name in zip(truths, preds, sequence_truth, names, strict=True):
+        for lv in levels:
+            t = truth.get(lv)
+            if t is None:
+                continue
+            n = sum(x in labels[lv] for x in t)
+            if lv in p.get("levels", {}):
+                counts[lv] += confusion_matrix(t, p["levels"][lv], labels[lv])
+                frames[lv] += n
+            if lv in (p.get("viterbi") or {}):
+                vcounts[lv] += confusion_matrix(t, p["viterbi"][lv], labels[lv])
+                vframes[lv] += n
+        guess = p.get("sequence_task")
+        right += int(seq_truth is not None and guess == seq_truth)
+        per_sequence.append({"name": name, top_key or levels[0]: seq_truth, "predicted": guess})
+    n = len(truths)
+    return Evaluation(
+        levels,
+        labels,
+        counts,
+        {lv: _accuracy(counts[lv], frames[lv]) for lv in levels},
+        {lv: _accuracy(vcounts[lv], vframes[lv]) for lv in levels},
+        right / n if n else float("nan"),
+        per_sequence,
+    )
 
 
 def evaluate_predictions(
@@ -591,44 +882,34 @@ def evaluate_predictions(
     preds: Sequence[Mapping[str, Any]],
     task_labels: Sequence[str],
     primitive_labels: Sequence[str],
+    independent: Iterable[str] = (),
 ) -> Evaluation:
-    """Confusion matrices and accuracies from per-frame predictions.
+    """Confusion matrices and accuracies of the paper's two levels (``task`` over
+    ``primitive``) from per-frame predictions.
 
     ``preds[i]`` holds ``task`` and ``primitive`` lists (and optionally their
-    ``*_viterbi`` versions and ``sequence_task``); missing entries are skipped.
+    ``*_viterbi`` versions and ``sequence_task``); missing entries are skipped.  The
+    top-level truth follows DATA_FORMAT.md (:func:`top_truth`, with the top level's
+    ``independent`` states).
     """
-    task_labels, primitive_labels = list(task_labels), list(primitive_labels)
-    Ct = np.zeros((len(task_labels),) * 2, dtype=np.int64)
-    Cp = np.zeros((len(primitive_labels),) * 2, dtype=np.int64)
-    Cvt, Cvp = Ct.copy(), Cp.copy()
-    n_task = n_prim = 0
-    right = 0
-    per_sequence = []
+    independent = tuple(independent)
+    truths, seq_truth, levelled = [], [], []
     for s, p in zip(seqs, preds, strict=True):
         T = len(s["primitive"]) if s.get("primitive") is not None else len(p["primitive"])
         prim = _labels(s.get("primitive"), T)
-        top = top_truth(prim, _labels(s.get("task"), T))
-        n_task += sum(t in task_labels for t in top)
-        n_prim += sum(x is not None for x in prim)
+        top = top_truth(prim, _labels(s.get("task"), T), independent)
+        truths.append({"task": top, "primitive": prim})
+        seq_truth.append(_most_frequent(top, independent))
+        entry = dict(p)
         if "task" in p:
-            Ct += confusion_matrix(top, p["task"], task_labels)
-            Cp += confusion_matrix(prim, p["primitive"], primitive_labels)
+            entry["levels"] = {"task": p["task"], "primitive": p["primitive"]}
         if "task_viterbi" in p:
-            Cvt += confusion_matrix(top, p["task_viterbi"], task_labels)
-            Cvp += confusion_matrix(prim, p["primitive_viterbi"], primitive_labels)
-        truth = sequence_task_of(s)
-        guess = p.get("sequence_task")
-        right += int(truth is not None and guess == truth)
-        per_sequence.append({"name": s.get("name"), "task": truth, "predicted": guess})
-    return Evaluation(
-        task_labels,
-        primitive_labels,
-        Ct,
-        Cp,
-        _accuracy(Ct, n_task),
-        _accuracy(Cp, n_prim),
-        right / len(seqs) if seqs else float("nan"),
-        _accuracy(Cvt, n_task),
-        _accuracy(Cvp, n_prim),
-        per_sequence,
+            entry["viterbi"] = {"task": p["task_viterbi"], "primitive": p["primitive_viterbi"]}
+        levelled.append(entry)
+    return evaluate_levels(
+        truths,
+        levelled,
+        {"task": list(task_labels), "primitive": list(primitive_labels)},
+        seq_truth,
+        [s.get("name") for s in seqs],
     )

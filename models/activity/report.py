@@ -3,12 +3,17 @@ writes per sequence.
 
 A report folder holds
 
-* ``summary.json``: the frame-level accuracies of DATA_FORMAT.md (fractions in [0, 1]),
-  both confusion matrices (row-normalised percent and raw counts) with their label
-  order, per-class accuracies, per-sequence results and the paper's numbers;
-* ``task_confusion.csv`` / ``primitive_confusion.csv`` (percent) and
-  ``*_counts.csv``: Tables IV and V of the paper, one row per true class;
-* ``task_confusion.png`` / ``primitive_confusion.png``: the same as heat maps;
+* ``summary.json``: the frame-level accuracies of DATA_FORMAT.md (fractions in [0, 1])
+  of every level under the spec's level names (``accuracy: {level: fraction}``; the
+  paper's ``task_accuracy`` / ``primitive_accuracy`` too for levels so named), every
+  level's confusion matrix (row-normalised percent and raw counts) with its label
+  order, per-class accuracies, per-sequence results, the data evaluated (and the data
+  the model was trained on, where its file records it) and, for the paper's levels,
+  the paper's numbers;
+* ``<level>_confusion.csv`` (percent) and ``<level>_counts.csv`` for every level
+  (``task_*`` and ``primitive_*``: Tables IV and V of the paper), one row per true
+  class;
+* ``<level>_confusion.png``: the same as heat maps;
 * ``timelines/<sequence>.png``: true vs recognised task and primitive over time, with
   the top-level posterior as a stacked area and the primitive posterior as a heat strip;
 * ``dbn.png``: the model drawn as the paper's Fig. 2 (:mod:`models.draw`);
@@ -31,6 +36,7 @@ import json
 import logging
 import math
 import os
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -38,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from ..cli.outputs import atomic_file
-from .recognizer import TASK_INDEPENDENT, Evaluation, top_truth
+from .recognizer import Evaluation
 
 __all__ = [
     "PAPER_TASK_ACCURACY",
@@ -293,6 +299,7 @@ def plot_timeline(
     prediction: Mapping[str, Any],
     top_level: str = "task",
     bottom_level: str = "primitive",
+    independent: Sequence[str] = (),
 ) -> None:
     """One sequence over time: true vs recognised task and primitive, and posteriors.
 
@@ -316,6 +323,8 @@ def plot_timeline(
         ``task_viterbi``, ``primitive_viterbi``, ``sequence_task`` and ``proba``.
     top_level, bottom_level : str
         Level names (keys of ``prediction['proba']``).
+    independent : sequence of str
+        The top level's task-independent states (left out of its frame accuracy).
     """
     T = len(prediction["task"])
     t_end = T / fps
@@ -407,8 +416,9 @@ def plot_timeline(
         ]
         return 100.0 * sum(a == b for a, b in pairs) / len(pairs) if pairs else float("nan")
 
-    tasks = [s for s in top_states if s not in TASK_INDEPENDENT]
-    true_task = next((s for s in truth_top if s in tasks), None)
+    tasks = [s for s in top_states if s not in set(independent)]
+    counted = Counter(s for s in truth_top if s in tasks)
+    true_task = counted.most_common(1)[0][0] if counted else None
     fig.suptitle(
         f"{name}: true {top_level} {true_task or '?'}, recognised "
         f"{prediction.get('sequence_task') or '?'}  —  frame accuracy: {top_level} "
@@ -424,28 +434,25 @@ def plot_timeline(
 
 def summary_dict(ev: Evaluation, **extra: Any) -> dict[str, Any]:
     """``summary.json``'s content: :meth:`Evaluation.summary` plus counts, per-class
-    accuracies and the paper's numbers (NaN becomes null: JSON has no NaN)."""
+    accuracies and, for the paper's levels, the paper's numbers (NaN becomes null:
+    JSON has no NaN)."""
     out = ev.summary()
-    for key in (
-        "task_accuracy",
-        "primitive_accuracy",
-        "sequence_accuracy",
-        "viterbi_task_accuracy",
-        "viterbi_primitive_accuracy",
-    ):
-        out[key] = _json_number(out[key])
-    out["task_counts"] = ev.task_counts.tolist()
-    out["primitive_counts"] = ev.primitive_counts.tolist()
-    out["per_class_accuracy"] = {
-        "task": _per_class(ev.task_counts, ev.task_labels),
-        "primitive": _per_class(ev.primitive_counts, ev.primitive_labels),
-    }
-    out["paper"] = {
-        "task_accuracy": PAPER_TASK_ACCURACY,
-        "primitive_accuracy": PAPER_PRIMITIVE_ACCURACY,
-        "task_per_class": {k: v / 100 for k, v in PAPER_TASK_DIAGONAL.items()},
-        "primitive_per_class": {k: v / 100 for k, v in PAPER_PRIMITIVE_DIAGONAL.items()},
-    }
+    for key in ("accuracy", "viterbi_accuracy"):
+        out[key] = {lv: _json_number(x) for lv, x in out[key].items()}
+    out["sequence_accuracy"] = _json_number(out["sequence_accuracy"])
+    out["counts"] = {lv: ev.counts[lv].tolist() for lv in ev.levels}
+    out["per_class_accuracy"] = {lv: _per_class(ev.counts[lv], ev.labels[lv]) for lv in ev.levels}
+    if ev.paper_levels:
+        for lv in ev.levels:
+            out[f"{lv}_accuracy"] = _json_number(out[f"{lv}_accuracy"])
+            out[f"viterbi_{lv}_accuracy"] = _json_number(out[f"viterbi_{lv}_accuracy"])
+            out[f"{lv}_counts"] = out["counts"][lv]
+        out["paper"] = {
+            "task_accuracy": PAPER_TASK_ACCURACY,
+            "primitive_accuracy": PAPER_PRIMITIVE_ACCURACY,
+            "task_per_class": {k: v / 100 for k, v in PAPER_TASK_DIAGONAL.items()},
+            "primitive_per_class": {k: v / 100 for k, v in PAPER_PRIMITIVE_DIAGONAL.items()},
+        }
     out.update(extra)
     return out
 
@@ -454,53 +461,75 @@ def _pct(x: float | None) -> str:
     return "–" if x is None else f"{100 * x:.1f} %"
 
 
+#: the paper's references per level name: (table, overall accuracy, per-class diagonal)
+_PAPER = {
+    "task": ("Table IV: tasks", PAPER_TASK_ACCURACY, PAPER_TASK_DIAGONAL),
+    "primitive": ("Table V: action primitives", PAPER_PRIMITIVE_ACCURACY, PAPER_PRIMITIVE_DIAGONAL),
+}
+
+
 def _markdown(summary: Mapping[str, Any], timelines: Sequence[str], pictures: bool) -> str:
-    ev_task, ev_prim = summary["task_accuracy"], summary["primitive_accuracy"]
+    levels = summary["levels"]
+    paper = summary.get("paper") is not None
+    top = levels[0]
+    trained = summary.get("trained_on")
     lines = [
-        "# Task and primitive recognition report",
+        f"# Recognition report: {' over '.join(levels)}",
         "",
         f"Model: `{summary.get('model', '?')}`; test data: `{summary.get('data', '?')}` "
-        f"({summary.get('n_sequences', '?')} sequences, {summary.get('n_frames', '?')} frames).",
+        f"({summary.get('n_sequences', '?')} sequences, {summary.get('n_frames', '?')} frames)"
+        + (f"; the model was trained on `{trained}`." if trained else "."),
         "",
-        "| frame accuracy | this run | the paper |",
-        "|---|---:|---:|",
-        f"| task (Table IV) | {_pct(ev_task)} | {100 * PAPER_TASK_ACCURACY:.0f} % |",
-        f"| primitive (Table V) | {_pct(ev_prim)} | {100 * PAPER_PRIMITIVE_ACCURACY:.0f} % |",
-        f"| whole sequence's task | {_pct(summary.get('sequence_accuracy'))} | – |",
-        f"| task, Viterbi path | {_pct(summary.get('viterbi_task_accuracy'))} | – |",
-        f"| primitive, Viterbi path | {_pct(summary.get('viterbi_primitive_accuracy'))} | – |",
+        "| frame accuracy | this run | the paper |" if paper else "| frame accuracy | this run |",
+        "|---|---:|---:|" if paper else "|---|---:|",
+    ]
+    for lv in levels:
+        acc = _pct(summary["accuracy"].get(lv))
+        if paper:
+            table, ref, _ = _PAPER[lv]
+            lines.append(f"| {lv} ({table.split(':')[0]}) | {acc} | {100 * ref:.0f} % |")
+        else:
+            lines.append(f"| {lv} | {acc} |")
+    tail = " | – |" if paper else " |"
+    lines.append(f"| whole sequence's {top} | {_pct(summary.get('sequence_accuracy'))}{tail}")
+    for lv in levels:
+        vit = _pct(summary["viterbi_accuracy"].get(lv))
+        lines.append(f"| {lv}, Viterbi path | {vit}{tail}")
+    lines += [
         "",
-        "Task accuracy counts the frames whose true top level is one of the tasks (not "
-        "APPRH/RETRT); primitive accuracy counts every labelled frame (DATA_FORMAT.md).",
+        "A level's accuracy counts its labelled frames whose truth is not one of its "
+        "independent states (the spec's `independent`, as APPRH/RETRT for the paper's "
+        "tasks; DATA_FORMAT.md).",
         "",
     ]
-    for what, paper, title in (
-        ("task", PAPER_TASK_DIAGONAL, "Table IV: tasks"),
-        ("primitive", PAPER_PRIMITIVE_DIAGONAL, "Table V: action primitives"),
-    ):
-        per = summary["per_class_accuracy"][what]
+    for lv in levels:
+        title, _, diagonal = _PAPER[lv] if paper else (f"{lv}", None, {})
+        per = summary["per_class_accuracy"][lv]
         lines += [f"## {title}", ""]
         if pictures:
-            lines += [f"![{what} confusion matrix]({what}_confusion.png)", ""]
+            lines += [f"![{lv} confusion matrix]({lv}_confusion.png)", ""]
         lines += [
-            f"Row-normalised percentages: [{what}_confusion.csv]({what}_confusion.csv); "
-            f"frame counts: [{what}_counts.csv]({what}_counts.csv).",
+            f"Row-normalised percentages: [{lv}_confusion.csv]({lv}_confusion.csv); "
+            f"frame counts: [{lv}_counts.csv]({lv}_counts.csv).",
             "",
-            f"| {what} | this run | the paper |",
-            "|---|---:|---:|",
+            f"| {lv} | this run | the paper |" if paper else f"| {lv} | this run |",
+            "|---|---:|---:|" if paper else "|---|---:|",
         ]
         for lab, acc in per.items():
-            ref = paper.get(lab)
-            lines.append(f"| {lab} | {_pct(acc)} | {'–' if ref is None else f'{ref:.1f} %'} |")
+            if paper:
+                ref = diagonal.get(lab)
+                lines.append(f"| {lab} | {_pct(acc)} | {'–' if ref is None else f'{ref:.1f} %'} |")
+            else:
+                lines.append(f"| {lab} | {_pct(acc)} |")
         lines.append("")
     per_seq = summary.get("per_sequence") or []
     if per_seq:
-        lines += ["## Sequences", "", "| sequence | task | recognised |", "|---|---|---|"]
+        lines += ["## Sequences", "", f"| sequence | {top} | recognised |", "|---|---|---|"]
         tl = set(timelines)
         for s in per_seq:
             name = s.get("name") or "?"
             shown = f"[{name}](timelines/{name}.png)" if name in tl else name
-            lines.append(f"| {shown} | {s.get('task') or '–'} | {s.get('predicted') or '–'} |")
+            lines.append(f"| {shown} | {s.get(top) or '–'} | {s.get('predicted') or '–'} |")
         lines.append("")
     if pictures:
         lines += ["## The model", "", "![the DBN](dbn.png)", ""]
@@ -528,6 +557,8 @@ def write_report(
     top_states: Sequence[str],
     bottom_states: Sequence[str],
     *,
+    truths: Sequence[Mapping[str, Sequence[str | None]]],
+    independent: Sequence[str] = (),
     model_to_draw: Any = None,
     top_level: str = "task",
     bottom_level: str = "primitive",
@@ -546,9 +577,13 @@ def write_report(
     ev : Evaluation
         From :meth:`Recognizer.evaluate`.
     sequences, predictions : sequences of mappings
-        The test sequences (columns with ``name``, ``task``, ``primitive``) and their
+        The test sequences (columns with ``name`` and ``fps``) and their
         :meth:`Recognizer.predict` results, in the same order.
     top_states, bottom_states : sequence of str
+    truths : sequence of mappings level -> labels per frame
+        Every sequence's truth (:meth:`Recognizer.truth`), for the timelines.
+    independent : sequence of str
+        The top level's task-independent states.
     model_to_draw : HHMM, optional
         Drawn as ``dbn.png``.
     pictures : bool
@@ -558,7 +593,7 @@ def write_report(
     extra_files : sequence of str
         Other files of the folder to list in ``report.md`` (a model file, data).
     **extra
-        More keys for ``summary.json`` (``model``, ``data``, timings...).
+        More keys for ``summary.json`` (``model``, ``data``, ``trained_on``, timings...).
 
     Returns
     -------
@@ -573,58 +608,50 @@ def write_report(
         )
         pictures = False
     files = []
-    for what, labels, percent, counts in (
-        ("task", ev.task_labels, ev.task_confusion, ev.task_counts),
-        ("primitive", ev.primitive_labels, ev.primitive_confusion, ev.primitive_counts),
-    ):
-        write_confusion_csv(folder / f"{what}_confusion.csv", labels, percent)
-        write_confusion_csv(folder / f"{what}_counts.csv", labels, counts, "{:d}")
-        files += [f"{what}_confusion.csv", f"{what}_counts.csv"]
+    for lv in ev.levels:
+        write_confusion_csv(folder / f"{lv}_confusion.csv", ev.labels[lv], ev.confusion(lv))
+        write_confusion_csv(folder / f"{lv}_counts.csv", ev.labels[lv], ev.counts[lv], "{:d}")
+        files += [f"{lv}_confusion.csv", f"{lv}_counts.csv"]
     timelines: list[str] = []
     if pictures:
-        for what, labels, percent, acc, paper in (
-            ("task", ev.task_labels, ev.task_confusion, ev.task_accuracy, PAPER_TASK_ACCURACY),
-            (
-                "primitive",
-                ev.primitive_labels,
-                ev.primitive_confusion,
-                ev.primitive_accuracy,
-                PAPER_PRIMITIVE_ACCURACY,
-            ),
-        ):
-            table = "IV" if what == "task" else "V"
+        for lv in ev.levels:
+            acc = ev.accuracy[lv]
+            shown = "n/a" if not np.isfinite(acc) else f"{100 * acc:.1f}%"
+            if ev.paper_levels:
+                table, paper, _ = _PAPER[lv]
+                title = f"{table.split(':')[0]}, {lv}s: frame accuracy {shown} "
+                title += f"(paper {100 * paper:.0f}%)"
+            else:
+                title = f"{lv}: frame accuracy {shown}"
             plot_confusion(
-                folder / f"{what}_confusion.png",
-                labels,
-                percent,
-                f"Table {table}, {what}s: frame accuracy {100 * acc:.1f}% "
-                f"(paper {100 * paper:.0f}%)",
-                what,
-                ev.task_counts if what == "task" else ev.primitive_counts,
+                folder / f"{lv}_confusion.png",
+                ev.labels[lv],
+                ev.confusion(lv),
+                title,
+                lv,
+                ev.counts[lv],
             )
-            files.append(f"{what}_confusion.png")
+            files.append(f"{lv}_confusion.png")
         if model_to_draw is not None:
             from ..draw import draw_model
 
             draw_model(model_to_draw, folder / "dbn.png")
             files.append("dbn.png")
         (folder / "timelines").mkdir(exist_ok=True)
-        for seq, pred in zip(sequences, predictions, strict=True):
+        for seq, pred, truth in zip(sequences, predictions, truths, strict=True):
             name = str(seq.get("name") or f"sequence_{len(timelines):03d}")
-            T = len(pred["task"])
-            prim = _labels_of(seq.get("primitive"), T)
-            task = _labels_of(seq.get("task"), T)
             plot_timeline(
                 folder / "timelines" / f"{name}.png",
                 name,
                 float(seq.get("fps") or 30.0),
                 top_states,
                 bottom_states,
-                top_truth(prim, task),
-                prim,
+                truth[top_level],
+                truth[bottom_level],
                 pred,
                 top_level,
                 bottom_level,
+                independent,
             )
             timelines.append(name)
             if progress is not None:
@@ -639,28 +666,27 @@ def write_report(
     return summary
 
 
-def _labels_of(values: Any, T: int) -> list[str | None]:
-    if values is None:
-        return [None] * T
-    return [None if (v is None or v == "" or v != v) else str(v) for v in list(values)]
-
-
 def write_inference(
     folder: str | os.PathLike,
     sequences: Sequence[Mapping[str, Any]],
     predictions: Sequence[Mapping[str, Any]],
-    top_states: Sequence[str],
-    bottom_states: Sequence[str],
-    top_level: str = "task",
-    bottom_level: str = "primitive",
+    states: Mapping[str, Sequence[str]],
+    independent: Sequence[str] = (),
 ) -> list[Path]:
     """Per-frame results, one CSV per sequence, plus ``sequences.csv``.
 
-    Each ``<sequence>.csv`` has the columns ``frame``, ``time``, ``task``,
-    ``primitive`` (marginal MAP, the paper's protocol), ``task_viterbi``,
-    ``primitive_viterbi`` (the joint path), then ``p_task_<state>`` and
-    ``p_primitive_<state>`` (smoothed posteriors, each group sums to 1 per frame).
-    ``sequences.csv`` lists each sequence's frames and recognised task.
+    Each ``<sequence>.csv`` has the columns ``frame``, ``time``, one column per level
+    under its name (marginal MAP, the paper's protocol), ``<level>_viterbi`` per level
+    (the joint path), then ``p_<level>_<state>`` per level (smoothed posteriors, each
+    level's group sums to 1 per frame).  ``sequences.csv`` lists each sequence's frames,
+    recognised task (top level) and that task's share of the top level's task mass.
+
+    Parameters
+    ----------
+    states : mapping level -> sequence of str
+        Every level's states, levels top to bottom.
+    independent : sequence of str
+        The top level's task-independent states.
 
     Returns
     -------
@@ -668,35 +694,34 @@ def write_inference(
         The files written.
     """
     folder = Path(folder)
+    levels = list(states)
+    top_level = levels[0]
     written = []
     rows = []
     for k, (seq, pred) in enumerate(zip(sequences, predictions, strict=True)):
         name = str(seq.get("name") or f"sequence_{k:03d}")
         fps = float(seq.get("fps") or 30.0)
-        Pt = np.asarray(pred["proba"][top_level])
-        Pb = np.asarray(pred["proba"][bottom_level])
-        T = len(Pt)
+        P = {lv: np.asarray(pred["proba"][lv]) for lv in levels}
+        T = len(P[top_level])
         buf = io.StringIO(newline="")
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(
-            ["frame", "time", top_level, bottom_level, f"{top_level}_viterbi"]
-            + [f"{bottom_level}_viterbi"]
-            + [f"p_{top_level}_{s}" for s in top_states]
-            + [f"p_{bottom_level}_{s}" for s in bottom_states]
+            ["frame", "time", *levels, *(f"{lv}_viterbi" for lv in levels)]
+            + [f"p_{lv}_{s}" for lv in levels for s in states[lv]]
         )
+        best = [pred["levels"][lv] for lv in levels] + [pred["viterbi"][lv] for lv in levels]
+        probs = np.concatenate([P[lv] for lv in levels], axis=1)
         for t in range(T):
             w.writerow(
-                [t, f"{t / fps:.4f}", pred["task"][t], pred["primitive"][t]]
-                + [pred["task_viterbi"][t], pred["primitive_viterbi"][t]]
-                + [f"{p:.6g}" for p in Pt[t]]
-                + [f"{p:.6g}" for p in Pb[t]]
+                [t, f"{t / fps:.4f}", *(b[t] for b in best)] + [f"{p:.6g}" for p in probs[t]]
             )
         path = folder / f"{name}.csv"
         with atomic_file(path) as fh:
             fh.write(buf.getvalue())
         written.append(path)
-        tasks = [i for i, s in enumerate(top_states) if s not in TASK_INDEPENDENT]
-        mass = Pt[:, tasks].sum(axis=0)
+        skip = set(independent)
+        tasks = [i for i, s in enumerate(states[top_level]) if s not in skip]
+        mass = P[top_level][:, tasks].sum(axis=0)
         share = float(mass.max() / mass.sum()) if tasks and mass.sum() > 0 else float("nan")
         rows.append([name, T, pred.get("sequence_task") or "", f"{share:.4f}"])
     buf = io.StringIO(newline="")

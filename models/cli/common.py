@@ -19,7 +19,6 @@ from dbn import Progress  # the engine's bar: one look for every bar of the CLI
 
 from .. import resources
 from ..activity.recognizer import (
-    TASK_INDEPENDENT,
     Recognizer,
     as_columns,
 )
@@ -257,40 +256,28 @@ def _where(seq: dict[str, Any]) -> str:
 
 
 def _check_against_model(seqs: Sequence[dict[str, Any]], rec: Recognizer, labels: bool) -> None:
-    """Reject data the model cannot read, naming the file, column and row.
+    """Reject data the model cannot read, naming the file, frame, column and value.
 
-    The engine would raise too, but without the file's name; the columns a model
-    needs, its discrete observations' states and (with ``labels``) the label columns
-    against its levels' states are checked here, sequence by sequence.
+    The spec says what a dataset needs: the columns it observes (present and numeric,
+    a discrete observation's holding its states) and, with ``labels``, label columns
+    named after its levels holding their states (:meth:`Recognizer.check`); here also
+    the magnitudes of the derived features and the sequence observations, sequence by
+    sequence.  The engine would raise too, but without the file's name.
     """
-    model = rec.model
-    levels = {rec.bottom_level: "primitive", rec.top_level: "task"}
+    try:
+        rec.check(seqs, labels=labels)
+    except dbn.errors.EvidenceError as exc:
+        raise BadInput(str(exc)) from None
     for seq in seqs:
         where = _where(seq)
-        for f in model.features.features.values():
-            for col in tuple(f.columns) + tuple(f.relative_to or ()):
-                if col not in seq:
-                    raise BadInput(f"{where}: column '{col}' is missing (observation '{f.name}')")
-            if f.states is not None:
-                _check_states(seq[f.columns[0]], f.states, where, f.columns[0])
-            else:
+        for f in rec.model.features.features.values():
+            if f.states is None:
                 _check_feature_values(seq, f, where)
         for obs in rec.sequence_observations:
             try:
                 sequence_value(seq, obs)  # one object class per file, a known one
             except dbn.errors.DBNError as exc:
                 raise BadInput(f"{where}: {exc}") from None
-        if not labels:
-            continue
-        for level, column in levels.items():
-            values = seq.get(column)
-            if values is None:
-                continue
-            states = model.states(level)
-            if column == "task":
-                # the top level's truth: APPRH/RETRT frames count as their own state
-                states = tuple(states) + TASK_INDEPENDENT
-            _check_states(values, states, where, column)
 
 
 #: the largest magnitude a derived feature may have: standardisation and the Gaussians
@@ -347,18 +334,6 @@ def _check_standardisable(seqs: Sequence[dict[str, Any]], rec: Recognizer, data:
             )
 
 
-def _check_states(values, states, where: str, column: str) -> None:
-    allowed = set(states)
-    for i, v in enumerate(values):
-        if v is None or v == "" or (isinstance(v, float) and np.isnan(v)):
-            continue
-        if str(v) not in allowed:
-            raise BadInput(
-                f"{where}: column '{column}' row {i + 1} (line {i + 2}): {v!r} is not a state "
-                f"of the model (expected one of {' '.join(states)})"
-            )
-
-
 def _in_file(seqs: Sequence[dict[str, Any]], run: Callable[[], Any]) -> Any:
     """Run ``run``; an engine error that names a sequence index gets its file name."""
     try:
@@ -412,19 +387,24 @@ def _predict(rec: Recognizer, seqs: list[dict[str, Any]], quiet: bool, desc: str
 
 
 def _fit(rec: Recognizer, seqs: list[dict[str, Any]], args, jobs: int = 1) -> None:
-    frames = sum(len(s["object"]) for s in seqs)
-    labelled = sum(sum(p is not None for p in s["primitive"]) for s in seqs)
-    if labelled == 0:
-        log.warning(
-            "no frame has a primitive label: EM learns the primitives unsupervised "
-            "(their names will not mean anything)"
-        )
+    frames = sum(rec._frames(s) for s in seqs)
+    truths = [rec.truth(s) for s in seqs]
+    observed = [lv for lv in rec.model.levels if lv not in rec.hide]
+    labelled = {lv: sum(sum(x is not None for x in t[lv]) for t in truths) for lv in observed}
+    for lv in observed:
+        if lv == rec.bottom_level and labelled[lv] == 0:
+            log.warning(
+                "no frame has a %s label: EM learns the %ss unsupervised "
+                "(their names will not mean anything)",
+                lv,
+                lv,
+            )
     log.info(
-        "training on %d sequences (%d frames, %d with primitive labels), task level %s",
+        "training on %d sequences (%d frames%s), %s hidden",
         len(seqs),
         frames,
-        labelled,
-        "observed" if rec.top == "supervised" else "hidden",
+        "".join(f", {n} with {lv} labels" for lv, n in labelled.items()),
+        " and ".join(rec.hide) or "no level",
     )
     with _degenerate_em_summary():
         _in_file(
@@ -441,6 +421,8 @@ def _fit(rec: Recognizer, seqs: list[dict[str, Any]], args, jobs: int = 1) -> No
 
 
 def _print_tables(ev, out=None) -> None:
+    """Every level's confusion matrix and accuracy under the spec's level names (for
+    the paper's levels, as Tables IV and V beside the paper's figures)."""
     from ..activity.report import (
         PAPER_PRIMITIVE_ACCURACY,
         PAPER_PRIMITIVE_DIAGONAL,
@@ -450,42 +432,39 @@ def _print_tables(ev, out=None) -> None:
     )
 
     out = out or sys.stdout
-    print(
-        "Table IV: tasks (rows: true task, columns: recognised; % of the row's frames)",
-        file=out,
-    )
-    print(
-        format_confusion(ev.task_labels, ev.task_confusion, ev.task_counts, PAPER_TASK_DIAGONAL),
-        file=out,
-    )
-    print(file=out)
-    print("Table V: action primitives (rows: truth, columns: recognised; %)", file=out)
-    print(
-        format_confusion(
-            ev.primitive_labels,
-            ev.primitive_confusion,
-            ev.primitive_counts,
-            PAPER_PRIMITIVE_DIAGONAL,
+    paper = {
+        "task": (
+            "Table IV: tasks (rows: true task, columns: recognised; % of the row's frames)",
+            PAPER_TASK_DIAGONAL,
+            PAPER_TASK_ACCURACY,
         ),
-        file=out,
-    )
-    print(file=out)
+        "primitive": (
+            "Table V: action primitives (rows: truth, columns: recognised; %)",
+            PAPER_PRIMITIVE_DIAGONAL,
+            PAPER_PRIMITIVE_ACCURACY,
+        ),
+    }
+    for lv in ev.levels:
+        if ev.paper_levels:
+            title, diagonal, _ = paper[lv]
+        else:
+            title = f"{lv} (rows: true {lv}, columns: recognised; % of the row's frames)"
+            diagonal = None
+        print(title, file=out)
+        print(format_confusion(ev.labels[lv], ev.confusion(lv), ev.counts[lv], diagonal), file=out)
+        print(file=out)
 
     def pct(x):
         return "  n/a" if x is None or not np.isfinite(x) else f"{100 * x:5.1f}"
 
+    width = max(18, max(len(f"{lv} accuracy") for lv in ev.levels) + 1)
+    for lv in ev.levels:
+        line = f"{lv + ' accuracy':<{width}}{pct(ev.accuracy[lv])} %"
+        if ev.paper_levels:
+            line += f"   (paper {100 * paper[lv][2]:.0f} %)"
+        print(line, file=out)
+    viterbi = ", ".join(f"{lv} {pct(ev.viterbi_accuracy[lv]).strip()} %" for lv in ev.levels)
     print(
-        f"task accuracy      {pct(ev.task_accuracy)} %   (paper {100 * PAPER_TASK_ACCURACY:.0f} %)",
-        file=out,
-    )
-    print(
-        f"primitive accuracy {pct(ev.primitive_accuracy)} %   "
-        f"(paper {100 * PAPER_PRIMITIVE_ACCURACY:.0f} %)",
-        file=out,
-    )
-    print(
-        f"sequence accuracy  {pct(ev.sequence_accuracy)} %   (Viterbi path: task "
-        f"{pct(ev.viterbi_task_accuracy).strip()} %, primitive "
-        f"{pct(ev.viterbi_primitive_accuracy).strip()} %)",
+        f"{'sequence accuracy':<{width}}{pct(ev.sequence_accuracy)} %   (Viterbi path: {viterbi})",
         file=out,
     )

@@ -47,6 +47,9 @@ def _evaluate_and_report(
     ev = rec.evaluate(seqs, preds)
     top, bottom = rec.model.states(rec.top_level), rec.model.states(rec.bottom_level)
     frames = sum(len(p["task"]) for p in preds)
+    trained = rec.model.metadata.get("trained_on")
+    if isinstance(trained, dict) and trained.get("data") and "trained_on" not in extra:
+        extra["trained_on"] = trained["data"]
     folder = contextlib.nullcontext(Path(report)) if in_place else atomic_directory(report, force)
     with folder as tmp:
         with _bar(len(seqs), "report", quiet) as bar:
@@ -57,6 +60,8 @@ def _evaluate_and_report(
                 preds,
                 top,
                 bottom,
+                truths=[rec.truth(s) for s in seqs],
+                independent=rec.independent(rec.top_level),
                 model_to_draw=rec.model,
                 top_level=rec.top_level,
                 bottom_level=rec.bottom_level,
@@ -68,9 +73,13 @@ def _evaluate_and_report(
     return ev
 
 
-def _require_labels(seqs: Sequence[dict[str, Any]], where: str) -> None:
-    if not any(p is not None for s in seqs for p in s["primitive"]):
-        raise BadInput(f"{where}: no labelled frames (column 'primitive' is empty or missing)")
+def _require_labels(seqs: Sequence[dict[str, Any]], rec: Recognizer, where: str) -> None:
+    """Some frame must be labelled at some level (a column named after a level)."""
+    for s in seqs:
+        if any(x is not None for labels in rec.truth(s).values() for x in labels):
+            return
+    columns = ", ".join(repr(lv) for lv in rec.model.levels)
+    raise BadInput(f"{where}: no labelled frames (columns {columns} are empty or missing)")
 
 
 def _cmd_evaluate(args) -> int:
@@ -78,7 +87,7 @@ def _cmd_evaluate(args) -> int:
     rec = Recognizer(_load_model(args.model))
     seqs = _read_data(args.data)
     _check_against_model(seqs, rec, labels=True)
-    _require_labels(seqs, str(args.data))
+    _require_labels(seqs, rec, str(args.data))
     ev = _evaluate_and_report(
         rec,
         seqs,
@@ -86,7 +95,7 @@ def _cmd_evaluate(args) -> int:
         args.quiet,
         force=args.force,
         model=str(args.model),
-        data=str(args.data),
+        data=str(Path(args.data).resolve()),
     )
     _print_tables(ev)
     print(f"report: {Path(args.report) / 'report.md'}")

@@ -26,9 +26,9 @@ def _cmd_infer(args) -> int:
     seqs = _read_data(args.data)
     _check_against_model(seqs, rec, labels=False)
     preds = _predict(rec, seqs, args.quiet, "infer")
-    top, bottom = rec.model.states(rec.top_level), rec.model.states(rec.bottom_level)
+    states = {lv: rec.model.states(lv) for lv in rec.model.levels}
     with atomic_directory(args.out, args.force) as tmp:
-        write_inference(tmp, seqs, preds, top, bottom, rec.top_level, rec.bottom_level)
+        write_inference(tmp, seqs, preds, states, rec.independent(rec.top_level))
     for s, p in zip(seqs, preds, strict=True):
         print(f"{s['name']:<24} {len(p['task']):6d} frames   {rec.top_level} {p['sequence_task']}")
     print(f"per-frame results in {args.out}/")

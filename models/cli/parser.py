@@ -106,8 +106,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--top",
         choices=["unsupervised", "supervised"],
-        default="unsupervised",
-        help="task labels hidden from EM (the paper) or given (default: unsupervised)",
+        default=None,
+        help="the top level's labels hidden from EM (the paper) or given (default: unsupervised)",
+    )
+    p.add_argument(
+        "--hide",
+        default=None,
+        metavar="LEVEL[,LEVEL]",
+        help="levels whose labels EM does not see (default: the top level); every other "
+        "level's labels present in the data are used",
     )
     p.add_argument("--seed", type=_seed, default=0, help="EM initialisation seed (0)")
     p.add_argument(

@@ -10,11 +10,7 @@ import numpy as np
 
 import dbn
 
-from ..activity.recognizer import (
-    TASK_INDEPENDENT,
-    Recognizer,
-    top_truth,
-)
+from ..activity.recognizer import Recognizer
 from .common import EXIT_OK, BadInput, _load_model
 
 
@@ -24,16 +20,19 @@ def _cmd_stream(args) -> int:
 
     model = _load_model(args.model)
     rec = Recognizer(model)
-    top_states, bottom_states = model.states(rec.top_level), model.states(rec.bottom_level)
+    levels = model.levels
+    states = {lv: model.states(lv) for lv in levels}
+    scored = {lv: set(rec.labels(lv)) for lv in levels}  # independent states do not count
     online = model.online()
     fps = read_metadata(Path(args.file).parent)["fps"]  # what replay paces by
     frames = replay(args.file, realtime=not args.no_wait, speed=args.speed)
-    right = {"task": [0, 0], "primitive": [0, 0]}
+    right = {lv: [0, 0] for lv in levels}
     spent, n = 0.0, 0
-    print(f"{'time':>8}  {rec.top_level:<26} {rec.bottom_level:<26} truth")
+    print(f"{'time':>8}  " + " ".join(f"{lv:<26}" for lv in levels) + " truth")
     for i, frame in frames:
-        truth_p = frame.pop("primitive", None)
-        truth_t = frame.pop("task", None)
+        # the label columns named after the levels are the truth, not evidence
+        labels = {lv: [frame.pop(lv, None)] for lv in levels}
+        truth = {lv: t[0] for lv, t in rec.truth(labels).items()}
         t0 = time.perf_counter()
         try:
             beliefs = online.step(frame)
@@ -41,24 +40,20 @@ def _cmd_stream(args) -> int:
             raise BadInput(f"{args.file}: frame {i} (line {i + 2}): {exc}") from None
         spent += time.perf_counter() - t0
         n += 1
-        pt, pb = beliefs[rec.top_level], beliefs[rec.bottom_level]
-        guess_t, guess_p = top_states[int(pt.argmax())], bottom_states[int(pb.argmax())]
-        truth_top = top_truth([truth_p], truth_t)[0] if truth_p else None
-        for key, truth, guess in (("task", truth_top, guess_t), ("primitive", truth_p, guess_p)):
-            if truth is not None and (key == "primitive" or truth not in TASK_INDEPENDENT):
-                right[key][0] += truth == guess
-                right[key][1] += 1
+        for lv in levels:
+            if truth[lv] in scored[lv]:
+                guess = states[lv][int(beliefs[lv].argmax())]
+                right[lv][0] += truth[lv] == guess
+                right[lv][1] += 1
         if i % args.every == 0:
-            shown = f"{truth_top}/{truth_p}" if truth_p else ""
-            print(
-                f"{i / fps:>7.2f}s  {_belief(pt, top_states)} {_belief(pb, bottom_states)} {shown}",
-                flush=True,
-            )
+            shown = "/".join(str(truth[lv]) for lv in levels) if any(truth.values()) else ""
+            beliefs_shown = " ".join(_belief(beliefs[lv], states[lv]) for lv in levels)
+            print(f"{i / fps:>7.2f}s  {beliefs_shown} {shown}", flush=True)
     summary = f"streamed {n} frames; recognition {n / spent:.0f} frames/s" if spent else ""
-    for key in ("task", "primitive"):
-        ok, total = right[key]
+    for lv in levels:
+        ok, total = right[lv]
         if total:
-            summary += f"; online {key} accuracy {100 * ok / total:.1f} %"
+            summary += f"; online {lv} accuracy {100 * ok / total:.1f} %"
     print(summary)
     return EXIT_OK
 

@@ -105,6 +105,9 @@ class HHMM:
         self.features = FeaturePipeline.from_observations(s.observations)
         self._dbn = None
         self.history_: list[float] = []
+        #: plain data saved with the model file beside its spec (``hhmm train`` records
+        #: the data it was trained on as ``trained_on``)
+        self.metadata: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ structure
     @property
@@ -293,6 +296,8 @@ class HHMM:
                 entry["zeros"] = "learnable"
             if lv.prior:
                 entry["prior"] = lv.prior
+            if lv.independent:
+                entry["independent"] = list(lv.independent)
             models = {}
             for k in range(lv.n_parents):
                 idx = lv.children[k]
@@ -350,7 +355,13 @@ class HHMM:
         The engine writes to a temporary file and renames it, so a failure never
         leaves a partial file over a good one.
         """
-        dbn.save_model(self, path)
+        dbn.save_model(self, path, extra={"metadata": self.metadata} if self.metadata else None)
+
+    def _restore_extra(self, extra: Mapping[str, Any]) -> None:
+        """Take back the ``metadata`` a model file carries (called by the loader)."""
+        meta = extra.get("metadata") if isinstance(extra, Mapping) else None
+        if isinstance(meta, Mapping):
+            self.metadata = dict(meta)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> HHMM:

@@ -61,6 +61,7 @@ _LEVEL_KEYS = {
     "zeros",
     "prior",
     "description",
+    "independent",
 }
 _MODEL_KEYS = {"children", "start", "initial", "restart", "transitions", "end", "grammar"}
 _GRAMMAR_KEYS = {"starts", "successors", "exits", "self_loops", "duration"}
@@ -123,6 +124,9 @@ class Level:
         Dirichlet pseudo-count per learnable entry of each sub-model row (start,
         transition, end) added in the M-step, so that a move allowed by the grammar
         but absent from the training data keeps a small probability.
+    independent : tuple of str
+        States that belong to no task (the paper's APPRH and RETRT, a user's
+        ``idle``): left out of the level's task accuracy and of a sequence's task.
     """
 
     name: str
@@ -140,6 +144,7 @@ class Level:
     fixed_zeros: bool = True
     prior: float = 0.0
     description: str | None = None
+    independent: tuple[str, ...] = ()
 
     @property
     def card(self) -> int:
@@ -571,6 +576,9 @@ def _parse_level(
     states = tuple(ctx.names(lv["states"], f"{path}.states"))
     if not states:
         ctx.fail(f"{path}.states", "a level needs at least one state")
+    independent = tuple(
+        ctx.names(lv.get("independent", []), f"{path}.independent", dict.fromkeys(states))
+    )
     # the sub-models' transition tables, K parent states x N x N, before building them
     n_parents = 1 if parent is None else parent.card
     dbn.validate.check_entries(
@@ -685,6 +693,7 @@ def _parse_level(
         fixed_zeros=fixed_zeros,
         prior=prior,
         description=lv.get("description"),
+        independent=independent,
     )
 
 
