@@ -13,19 +13,15 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from test_cli import assert_bad_input, run  # hhmm as a subprocess; exit 2, one line
 
 import dbn
 from models.activity.recognizer import Recognizer
-
-REPO = Path(__file__).resolve().parents[1]
 
 CHORES = {
     "kind": "hhmm",
@@ -97,27 +93,6 @@ PLANS = {
     "wipe_table": ["reach", "grip", "scrub", "let_go"],
 }
 MOTIONS = ["rest", "reach", "grip", "tilt", "scrub", "let_go"]
-
-
-def run(*args, timeout: float = 180) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run(
-        [sys.executable, "-m", "models.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=REPO,
-        env=env,
-    )
-
-
-def assert_bad_input(res: subprocess.CompletedProcess, *fragments: str) -> None:
-    assert res.returncode == 2, (res.returncode, res.stderr)
-    assert "Traceback" not in res.stderr, res.stderr
-    lines = [line for line in res.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1, res.stderr
-    for f in fragments:
-        assert f in lines[0], (f, lines[0])
 
 
 def chore_sequence(chore: str, rng) -> dict[str, list]:
