@@ -449,6 +449,79 @@ class ObservationFeatures:
             out[drop] = -1 if self.states is not None else np.nan
         return out
 
+    def not_invertible(self) -> tuple[str, str] | None:
+        """Why :meth:`columns_of` cannot give this node's columns, or None if it can.
+
+        Returns
+        -------
+        (key, reason) or None
+            ``key`` is the spec option at fault (``transform``, ``derive``, ...).
+            Invertible: a discrete node; a continuous node whose features are its raw
+            columns or their velocity alone (``derive: raw`` or ``velocity``), without
+            ``transform``, ``relative_to``, ``origin`` or a quaternion (the others
+            lose information, as a norm or the up axis, or over-determine the
+            columns, as raw values beside their velocity).
+        """
+        if self.states is not None:
+            return None
+        if self.transform_name is not None:
+            return "transform", f"{self.transform_name!r} is not invertible"
+        if self.relative_to is not None:
+            return "relative_to", "the columns it subtracts have no distribution"
+        if self.origin is not None:
+            return "origin", "the start position has no distribution"
+        if self.quaternion:
+            return "quaternion", "samples of a Gaussian are not unit quaternions"
+        if self.outputs not in (("raw",), ("velocity",)):
+            return "derive", (
+                f"{self.derive!r} gives no columns whose features these are "
+                "(only raw or velocity alone can be sampled)"
+            )
+        return None
+
+    def columns_of(self, values: np.ndarray) -> dict[str, np.ndarray]:
+        """The data columns whose features are ``values`` (the inverse of :meth:`transform`).
+
+        Parameters
+        ----------
+        values : ndarray, shape (T, dim) floats, or (T,) state indices
+            Feature values of every frame (a sample of the node).
+
+        Returns
+        -------
+        dict of str -> ndarray, shape (T,)
+            Column -> floats, or state names for a discrete node.  A standardised node
+            without a fitted scaler is read in column units (identity scaler).  For a
+            velocity, the first ``lag`` frames of every column are 0 and
+            ``x_t = x_{t-lag} + lag v_t``: ``transform`` of the result gives ``values``
+            back from frame ``lag`` on (before it the velocity is NaN anyway).  ``every``
+            is ignored: every frame gets its value.
+
+        Raises
+        ------
+        dbn.errors.ParameterError
+            If :meth:`not_invertible` gives a reason (its key carried).
+        """
+        why = self.not_invertible()
+        if why is not None:
+            raise _option_error(self.name, why[0], f"cannot be sampled: {why[1]}")
+        if self.states is not None:
+            idx = np.asarray(values, dtype=np.int64).reshape(-1)
+            return {self.columns[0]: np.asarray(self.states, dtype=object)[idx]}
+        x = np.asarray(values, dtype=float).reshape(len(values), self.dim)
+        if self.standardize and self.mean is not None:
+            x = x * self.scale + self.mean
+        if self.outputs == ("velocity",):
+            L = self.lag
+            pos = np.zeros_like(x)
+            for r in range(min(L, len(x))):
+                # frames r, r + L, r + 2L, ...: a running sum of the steps L * v
+                steps = L * x[r::L]
+                steps[0] = 0.0
+                pos[r::L] = np.cumsum(steps, axis=0)
+            x = pos
+        return {c: x[:, i].copy() for i, c in enumerate(self.columns)}
+
     def fit(self, sequences: Sequence[Mapping[str, Any]]) -> ObservationFeatures:
         """Fit the standardisation on training sequences (NaN ignored)."""
         if self.states is not None or not self.standardize:

@@ -265,11 +265,35 @@ class HHMM:
             ob.node["cpd"] = _plain(cpds[ob.name].to_dict())
 
     def sample(self, n: int, length: int, seed: int | None = None) -> list[dict[str, np.ndarray]]:
-        """Draw ``n`` sequences of ``length`` frames: ``{node: (T,) or (T, dim)}`` over
-        levels, flags and observation nodes (observations in feature space)."""
+        """Draw ``n`` sequences of ``length`` frames from the generative model.
+
+        Returns
+        -------
+        list of dict
+            Per sequence, every level and finish flag as (T,) state indices and every
+            observation node as (T, dim) floats or (T,) state indices, in feature
+            space (after the observation layer; :meth:`sample_dataset` gives data
+            columns and labels).
+        """
         out = self.dbn.sample(n, length, seed=seed)
         keep = set(self._hidden_names()) | set(self.observations)
         return [{k: np.asarray(v) for k, v in s.items() if k in keep} for s in out]
+
+    def sample_dataset(
+        self,
+        reps: int,
+        length: int,
+        seed: int | None = None,
+        missing: float = 0.0,
+        progress=None,
+    ) -> list:
+        """A labelled dataset in the data format: ``reps`` sequences per top-level
+        state that is not ``independent``, as tables of label columns (one per level),
+        observation columns and sequence attributes (:func:`models.hhmm.sampling.sample_dataset`).
+        """
+        from .sampling import sample_dataset
+
+        return sample_dataset(self, reps, length, seed, missing, progress, source=self.source)
 
     def online(self) -> OnlineHHMM:
         """A streaming recogniser: ``step(frame) -> {level: (card,)}`` filtered beliefs."""
