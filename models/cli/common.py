@@ -127,6 +127,10 @@ _seed = _number(int, lambda v: v >= 0, "an integer >= 0")
 _positive_float = _number(float, lambda v: bool(np.isfinite(v) and v > 0), "a positive number")
 
 
+#: hhmm simulate --missing: a fraction of cells (1 would leave nothing to observe)
+_fraction = _number(float, lambda v: bool(0.0 <= v < 1.0), "a fraction in [0, 1)")
+
+
 #: playback speeds: 1e-300 would wait 1e300 s per frame
 _speed = _number(float, lambda v: bool(0.01 <= v <= 1000), "a speed between 0.01 and 1000")
 

@@ -7,7 +7,16 @@ import os
 
 import dbn
 
-from .common import EM_ITERATIONS, _jobs, _Parser, _positive_float, _positive_int, _seed, _speed
+from .common import (
+    EM_ITERATIONS,
+    _fraction,
+    _jobs,
+    _Parser,
+    _positive_float,
+    _positive_int,
+    _seed,
+    _speed,
+)
 from .demo import _cmd_demo
 from .draw import _cmd_draw
 from .evaluate import _cmd_evaluate
@@ -84,6 +93,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--force", action="store_true", help="replace files of the same names")
     p.add_argument("--jobs", type=_jobs, default=min(2, os.cpu_count() or 1), help="processes")
+    p.add_argument(
+        "--spec",
+        default=None,
+        help="sample from this kind: hhmm spec (or model file) instead of the synthetic "
+        "world: --reps sequences per top-level state (docs/hhmm_spec.md, Sampling)",
+    )
+    p.add_argument(
+        "--length", type=_positive_int, default=None, help="frames per sequence (--spec; 200)"
+    )
+    p.add_argument(
+        "--missing",
+        type=_fraction,
+        default=0.0,
+        help="fraction of observation cells left empty (--spec; 0)",
+    )
     p.set_defaults(run=_cmd_simulate)
 
     p = command("track", "track an RGB-D recording folder into a DATA_FORMAT.md sequence")

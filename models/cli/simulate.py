@@ -1,4 +1,5 @@
-"""``hhmm simulate``: a labelled dataset from the synthetic world (optionally rendered and tracked)."""
+"""``hhmm simulate``: a labelled dataset from the synthetic world (optionally rendered
+and tracked), or, with ``--spec``, from any ``kind: hhmm`` spec's generative model."""
 
 from __future__ import annotations
 
@@ -10,9 +11,10 @@ from pathlib import Path
 from dbn import Progress  # the engine's bar: one look for every bar of the CLI
 from tracking.pipeline import render_and_track, rig_calibration, write_named_recording
 
-from .common import EXIT_OK, _bar, log
+from .common import EXIT_OK, BadInput, _bar, log
 from .outputs import (
     give_user_mode,
+    refuse_inputs,
 )
 
 
@@ -100,6 +102,57 @@ def _simulate_into(
     )
 
 
+#: frames per sequence sampled from a spec unless --length says otherwise
+SAMPLE_LENGTH = 200
+
+
+def _sampling_model(value: str):
+    """``--spec``: a spec (file or built-in name) or a trained model file (``.npz``)."""
+    from ..hhmm.model import HHMM, from_spec
+    from .common import resolve_spec
+
+    path = resolve_spec(value)
+    if path.suffix.lower() == ".npz":
+        return HHMM.load(path), path
+    return from_spec(path), path
+
+
+def _sample_into(folder: Path, model, spec_path: Path, args) -> None:
+    """Sample ``args.reps`` sequences per top-level task of ``model`` into ``folder``."""
+    from tracking.io import DEFAULT_FPS, write_dataset
+
+    tasks = len(_names_of(model, args.reps)) // args.reps
+    with _bar(tasks * args.reps, "sample", args.quiet) as bar:
+        done = [0]
+
+        def progress(kept: int) -> None:
+            bar.update(kept - done[0])
+            done[0] = kept
+
+        seqs = model.sample_dataset(
+            args.reps, args.length, seed=args.seed, missing=args.missing, progress=progress
+        )
+    write_dataset(
+        folder,
+        {s.name: s.columns for s in seqs},
+        fps=DEFAULT_FPS,
+        metadata={
+            "description": f"sampled from {spec_path.name} (seed {args.seed}, {args.reps} "
+            f"sequences per top-level state, {args.length} frames, "
+            f"{args.missing:g} of the observation cells missing)",
+            "seed": int(args.seed),
+            "spec": str(spec_path),
+        },
+        overwrite=True,
+    )
+
+
+def _names_of(model, reps: int) -> list[str]:
+    from ..hhmm.sampling import dataset_names
+
+    return dataset_names(model, reps)
+
+
 def _refuse_clash(out: Path, clash: list[str]) -> None:
     if clash:
         raise FileExistsError(
@@ -112,24 +165,47 @@ def _cmd_simulate(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(20, "exists and is not a folder", str(out))
-    if out.is_dir() and not args.force:
-        # fail before simulating: the simulator names sequence r of a task <task>_<r>
+    spec = getattr(args, "spec", None)
+    if spec is not None:
+        if args.render:
+            raise BadInput("--render renders the paper's synthetic world; not with --spec")
+        model, spec_path = _sampling_model(spec)
+        args.length = args.length or SAMPLE_LENGTH
+        refuse_inputs(out, [spec_path], inside=False)
+        from ..hhmm.sampling import check_sampleable
+
+        check_sampleable(model, str(spec_path))  # before anything is written
+        names = [f"{n}.csv" for n in _names_of(model, args.reps)]
+
+        def fill(stage: Path) -> None:
+            _sample_into(stage, model, spec_path, args)
+    else:
+        for option, default in (("length", None), ("missing", 0.0)):
+            if getattr(args, option, default) != default:
+                raise BadInput(f"--{option} applies to --spec (the synthetic world has its own)")
+        # the simulator names sequence r of a task <task>_<r>
         from tracking.scene import TASKS
 
         names = [f"{t.lower()}_{r:02d}.csv" for t in TASKS for r in range(1, args.reps + 1)]
+
+        def fill(stage: Path) -> None:
+            _simulate_into(
+                stage,
+                args.reps,
+                args.seed,
+                args.quiet,
+                "recordings" if args.render else None,
+                args.jobs,
+            )
+
+    if out.is_dir() and not args.force:
+        # fail before simulating
         _refuse_clash(out, [n for n in names + ["dataset.yaml"] if (out / n).exists()])
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
         give_user_mode(stage)  # mkdtemp makes it owner-only, and it becomes --out
-        _simulate_into(
-            stage,
-            args.reps,
-            args.seed,
-            args.quiet,
-            "recordings" if args.render else None,
-            args.jobs,
-        )
+        fill(stage)
         made = sorted(p.name for p in stage.iterdir())
         if not out.exists():
             os.replace(stage, out)

@@ -47,6 +47,7 @@ if TYPE_CHECKING:
 __all__ = [
     "SampledSequence",
     "check_sampleable",
+    "dataset_names",
     "independent_states",
     "sample_dataset",
     "sequence_task",
@@ -129,14 +130,14 @@ def check_sampleable(model: HHMM, source: str | None = None) -> list[SequenceObs
     owner: dict[str, str] = {lv.name: f"level '{lv.name}'" for lv in s.levels}
     for ob in s.observations:
         path = f"observations.{ob.name}"
-        if model.dbn.cpds[ob.name] is None:
-            want = "table" if ob.type == "discrete" else "mean and cov"
-            if ob.type == "gmm":
-                want = "weights, mean and cov"
-            fail(f"{path}.cpd", f"no parameters to sample from (give cpd: {want})")
         why = model.features.features[ob.name].not_invertible()
-        if why is not None:
+        if why is not None:  # first: parameters would not help
             fail(f"{path}.{why[0]}", f"cannot be sampled: {why[1]}")
+        if model.dbn.cpds[ob.name] is None:
+            want = {"discrete": "table", "gmm": "weights, mean and cov"}.get(
+                ob.type, "mean and cov"
+            )
+            fail(f"{path}.cpd", f"no parameters to sample from (give cpd: {want})")
         for c in ob.columns:
             if c in owner:
                 fail(f"{path}.columns", f"column '{c}' is also {owner[c]}'s")
@@ -156,6 +157,22 @@ def _stems(states: tuple[str, ...]) -> list[str]:
     """File-name stems of the states, distinct (a clash gets the state's index)."""
     stems = [re.sub(r"[^a-z0-9_.-]", "_", s.lower()) or "state" for s in states]
     return [f"{st}{i}" if stems.count(st) > 1 else st for i, st in enumerate(stems)]
+
+
+def _tasks(model: HHMM) -> tuple[list[int], np.ndarray]:
+    """(task state indices, (K,) bool mask of the independent top-level states)."""
+    top = model.structure.levels[0]
+    excluded = np.isin(top.states, independent_states(top))
+    return [k for k in range(top.card) if not excluded[k]], excluded
+
+
+def dataset_names(model: HHMM, reps: int) -> list[str]:
+    """The sequence names :func:`sample_dataset` gives, in its order (known before
+    sampling, so that a command can refuse to replace files first)."""
+    top = model.structure.levels[0]
+    stems = _stems(top.states)
+    width = max(2, len(str(reps)))
+    return [f"{stems[k]}_{r:0{width}d}" for k in _tasks(model)[0] for r in range(1, reps + 1)]
 
 
 def _blank(columns: dict[str, np.ndarray], names: list[str], fraction: float, rng) -> None:
@@ -224,8 +241,7 @@ def sample_dataset(
     seq_obs = check_sampleable(model, source)
     s = model.structure
     top = s.levels[0]
-    excluded = np.isin(top.states, independent_states(top))
-    tasks = [k for k in range(top.card) if not excluded[k]]
+    tasks, excluded = _tasks(model)
     if not tasks:
         raise dbn.errors.SpecError(
             "levels[0].independent", "every top-level state is independent: no task", source
@@ -252,15 +268,14 @@ def sample_dataset(
             + f" of level '{top.name}' were too rarely the most frequent state of a "
             "sequence (try another length, or check that the spec can reach them)"
         )
-    stems = _stems(top.states)
-    width = max(2, len(str(reps)))
+    names = iter(dataset_names(model, reps))
+    frame_cols = [c for ob in s.observations for c in ob.columns]
     out = []
     for k in tasks:
-        for r, sample in enumerate(kept[k], start=1):
+        for sample in kept[k]:
             cols = _columns(model, sample, seq_obs, rng)
-            frame_cols = [c for ob in s.observations for c in ob.columns]
             _blank(cols, frame_cols, missing, rng)
-            out.append(SampledSequence(f"{stems[k]}_{r:0{width}d}", top.states[k], cols))
+            out.append(SampledSequence(next(names), top.states[k], cols))
     return out
 
 
@@ -281,6 +296,8 @@ def _columns(
     for obs in seq_obs:
         covered = np.array([k not in obs.table for k in top.states])
         k = sequence_task(np.asarray(sample[top.name]), top.card, covered)
-        value = "" if k is None else obs.states[rng.choice(len(obs.states), p=obs.table[top.states[k]])]
+        value = (
+            "" if k is None else obs.states[rng.choice(len(obs.states), p=obs.table[top.states[k]])]
+        )
         cols[obs.column] = np.full(T, value, dtype=object).astype(str)
     return cols
