@@ -357,6 +357,13 @@ def test_what_cannot_be_sampled_is_refused_with_its_yaml_path(edit, path):
     assert info.value.path == path
 
 
+def test_a_task_that_is_never_sampled_is_an_error_naming_it():
+    spec = _spec([[1.0, 0.0], [0.0, 1.0]])
+    spec["levels"][0]["start"] = [1.0, 0.0]  # wipe is never entered
+    with pytest.raises(dbn.errors.ParameterError, match=r"'wipe' \(0 of 1\)"):
+        sample_dataset(from_spec(spec), 1, 10, seed=0)
+
+
 def test_standardised_velocity_with_a_scaler_is_unscaled():
     """A fitted scaler is undone: the written columns' velocities have the spec's mean
     times the scale plus the offset."""

@@ -53,8 +53,11 @@ __all__ = [
     "sequence_task",
 ]
 
-#: rounds of rejection sampling before giving up on a task that never dominates
+#: rounds of rejection sampling (of twice the sequences needed) before giving up on a
+#: task that is never a sequence's most frequent state
 MAX_ROUNDS = 50
+#: sequences per engine call
+CHUNK = 32
 
 
 @dataclass(frozen=True)
@@ -248,14 +251,17 @@ def sample_dataset(
         )
     rng = np.random.default_rng(seed)
     kept: dict[int, list[dict[str, np.ndarray]]] = {k: [] for k in tasks}
-    batch = max(2 * reps * len(tasks), 16)
+    # rounds of about twice the sequences needed, drawn in chunks (one engine call
+    # each, vectorised over the chunk) so that the progress moves on long sequences
+    budget = MAX_ROUNDS * max(2 * reps * len(tasks), 16)
+    chunk = min(max(2 * reps * len(tasks), 16), CHUNK)
     drawn = 0
-    for _ in range(MAX_ROUNDS):
-        for sample in model.sample(batch, length, seed=int(rng.integers(2**63))):
+    while drawn < budget:
+        for sample in model.sample(chunk, length, seed=int(rng.integers(2**63))):
             k = sequence_task(sample[top.name], top.card, excluded)
             if k is not None and len(kept[k]) < reps:
                 kept[k].append(sample)
-        drawn += batch
+        drawn += chunk
         if progress is not None:
             progress(sum(len(v) for v in kept.values()))
         if all(len(v) == reps for v in kept.values()):
