@@ -191,3 +191,57 @@ def test_online_features_equal_offline_for_derived_features():
     rows = [online.step({k: v[t] for k, v in seq.items()}) for t in range(T)]
     for name in ("d", "r", "u"):
         np.testing.assert_allclose(np.array([r[name] for r in rows]), offline[name], atol=1e-12)
+
+
+# ---------------------------------------------------------------------- columns_of (sampling)
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},
+        {"derive": "velocity", "lag": 3},
+        {
+            "derive": ["velocity"],
+            "lag": 1,
+            "standardize": True,
+            "scaler": {"mean": [1, -2], "scale": [0.5, 3]},
+        },
+        {"standardize": True, "scaler": {"mean": [0.5, 0.0], "scale": [2.0, 1.0]}, "every": 2},
+    ],
+)
+def test_columns_of_gives_columns_whose_features_are_the_values(options):
+    f = ObservationFeatures("o", ["a", "b"], **options)
+    values = np.random.default_rng(0).normal(size=(20, 2))
+    cols = f.columns_of(values)
+    assert set(cols) == {"a", "b"}
+    back = ObservationFeatures("o", ["a", "b"], **{**options, "every": 1}).transform(cols)
+    lag = f.lag if f.outputs == ("velocity",) else 0
+    np.testing.assert_allclose(back[lag:], values[lag:], atol=1e-12)
+    assert np.isnan(back[:lag]).all()
+
+
+def test_columns_of_a_discrete_node_gives_state_names():
+    f = ObservationFeatures("o", ["tool"], states=["can", "sponge"])
+    assert f.columns_of(np.array([1, 0, 1]))["tool"].tolist() == ["sponge", "can", "sponge"]
+
+
+@pytest.mark.parametrize(
+    "options, key",
+    [
+        ({"derive": "both"}, "derive"),
+        ({"derive": ["velocity", "speed"]}, "derive"),
+        ({"transform": "norm"}, "transform"),
+        ({"origin": "start"}, "origin"),
+        ({"relative_to": ["c", "d"]}, "relative_to"),
+    ],
+)
+def test_columns_of_refuses_features_that_lose_information(options, key):
+    f = ObservationFeatures("o", ["a", "b"], **options)
+    assert f.not_invertible()[0] == key
+    with pytest.raises(dbn.errors.ParameterError) as info:
+        f.columns_of(np.zeros((3, f.dim)))
+    assert info.value.key == key
+
+
+def test_columns_of_refuses_a_quaternion():
+    f = ObservationFeatures("o", ["h_qw", "h_qx", "h_qy", "h_qz"])
+    assert f.not_invertible()[0] == "quaternion"
