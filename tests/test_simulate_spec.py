@@ -561,6 +561,14 @@ def _simulate_then_train(tmp_path: Path, spec: Path, length: int) -> list[str]:
 def test_paper_column_spec_simulate_then_train(tmp_path):
     spec = _paper_column_spec(tmp_path / "s.yaml")
     assert len(_simulate_then_train(tmp_path, spec, 40)) == 4
+    # a trained model file samples too (its learned parameters)
+    res = run("simulate", "--spec", tmp_path / "m.npz", "--reps", 1, "--length", 20,
+              "--out", tmp_path / "again")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert sorted(p.name for p in (tmp_path / "again").glob("*.csv")) == [
+        "pour_01.csv",
+        "shift_01.csv",
+    ]
 
 
 @pytest.mark.xfail(
