@@ -381,10 +381,16 @@ def test_a_hybrid_observation_in_a_kind_hhmm_spec_trains_and_recognises(tmp_path
     assert isinstance(model.dbn.cpds["x"], HybridCPD)
     test = [as_seq(s, False) for s in samples[10:]]
     truth_acc = np.mean(
-        [np.mean(p["activity"] == s["activity"]) for p, s in zip(truth.predict(test), samples[10:])]
+        [
+            np.mean(p["activity"] == s["activity"])
+            for p, s in zip(truth.predict(test), samples[10:], strict=True)
+        ]
     )
     acc = np.mean(
-        [np.mean(p["activity"] == s["activity"]) for p, s in zip(model.predict(test), samples[10:])]
+        [
+            np.mean(p["activity"] == s["activity"])
+            for p, s in zip(model.predict(test), samples[10:], strict=True)
+        ]
     )
     assert acc > truth_acc - 0.05, (acc, truth_acc)
     model.save(tmp_path / "hybrid.npz")
