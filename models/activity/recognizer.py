@@ -345,30 +345,48 @@ class Recognizer:
                     return len(seq[c])
         raise dbn.errors.EvidenceError("the sequence has none of the model's feature columns")
 
-    def _evidence(self, seq: Mapping[str, Any], labels: bool) -> dict[str, Any]:
+    def _evidence(
+        self, seq: Mapping[str, Any], labels: bool, every_level: bool = False
+    ) -> dict[str, Any]:
         T = self._frames(seq)
         ev = {k: v for k, v in seq.items() if k not in ("task", "primitive", "name")}
         if labels:
             prim = _labels(seq.get("primitive"), T)
             ev[self.bottom_level] = prim
-            if self.top == "supervised":
+            if self.top == "supervised" or every_level:
                 ev[self.top_level] = top_truth(prim, _labels(seq.get("task"), T))
         return ev
 
+    def _level_labels(self, seq: Mapping[str, Any]) -> dict[str, Any]:
+        """Every level's labels the sequence has, hidden or not: what the grammar is
+        checked against (a hidden level's labels attribute the moves below it)."""
+        return self._evidence(seq, True, every_level=True)
+
     # ------------------------------------------------------------------ learning
     def fit(
-        self, data: Any, max_iter: int = 30, tol: float = 1e-4, seed: int | None = 0, **kwargs
+        self,
+        data: Any,
+        max_iter: int = 30,
+        tol: float = 1e-4,
+        seed: int | None = 0,
+        strict_grammar: bool = False,
+        **kwargs,
     ) -> Recognizer:
         """EM on labelled sequences (a dataset folder, a file or a list).
 
         Primitive labels are observed where present; the task level is observed too
         with ``top='supervised'``.  Standardisation is fitted on these sequences.
+        Labelled moves the grammar forbids are added to it (``model.added_moves_``),
+        or refused with ``strict_grammar`` (see :meth:`HHMM.fit`); the moves are read
+        from every level's labels, the hidden top level's included.
         """
         seqs = load_sequences(data)
         if not seqs:
             raise dbn.errors.EvidenceError("no training sequences")
         start = time.perf_counter()
         evidence = [self._evidence(s, True) for s in seqs]
+        kwargs.update(strict_grammar=strict_grammar, labels=[self._level_labels(s) for s in seqs])
+        kwargs.setdefault("names", [s.get("path") or s.get("name") for s in seqs])
         backoff = self._context_nodes() if self.backoff else []
         with warnings.catch_warnings():
             if backoff:  # the backoff below fills the configurations EM had no data for

@@ -24,6 +24,7 @@ from ..activity.recognizer import (
     as_columns,
 )
 from ..hhmm.model import HHMM, from_spec
+from ..hhmm.moves import GrammarWidenedWarning
 from ..hhmm.sequence_obs import sequence_value
 from .outputs import (
     OutputRefused,
@@ -216,8 +217,8 @@ def _degenerate_em_summary() -> Iterator[None]:
     degenerate = [w for w in caught if issubclass(w.category, dbn.cpds.DegenerateEMWarning)]
     seen = set()
     for w in caught:
-        if w in degenerate:
-            continue
+        if w in degenerate or issubclass(w.category, GrammarWidenedWarning):
+            continue  # added moves: _fit prints them
         key = (w.category, str(w.message))
         if key not in seen:
             seen.add(key)
@@ -436,8 +437,11 @@ def _fit(rec: Recognizer, seqs: list[dict[str, Any]], args, jobs: int = 1) -> No
                 tol=getattr(args, "tol", 1e-4),
                 n_jobs=jobs,
                 progress=not args.quiet,
+                strict_grammar=getattr(args, "strict_grammar", False),
             ),
         )
+    for line in rec.model.added_moves_:  # labelled moves the grammar forbade
+        print(line)
 
 
 def _print_tables(ev, out=None) -> None:

@@ -119,6 +119,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tol", type=_positive_float, default=1e-4, help="EM relative tolerance")
     p.add_argument("--jobs", type=_jobs, default=1, help="processes for the E-step (1)")
     p.add_argument(
+        "--strict-grammar",
+        action="store_true",
+        help="refuse labels whose moves the spec's grammar forbids (default: add the moves)",
+    )
+    p.add_argument(
         "--force", action="store_true", help="replace an existing --out that is not a model file"
     )
     p.set_defaults(run=_cmd_train)

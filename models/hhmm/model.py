@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import os
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -31,6 +32,7 @@ import numpy as np
 import dbn
 import dbn.cpds
 
+from . import moves
 from .compile import compile_dbn, f_parents, q_parents, read_parameters
 from .features import FeaturePipeline, discrete_indices
 from .flat import FlatHMM, HiddenNode, build_flat_hmm
@@ -105,6 +107,8 @@ class HHMM:
         self.features = FeaturePipeline.from_observations(s.observations)
         self._dbn = None
         self.history_: list[float] = []
+        #: the lines of the last fit's added moves (``FILE frame N: SHIFT: PUTBK -> LIFT added``)
+        self.added_moves_: list[str] = []
 
     # ------------------------------------------------------------------ structure
     @property
@@ -224,23 +228,52 @@ class HHMM:
         n_jobs: int = 1,
         executor=None,
         progress: bool = False,
+        strict_grammar: bool = False,
+        labels: Sequence[Mapping[str, Any]] | None = None,
+        names: Sequence[str | None] | None = None,
         **kwargs,
     ) -> HHMM:
         """EM over a batch of sequences (semi-supervised: label any level in any frame).
 
         Fits the observation layer's standardisation on ``data`` first (if the spec
-        asks for it and it is not fitted), then runs the engine's EM on the compiled
-        DBN: expected counts of the Q rows (transition, restart, slice-1 start) and F
-        rows (end) and of the observation CPDs, tied and fixed entries respected.
+        asks for it and it is not fitted), then reads the moves of the sub-HMMs that
+        the labels show (:mod:`models.hhmm.moves`): ``grammar: from_labels`` sub-models
+        take them as their structure, and a move the grammar forbids is added to the
+        structure (a :class:`~models.hhmm.moves.GrammarWidenedWarning` per move, listed
+        in ``added_moves_``) unless ``strict_grammar``.  Then it runs the engine's EM
+        on the compiled DBN: expected counts of the Q rows (transition, restart,
+        slice-1 start) and F rows (end) and of the observation CPDs, tied and fixed
+        entries respected.
+
+        Parameters
+        ----------
+        strict_grammar : bool
+            Refuse labels that contradict the grammar instead of widening it.
+        labels : list of mapping, optional
+            Per sequence, ``{level: labels}`` to read the moves from (default: the
+            levels' labels in ``data``); a caller that hides a level from EM still
+            passes its labels here, as the recogniser does.
+        names : list of str, optional
+            Per sequence, the file or name quoted in messages (default: the sequence's
+            ``name``, else ``sequence N``).
 
         Returns
         -------
         self
+
+        Raises
+        ------
+        models.hhmm.moves.ForbiddenMoveError
+            With ``strict_grammar``: the first labelled move the grammar forbids, with
+            the file, frame, move and the YAML path to edit.
         """
         seqs = list(data) if _is_batch(data) else [data]
         if self.features.needs_fit:
             self.features.fit(seqs)
         batch = [self.evidence(s) for s in seqs]
+        if names is None:
+            names = [s.get("name") if isinstance(s, Mapping) else None for s in seqs]
+        self._fit_structure(batch if labels is None else list(labels), names, strict_grammar)
         self.dbn.fit(
             batch,
             max_iter=max_iter,
@@ -254,6 +287,49 @@ class HHMM:
         self.history_ = list(getattr(self.dbn, "history_", []))
         self._read_back()
         return self
+
+    def _fit_structure(
+        self, labels: Sequence[Mapping[str, Any]], names: Sequence[str | None], strict: bool
+    ) -> None:
+        """Read the labelled moves; learn ``from_labels`` sub-models and add (or, with
+        ``strict``, refuse) the moves the grammar forbids.  Sets ``added_moves_``."""
+        s = self.structure
+        rows = moves.labels_of(self.levels, self.states, labels)
+        found = moves.labelled_moves(s, rows)
+        widened, notes = moves.structure_from_labels(s, found, self.source)
+        for note in notes:
+            warnings.warn(f"grammar from labels: {note}", UserWarning, stacklevel=3)
+        forbidden = moves.forbidden_moves(widened, found)
+
+        def where(lm):
+            name = names[lm.sequence] if lm.sequence < len(names) else None
+            return name or f"sequence {lm.sequence}"
+
+        if forbidden and strict:
+            lm = forbidden[0]
+            text = moves.move_text(widened, lm.move)
+            path = moves.yaml_path(self._raw_spec, widened, lm.move)
+            spec = f"{self.source}: " if self.source else ""
+            raise moves.ForbiddenMoveError(
+                f"{where(lm)} frame {lm.frame}: {text}: the labels make a move the grammar "
+                f"forbids (allow it at {spec}{path}, or train without strict grammar to add "
+                f"it{f'; {len(forbidden) - 1} more such move(s)' if len(forbidden) > 1 else ''})",
+                where(lm),
+                lm.frame,
+                text,
+                path,
+            )
+        if forbidden:
+            widened = moves.widen(widened, [lm.move for lm in forbidden])
+        self.added_moves_ = [
+            f"{where(lm)} frame {lm.frame}: {moves.move_text(widened, lm.move)} added"
+            for lm in forbidden
+        ]
+        for line in self.added_moves_:
+            warnings.warn(line, moves.GrammarWidenedWarning, stacklevel=3)
+        if widened is not s:
+            self.structure = widened
+            self._dbn = None  # recompiled from the new structure (learned values kept)
 
     def _read_back(self) -> None:
         """Copy the learned CPDs into the structure (for to_spec and to_flat_hmm)."""
@@ -297,6 +373,13 @@ class HHMM:
             for k in range(lv.n_parents):
                 idx = lv.children[k]
                 m: dict[str, Any] = {"children": [lv.states[i] for i in idx]}
+                if lv.from_labels and lv.from_labels[k] is not None:  # not fitted yet
+                    duration = dict(
+                        zip(m["children"], lv.from_labels[k][idx].tolist(), strict=True)
+                    )
+                    m["grammar"] = {"from_labels": True, "duration": duration}
+                    models[k] = m
+                    continue
                 m["initial"] = lv.initial[k, idx].tolist()
                 m["start"] = lv.restart[k, idx].tolist()
                 if not (l == 0 and lv.restart_after_child):
@@ -309,7 +392,7 @@ class HHMM:
             if l == 0:
                 top = models[0]
                 top.pop("children")
-                if not (s.top_finish or lv.restart_after_child):
+                if not (s.top_finish or lv.restart_after_child) and "initial" in top:
                     top["start"] = top.pop("initial")
                 entry.update(top)
                 if s.top_finish:

@@ -123,6 +123,10 @@ class Level:
         Dirichlet pseudo-count per learnable entry of each sub-model row (start,
         transition, end) added in the M-step, so that a move allowed by the grammar
         but absent from the training data keeps a small probability.
+    from_labels : list of (ndarray (N,) or None)
+        Per parent state k, the mean durations (frames, over the level's states) of a
+        ``grammar: from_labels`` sub-model, whose structure ``fit`` takes from the
+        labelled sequences (open until then); None for an ordinary sub-model.
     """
 
     name: str
@@ -140,6 +144,7 @@ class Level:
     fixed_zeros: bool = True
     prior: float = 0.0
     description: str | None = None
+    from_labels: list[np.ndarray | None] = field(default_factory=list)
 
     @property
     def card(self) -> int:
@@ -343,6 +348,39 @@ def _some(labels: Collection[str], limit: int = 20) -> str:
     return f"{shown}{more}"
 
 
+def _durations(ctx: _Ctx, duration, children: list[str], path: str) -> np.ndarray:
+    """Mean frames per child, shape (len(children),): a number or {child: frames}."""
+    n, index = len(children), _positions(children)
+    if isinstance(duration, Mapping):
+        dur = np.full(n, 10.0)
+        for key, v in duration.items():
+            if str(key) not in index:
+                ctx.fail(
+                    f"{path}.duration.{key}", f"unknown state (expected one of {_some(children)})"
+                )
+            dur[index[str(key)]] = ctx.number(v, f"{path}.duration.{key}")
+    else:
+        dur = np.full(n, ctx.number(duration, f"{path}.duration"))
+    if np.any(dur < 1):
+        ctx.fail(f"{path}.duration", "mean durations are in frames and must be >= 1")
+    return dur
+
+
+def _from_labels(ctx: _Ctx, g, path: str):
+    """The ``duration`` of a ``grammar: from_labels`` (``from_labels`` or
+    ``{from_labels: true, duration: ...}``), or None for an ordinary grammar."""
+    if g == "from_labels":
+        return 10.0
+    if isinstance(g, Mapping) and "from_labels" in g:
+        ctx.unknown_keys(g, {"from_labels", "duration"}, path)
+        if not ctx.boolean(g["from_labels"], f"{path}.from_labels"):
+            ctx.fail(f"{path}.from_labels", "give a grammar without from_labels instead of false")
+        return g.get("duration", 10.0)
+    if isinstance(g, str):
+        ctx.fail(path, f"expected a grammar mapping or 'from_labels', got {g!r}")
+    return None
+
+
 def _grammar_tables(
     ctx: _Ctx, g: Mapping, children: list[str], path: str, self_loops_default: bool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -362,19 +400,7 @@ def _grammar_tables(
         ctx.fail(f"{path}.starts", "a sub-model needs at least one start state")
     exits = ctx.names(g.get("exits", children), f"{path}.exits", index)
     self_loops = ctx.boolean(g.get("self_loops", self_loops_default), f"{path}.self_loops")
-    duration = g.get("duration", 10.0)
-    if isinstance(duration, Mapping):
-        dur = np.full(n, 10.0)
-        for key, v in duration.items():
-            if str(key) not in index:
-                ctx.fail(
-                    f"{path}.duration.{key}", f"unknown state (expected one of {_some(children)})"
-                )
-            dur[index[str(key)]] = ctx.number(v, f"{path}.duration.{key}")
-    else:
-        dur = np.full(n, ctx.number(duration, f"{path}.duration"))
-    if np.any(dur < 1):
-        ctx.fail(f"{path}.duration", "mean durations are in frames and must be >= 1")
+    dur = _durations(ctx, g.get("duration", 10.0), children, path)
     succ_spec = g.get("successors")
     if succ_spec is None:
         allowed = np.ones((n, n), dtype=bool)
@@ -450,7 +476,22 @@ def _sub_model(
     if not children:
         ctx.fail(f"{path}.children", "a sub-model needs at least one child state")
     given = [k for k in ("start", "transitions", "end") if k in m]
-    if "grammar" in m:
+    learn = _from_labels(ctx, m.get("grammar"), f"{path}.grammar")
+    if learn is not None:
+        if given:
+            ctx.fail(f"{path}.{given[0]}", "give either a grammar or explicit tables, not both")
+        # open until fit reads the structure from the labels (models.hhmm.moves)
+        dur = _durations(ctx, learn, children, f"{path}.grammar")
+        start, trans, end, zs, zt, ze = _grammar_tables(
+            ctx,
+            {"duration": dict(zip(children, dur.tolist(), strict=True))},
+            children,
+            path,
+            self_loops_default,
+        )
+        if not has_end:
+            end, ze = None, None
+    elif "grammar" in m:
         if given:
             ctx.fail(f"{path}.{given[0]}", "give either a grammar or explicit tables, not both")
         g = ctx.mapping(m["grammar"], f"{path}.grammar")
@@ -490,6 +531,7 @@ def _sub_model(
             end, ze = None, None
     out = {"children": children, "start": start, "trans": trans, "end": end}
     out.update(zero_start=zs, zero_trans=zt, zero_end=ze)
+    out["from_labels"] = None if learn is None else dur
     for key in ("initial", "restart"):
         if key in m:
             vec = ctx.vector(m[key], children, f"{path}.{key}", key)
@@ -594,7 +636,7 @@ def _parse_level(
             for k in ("start", "initial", "restart", "transitions", "end", "grammar")
             if k in lv
         }
-        if "grammar" in model:
+        if "grammar" in model and _from_labels(ctx, model["grammar"], f"{path}.grammar") is None:
             ctx.mapping(model["grammar"], f"{path}.grammar")
         if restart_after and "transitions" in model:
             ctx.fail(
@@ -602,7 +644,7 @@ def _parse_level(
                 "with restart_after_child the top level restarts from 'restart' after every "
                 "finished child: it has no transitions",
             )
-        if restart_after and "successors" in model.get("grammar", {}):
+        if restart_after and "successors" in (model.get("grammar") or {}):
             ctx.fail(
                 f"{path}.grammar.successors",
                 "with restart_after_child the top level has no successors: it restarts",
@@ -617,11 +659,21 @@ def _parse_level(
         subs = [sub]
     else:
         restart_after = False
+        # a level-wide `grammar: from_labels` stands for every sub-model not given
+        level_grammar = lv.get("grammar")
+        if (
+            level_grammar is not None
+            and _from_labels(ctx, level_grammar, f"{path}.grammar") is None
+        ):
+            ctx.fail(
+                f"{path}.grammar",
+                "below the top level only 'grammar: from_labels' applies to the whole level; "
+                "give other grammars per parent state in 'models'",
+            )
         for key in (
             "start",
             "transitions",
             "end",
-            "grammar",
             "initial",
             "restart",
             "finish",
@@ -632,7 +684,7 @@ def _parse_level(
                     f"{path}.{key}",
                     "only the top level takes this key; give sub-models per parent state in 'models'",
                 )
-        models = ctx.mapping(lv.get("models", {}), f"{path}.models")
+        models = dict(ctx.mapping(lv.get("models", {}), f"{path}.models"))
         for key in models:
             if str(key) not in parent.states:
                 ctx.fail(
@@ -641,7 +693,9 @@ def _parse_level(
                     f"{list(parent.states)})",
                 )
         missing = [k for k in parent.states if k not in models]
-        if missing:
+        if missing and level_grammar is not None:
+            models.update({k: {"grammar": level_grammar} for k in missing})
+        elif missing:
             ctx.fail(
                 f"{path}.models",
                 f"no sub-model for parent state {missing[0]!r} of level {parent.name!r}",
@@ -660,6 +714,13 @@ def _parse_level(
     index = _positions(states)
     out = _level_arrays(subs, states)
     children = [_scatter(sub, index, k, out, fixed_zeros) for k, sub in enumerate(subs)]
+    from_labels: list[np.ndarray | None] = [None] * len(subs)
+    for k, (sub, idx) in enumerate(zip(subs, children, strict=True)):
+        if sub["from_labels"] is not None:
+            if restart_after:
+                ctx.fail(f"{path}.grammar", "restart_after_child has no transitions to learn")
+            from_labels[k] = np.full(len(states), 10.0)
+            from_labels[k][idx] = sub["from_labels"]
     used = np.zeros(len(states), dtype=bool)
     used[np.concatenate(children)] = True
     if not used.all():
@@ -685,6 +746,7 @@ def _parse_level(
         fixed_zeros=fixed_zeros,
         prior=prior,
         description=lv.get("description"),
+        from_labels=from_labels,
     )
 
 
