@@ -529,14 +529,22 @@ class Recognizer:
         """The sequence's task: its most frequent non-independent top-level label."""
         return _most_frequent(self.truth(seq)[self.top_level], self.independent(self.top_level))
 
-    def _evidence(self, seq: Mapping[str, Any], labels: bool) -> dict[str, Any]:
+    def _evidence(
+        self, seq: Mapping[str, Any], labels: bool, every_level: bool = False
+    ) -> dict[str, Any]:
         levels = self.model.levels
         ev = {k: v for k, v in seq.items() if k not in levels and k not in _META}
         if labels:
             for level, values in self.truth(seq).items():
-                if level not in self.hide and any(v is not None for v in values):
+                hidden = level in self.hide and not every_level
+                if not hidden and any(v is not None for v in values):
                     ev[level] = values
         return ev
+
+    def _level_labels(self, seq: Mapping[str, Any]) -> dict[str, Any]:
+        """Every level's labels the sequence has, hidden or not: what the grammar is
+        checked against (a hidden level's labels attribute the moves below it)."""
+        return self._evidence(seq, True, every_level=True)
 
     def check(self, seqs: Sequence[Mapping[str, Any]], labels: bool = True) -> None:
         """Refuse data this model cannot read, naming the file, frame, column and value.
@@ -571,18 +579,29 @@ class Recognizer:
 
     # ------------------------------------------------------------------ learning
     def fit(
-        self, data: Any, max_iter: int = 30, tol: float = 1e-4, seed: int | None = 0, **kwargs
+        self,
+        data: Any,
+        max_iter: int = 30,
+        tol: float = 1e-4,
+        seed: int | None = 0,
+        strict_grammar: bool = False,
+        **kwargs,
     ) -> Recognizer:
         """EM on labelled sequences (a dataset folder, a file or a list).
 
         Primitive labels are observed where present; the task level is observed too
         with ``top='supervised'``.  Standardisation is fitted on these sequences.
+        Labelled moves the grammar forbids are added to it (``model.added_moves_``),
+        or refused with ``strict_grammar`` (see :meth:`HHMM.fit`); the moves are read
+        from every level's labels, the hidden top level's included.
         """
         seqs = load_sequences(data)
         if not seqs:
             raise dbn.errors.EvidenceError("no training sequences")
         start = time.perf_counter()
         evidence = [self._evidence(s, True) for s in seqs]
+        kwargs.update(strict_grammar=strict_grammar, labels=[self._level_labels(s) for s in seqs])
+        kwargs.setdefault("names", [s.get("path") or s.get("name") for s in seqs])
         backoff = self._context_nodes() if self.backoff else []
         with warnings.catch_warnings():
             if backoff:  # the backoff below fills the configurations EM had no data for
