@@ -264,6 +264,9 @@ def load_model(path: str | os.PathLike):
         model = load(spec)
         if header.get("extra") and hasattr(model, "_restore_extra"):
             model._restore_extra(header["extra"])
+        if header.get("format") != FORMAT and hasattr(model, "_migrate_from"):
+            # a file of an older format name: its plugin may bring it up to date
+            model._migrate_from(header.get("format"))
     except DBNError as exc:
         raise ModelFileError(f"{path}: the stored model is invalid ({exc})") from None
     except (TypeError, ValueError, KeyError, IndexError, AttributeError, OverflowError) as exc:

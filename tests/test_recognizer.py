@@ -8,6 +8,7 @@ end-to-end run of the paper's protocol on specs/activity.yaml.
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -493,3 +494,22 @@ def test_hhmm_beats_both_baselines_on_the_reduced_paper_protocol():
     # benchmark's business, not a unit test's)
     assert hhmm_task > hmm_task + 0.02, (hhmm_task, hmm_task)
     assert hhmm_prim > gmm_prim + 0.05, (hhmm_prim, gmm_prim)
+
+
+def test_a_model_file_of_the_old_format_keeps_its_independent_states():
+    """tests/data/glitch/demo_model.npz was written (format ``hhmm-dbn-model``) before
+    levels declared ``independent``: it loads with the paper spec's declaration for its
+    top level, so APPRH / RETRT stay out of the task accuracy as when it was saved;
+    its posteriors are unchanged (the declaration is not a parameter)."""
+    import dbn
+    from models.activity.recognizer import Recognizer
+    from models.hhmm.model import load_spec
+    from models.resources import builtin_spec
+
+    paper = load_spec(builtin_spec())
+    declared = next(lv for lv in paper["levels"] if lv["name"] == "task")["independent"]
+    model = dbn.load_model(Path(__file__).parent / "data" / "glitch" / "demo_model.npz")
+    rec = Recognizer(model)
+    assert rec.independent("task") == tuple(declared)
+    assert set(declared) & set(model.states("task")) == set(declared)
+    assert not set(declared) & set(rec.tasks)

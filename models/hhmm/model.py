@@ -470,6 +470,27 @@ class HHMM:
         if isinstance(meta, Mapping):
             self.metadata = dict(meta)
 
+    def _migrate_from(self, file_format: str | None) -> None:
+        """Bring a model file of an older format up to date (called by the loader).
+
+        Files named ``hhmm-dbn-model`` were written before levels declared their
+        ``independent`` states, when the paper's spec was the only one with such
+        states.  A level of such a file that declares none, and has the name and the
+        states of a level of the built-in paper's spec, takes that level's
+        declaration, so its evaluation is what it was when it was saved."""
+        if file_format != "hhmm-dbn-model":
+            return
+        from ..resources import builtin_spec
+
+        try:
+            paper = parse_spec(load_spec(builtin_spec()))
+        except (OSError, dbn.errors.DBNError):
+            return
+        for lv in self.structure.levels:
+            same = next((p for p in paper.levels if p.name == lv.name), None)
+            if not lv.independent and same is not None and same.states == lv.states:
+                lv.independent = tuple(same.independent)
+
     @classmethod
     def load(cls, path: str | os.PathLike) -> HHMM:
         """Read a model file written by :meth:`save` (via :func:`dbn.load_model`).
