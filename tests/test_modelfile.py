@@ -304,6 +304,11 @@ def test_a_model_file_saved_under_the_old_format_name_still_loads(tmp_path):
     subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path)
     after = _raw_spec(tmp_path / "again.npz")
     assert after["format"] == "dbn-model" and after["kind"] == "hhmm"
+    # the one change: the level declares the independent states it had implicitly (the
+    # loader's migration of the old format, from the built-in paper spec)
+    migrated = after["spec"]["levels"][0].pop("independent")
+    assert migrated == ["APPRH", "RETRT"]
+    assert "independent" not in before["spec"]["levels"][0]
     assert _dense_transitions(after["spec"]) == _dense_transitions(before["spec"])
 
 
