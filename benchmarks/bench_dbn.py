@@ -2,13 +2,22 @@
 
 1. Smoothing 40 sequences x 300 frames of a 190-state HMM with 26-D diagonal Gaussian
    emissions: the generic interface algorithm vs a hand-written batched numpy
-   forward-backward (target <= 2x), and vs hmmlearn (target: faster).
-2. The paper-scale HHMM (10 tasks x 19 primitives, GMM observations) through its
-   factored Q/F nodes vs a flat forward-backward over the joint (Q1, Q2, F2) chain.
-3. Online filtering frames per second on that HHMM (target >= 1,000 on one core).
+   forward-backward (target <= 1.2), and vs hmmlearn (target: faster).
+2. The paper-scale HHMM (10 tasks x 19 primitives, F2, 26-D diagonal GMM observations)
+   vs a batched numpy forward-backward over the flattened **190-state** (Q1, Q2) chain
+   a user would write (F2 summed into the transition): (a) dense random parameters
+   (target <= 1.0), (b) the shipped grammar's structural zeros (specs/activity.yaml's
+   hierarchy compiled by models.hhmm; target <= 0.3).  Posteriors checked against the
+   flat chain.
+3. Online filtering frames per second on the HHMM (target >= 1,000 on one core).
 4. One EM iteration as T and the number of sequences double (target: linear).
+5. One sequence of T = 100,000 frames, 2-state chain, 1-D Gaussian: smoothing vs a
+   numpy scaled forward-backward looping over time (target <= 2).
 
-Run: ``python benchmarks/bench_dbn.py`` (medians of several repetitions).
+Every time is the median of repeated runs, as process time (the CPU this process used:
+what counts on a shared machine) and wall time; ratios are engine / reference.
+
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_dbn.py [flat] [hhmm] [long] [em]``.
 """
 
 from __future__ import annotations
@@ -21,18 +30,31 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from _hhmm_dbn import hhmm_dbn_spec  # noqa: E402
 
 import dbn  # noqa: E402
+from dbn.interface import encode_batch  # noqa: E402
 
 
 def median_time(fn, repeat=5):
-    times = []
+    """Medians of (process time, wall time) over ``repeat`` runs, in seconds (process
+    time, the CPU this process used, is what counts on a shared machine)."""
+    cpu, wall = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        c, w = time.process_time(), time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+        cpu.append(time.process_time() - c)
+        wall.append(time.perf_counter() - w)
+    return statistics.median(cpu), statistics.median(wall)
+
+
+def _fmt(t) -> str:
+    return f"cpu {t[0] * 1e3:8.1f} ms  wall {t[1] * 1e3:8.1f} ms"
+
+
+def _ratio(t, ref) -> str:
+    return f"cpu {t[0] / ref[0]:5.2f}  wall {t[1] / ref[1]:5.2f}"
 
 
 def numpy_forward_backward(log_b, start, trans, lengths):
@@ -99,9 +121,10 @@ def bench_flat_hmm(B=40, T=300, K=190, D=26):
     t_engine = median_time(lambda: model.predict_proba(seqs), 3)
     t_numpy = median_time(reference, 3)
     print(f"[1] 190-state HMM, {B} x {T} frames, 26-D diag Gaussian: smoothing")
+    print(f"    numpy batched forward-backward {_fmt(t_numpy)}")
     print(
-        f"    engine {t_engine * 1e3:8.1f} ms   numpy forward-backward {t_numpy * 1e3:8.1f} ms"
-        f"   ratio {t_engine / t_numpy:5.2f}x (target <= 2x)   max |diff| {err:.1e}"
+        f"    engine predict_proba           {_fmt(t_engine)}   ratio {_ratio(t_engine, t_numpy)}"
+        f" (target <= 1.2)   max |diff| {err:.1e}"
     )
     try:
         from hmmlearn import hmm
@@ -114,49 +137,105 @@ def bench_flat_hmm(B=40, T=300, K=190, D=26):
     lengths = [T] * B
     t_hmmlearn = median_time(lambda: ref.predict_proba(flatX, lengths), 3)
     print(
-        f"    hmmlearn {t_hmmlearn * 1e3:8.1f} ms   engine is {t_hmmlearn / t_engine:5.2f}x faster"
-        " (target > 1x)"
+        f"    hmmlearn predict_proba         {_fmt(t_hmmlearn)}   engine / hmmlearn"
+        f" {_ratio(t_engine, t_hmmlearn)} (target < 1)"
     )
 
 
-def flat_hhmm(model):
-    """The (Q1, Q2, F2) joint chain of the HHMM spec: start (S,), transition (S, S)."""
-    q1, q2, f2 = (model.cpds[n].table for n in ("Q1", "Q2", "F2"))
-    K, J = model.variables["Q1"].card, model.variables["Q2"].card
-    q1 = q1.reshape(K, 2, K)
-    q2 = q2.reshape(J, 2, K, J)
-    f2 = f2.reshape(K, J, 2)
-    # trans[(k,i,f) -> (k',j,f')] = P(k'|k,f) P(j|i,f,k') P(f'|k',j)
-    trans = np.einsum("afc,ifcj,cjg->aifcjg", q1, q2, f2).reshape(K * J * 2, K * J * 2)
-    pi1 = model.initial_cpds["Q1"].table[0]
-    pi2 = model.initial_cpds["Q2"].table
-    start = np.einsum("a,aj,ajg->ajg", pi1, pi2, f2).reshape(-1)
+def flat_hhmm_190(model, q1="Q1", q2="Q2", f2="F2"):
+    """The (Q1, Q2) chain a user would write, F2 summed into the transition:
+    start (K J,), transition (K J, K J) with
+    trans[(k, i) -> (k', j)] = sum_f P(f | k, i) P(k' | k, f) P(j | i, f, k')."""
+    K, J = model.variables[q1].card, model.variables[q2].card
+    a1 = model.cpds[q1].table.reshape(K, 2, K)
+    a2 = model.cpds[q2].table.reshape(J, 2, K, J)
+    fe = model.cpds[f2].table.reshape(K, J, 2)
+    trans = np.einsum("kif,kfc,ifcj->kicj", fe, a1, a2).reshape(K * J, K * J)
+    start = (model.initial_cpds[q1].table[0][:, None] * model.initial_cpds[q2].table).reshape(-1)
     return start, trans
 
 
-def bench_hhmm(B=40, T=300):
-    model = dbn.load(hhmm_dbn_spec())
+def grammar_hhmm_spec(dim=26, components=2, seed=0):
+    """The shipped recogniser's hierarchy (specs/activity.yaml: 10 tasks x 19
+    primitives, its grammar's structural zeros fixed) compiled by models.hhmm, with the
+    observation layer replaced by one 26-D diagonal GMM on the primitive."""
+    import yaml
+
+    from models.hhmm.model import from_spec
+
+    root = os.path.join(os.path.dirname(__file__), "..")
+    with open(os.path.join(root, "specs", "activity.yaml")) as fh:
+        spec = yaml.safe_load(fh)
+    nodes = from_spec(spec).to_dbn_spec()["nodes"]
+    hidden = {k: v for k, v in nodes.items() if v["type"] == "discrete"}
+    J = len(hidden["primitive"]["states"])
+    rng = np.random.default_rng(seed)
+    hidden["O"] = {
+        "type": "gmm",
+        "dim": dim,
+        "components": components,
+        "covariance": "diag",
+        "parents": ["primitive"],
+        "cpd": {
+            "weights": rng.dirichlet(np.ones(components), size=J).tolist(),
+            "mean": (rng.normal(size=(J, components, dim)) * 1.5).tolist(),
+            "cov": (0.5 + rng.random((J, components, dim))).tolist(),
+        },
+    }
+    return {"kind": "dbn", "nodes": hidden}
+
+
+def _hhmm_case(name, spec, names, B, T, path=None):
+    q1, q2, f2 = names
+    model = dbn.load(spec)
+    if path is not None:
+        model.inference_path = path
     seqs = [{"O": s["O"]} for s in model.sample(B, T, seed=1)]
-    start, trans = flat_hhmm(model)
+    start, trans = flat_hhmm_190(model, q1, q2, f2)
+    K = model.variables[q1].card
     cpd = model.cpds["O"]
     X = np.stack([s["O"] for s in seqs], 1)
 
     def flat():
         log_b = cpd.log_likelihood(X.reshape(-1, X.shape[2])).reshape(T, B, -1)
-        log_b = np.repeat(np.tile(log_b, (1, 1, 10))[..., None], 2, axis=3).reshape(T, B, -1)
-        # joint state (k, j, f): emission depends on j only
-        return numpy_forward_backward(log_b, start, trans, None)
+        return numpy_forward_backward(np.tile(log_b, (1, 1, K)), start, trans, None)
+
+    engine = model.engine
+    batch = encode_batch(model, seqs)
+
+    def same_outputs():  # what the flat chain gives: the Q1 and Q2 posteriors, log P(y)
+        return engine.smooth(batch, beliefs=(q1, q2))
 
     post_ref, ll_ref = flat()
-    ll = model.log_probability(seqs)
-    t_engine = median_time(lambda: model.predict_proba(seqs), 3)
-    t_flat = median_time(flat, 3)
-    print(f"[2] HHMM 10 x 19 (+F2), GMM observations, {B} x {T} frames: smoothing")
-    print(
-        f"    factored interface algorithm {t_engine * 1e3:8.1f} ms   flat 380-state chain"
-        f" {t_flat * 1e3:8.1f} ms   factored is {t_flat / t_engine:5.2f}x faster"
-        f"   max |loglik diff| {np.abs(ll - ll_ref).max():.1e}"
+    res = same_outputs()
+    ref = post_ref.reshape(T, B, K, -1)
+    err = max(
+        np.abs(res.smoothed[q1] - ref.sum(3)[:, batch.order]).max(),
+        np.abs(res.smoothed[q2] - ref.sum(2)[:, batch.order]).max(),
+        np.abs(res.log_lik - ll_ref[batch.order]).max() / T,
     )
+    t_flat = median_time(flat)
+    t_same = median_time(same_outputs)
+    t_all = median_time(lambda: model.predict_proba(seqs))
+    how = "chain" if engine.chain is not None else "trees"
+    print(f"[2{name}] HHMM 10 x 19 (+F2), {B} x {T} frames, 26-D diag GMM: smoothing ({how})")
+    print(f"    {engine.describe() if hasattr(engine, 'describe') else ''}".rstrip())
+    print(f"    flat 190-state numpy forward-backward {_fmt(t_flat)}")
+    print(
+        f"    engine, Q1 Q2 posteriors + log P(y)   {_fmt(t_same)}   ratio {_ratio(t_same, t_flat)}"
+    )
+    print(
+        f"    engine predict_proba (+ F2)           {_fmt(t_all)}   ratio {_ratio(t_all, t_flat)}"
+    )
+    print(f"    max |diff| against the flat chain {err:.1e}")
+    return model, seqs
+
+
+def bench_hhmm(B=40, T=300):
+    model, seqs = _hhmm_case("a", hhmm_dbn_spec(), ("Q1", "Q2", "F2"), B, T)
+    print("    target: engine / flat <= 1.0 (dense random parameters)")
+    _hhmm_case("b", grammar_hhmm_spec(), ("task", "primitive", "F_primitive"), B, T)
+    print("    target: engine / flat <= 0.3 (the shipped grammar's structural zeros)")
     online = model.online()
     frames = [{"O": f} for f in seqs[0]["O"]]
     for f in frames[:5]:
@@ -167,8 +246,73 @@ def bench_hhmm(B=40, T=300):
         for f in frames:
             online.step(f)
 
-    t = median_time(run, 5)
-    print(f"[3] online filtering on the HHMM: {len(frames) / t:8.0f} frames/s (target >= 1000)")
+    t = median_time(run)
+    print(f"[3] online filtering on the HHMM: {len(frames) / t[1]:8.0f} frames/s (target >= 1000)")
+
+
+def numpy_loop_forward_backward(b, start, trans):
+    """Scaled forward-backward of one sequence, looping over time with vector
+    operations per step: b (T, K) likelihoods, the reference of [5]."""
+    T, K = b.shape
+    alpha = np.empty((T, K))
+    c = np.empty(T)
+    a = start * b[0]
+    c[0] = a.sum()
+    alpha[0] = a / c[0]
+    for t in range(1, T):
+        a = (alpha[t - 1] @ trans) * b[t]
+        c[t] = a.sum()
+        alpha[t] = a / c[t]
+    beta = np.ones(K)
+    post = np.empty((T, K))
+    post[-1] = alpha[-1]
+    for t in range(T - 1, 0, -1):
+        beta = (trans @ (b[t] * beta)) / c[t]
+        post[t - 1] = alpha[t - 1] * beta
+    return post, np.log(c).sum()
+
+
+def bench_long_chain(T=100_000):
+    trans = np.array([[0.95, 0.05], [0.1, 0.9]])
+    start = np.array([0.5, 0.5])
+    spec = {
+        "kind": "dbn",
+        "nodes": {
+            "Q": {
+                "type": "discrete",
+                "states": ["a", "b"],
+                "previous": ["Q"],
+                "initial": {"table": start.tolist()},
+                "cpd": {"table": trans.tolist()},
+            },
+            "Y": {
+                "type": "gaussian",
+                "dim": 1,
+                "parents": ["Q"],
+                "cpd": {"mean": [[0.0], [1.5]], "cov": [[[1.0]], [[1.0]]]},
+            },
+        },
+    }
+    model = dbn.load(spec)
+    y = model.sample(1, T, seed=2)[0]["Y"]
+    cpd = model.cpds["Y"]
+
+    def reference():
+        ll = cpd.log_likelihood(y)
+        peak = ll.max(axis=1, keepdims=True)
+        return numpy_loop_forward_backward(np.exp(ll - peak), start, trans)
+
+    post_ref, _ = reference()
+    post = model.predict_proba({"Y": y})["Q"]
+    err = np.abs(post - post_ref).max()
+    t_ref = median_time(reference, 3)
+    t_engine = median_time(lambda: model.predict_proba({"Y": y}), 3)
+    print(f"[5] one sequence, T = {T:,}, 2-state chain with a 1-D Gaussian: smoothing")
+    print(f"    numpy scaled forward-backward looping over time {_fmt(t_ref)}")
+    print(
+        f"    engine predict_proba {_fmt(t_engine)}   ratio {_ratio(t_engine, t_ref)}"
+        f" (target <= 2)   max |diff| {err:.1e}"
+    )
 
 
 def bench_em_scaling():
@@ -187,12 +331,18 @@ def bench_em_scaling():
     rows.append(("40 x 300", median_time(em_iter(data), 3)))
     for name, t in rows:
         print(
-            f"    {name} frames: {t * 1e3:8.1f} ms   ratio to 20 x 150: {t / t0:5.2f}"
+            f"    {name} frames: {_fmt(t)}   cpu ratio to 20 x 150: {t[0] / t0[0]:5.2f}"
             f" (linear: {int(name.split()[0]) * int(name.split()[2]) / 3000:.0f})"
         )
 
 
 if __name__ == "__main__":
-    bench_flat_hmm()
-    bench_hhmm()
-    bench_em_scaling()
+    which = set(sys.argv[1:]) or {"flat", "hhmm", "long", "em"}
+    if "flat" in which:
+        bench_flat_hmm()
+    if "hhmm" in which:
+        bench_hhmm()
+    if "long" in which:
+        bench_long_chain()
+    if "em" in which:
+        bench_em_scaling()

@@ -35,10 +35,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Chain", "ChainMatrices", "log_matmul"]
+__all__ = ["Chain", "ChainMatrices", "deferrable", "log_matmul", "support"]
 
-#: the chain is used when K (|I| x |J|) has at most this many entries
+#: the chain is used when K over the reachable states has at most this many entries
 MAX_CHAIN_ENTRIES = 1 << 21
+#: and when the full product of the CPDs (|I| x |J|, formed once per call) is no larger
+MAX_FULL_ENTRIES = 1 << 23
 #: width of the bands of :func:`log_matmul`, in nats
 _BAND = 300.0
 
@@ -74,176 +76,405 @@ def _logsumexp_rows(a: np.ndarray) -> np.ndarray:
 
 
 class ChainMatrices(NamedTuple):
-    """The chain's parameters for one set of CPDs (see :meth:`Chain.matrices`).
+    """The chain's parameters for one set of CPDs (see :meth:`Chain.matrices`), over
+    its reachable states (S configurations of the kept interface, R of the slice).
 
     Attributes
     ----------
-    K0 : ndarray (|J|,)
+    K0 : ndarray (R,)
         The product of the slice-0 CPD tables.
-    K : ndarray (|I|, |J|)
-        The product of the slice-t CPD tables given I_{t-1}.
+    K : ndarray (S, R)
+        The product of the slice-t CPD tables given I_{t-1}, the deferred nodes of
+        slice t-1 summed in (K = sum_x D(i, x) Kx(i, x, j)).
     log_min_K0, log_min_K : float
-        log of their smallest positive entries (for the scaled pass's bound).
+        log of their smallest positive entries (of the summands D Kx for K: every
+        product a pass forms is at least that; for the scaled pass's bound).
+    chain : Chain
+        The reachable states these matrices are over.
+    D : ndarray (S, X)
+        P(deferred nodes | kept interface) (a column of ones when nothing is deferred).
+    DK : ndarray (S, X, R) or None
+        D(i, x) Kx(i, x, j), when nodes are deferred.
     """
 
     K0: np.ndarray
     K: np.ndarray
     log_min_K0: float
     log_min_K: float
+    chain: Chain
+    D: np.ndarray
+    DK: np.ndarray | None
+
+
+class _Groups:
+    """Sums of the columns of (n, m) arrays by a code (m,) in range(size): the index
+    work of marginals, done with one gather and one ``reduceat`` (no matrix product)."""
+
+    def __init__(self, code: np.ndarray, size: int):
+        self.size = size
+        self.code = code
+        perm = np.argsort(code, kind="stable")
+        sorted_code = code[perm]
+        self.starts = np.flatnonzero(np.r_[True, sorted_code[1:] != sorted_code[:-1]])
+        self.uniq = sorted_code[self.starts]
+        self.perm = None if np.array_equal(perm, np.arange(len(code))) else perm
+        self.identity = self.perm is None and len(code) == size and len(self.uniq) == size
+
+    def sum(self, a: np.ndarray) -> np.ndarray:
+        if self.identity:
+            return a
+        src = a if self.perm is None else a[:, self.perm]
+        part = np.add.reduceat(src, self.starts, axis=1)
+        if len(self.uniq) == self.size:
+            return part
+        out = np.zeros((len(a), self.size))
+        out[:, self.uniq] = part
+        return out
+
+    def logsum(self, a: np.ndarray) -> np.ndarray:
+        """log of the sums of exp(a) (no state is reached twice when identity)."""
+        if self.identity:
+            return a
+        src = a if self.perm is None else a[:, self.perm]
+        part = np.logaddexp.reduceat(src, self.starts, axis=1)
+        if len(self.uniq) == self.size:
+            return part
+        out = np.full((len(a), self.size), -np.inf)
+        out[:, self.uniq] = part
+        return out
+
+
+def support(cpd) -> np.ndarray:
+    """Where a discrete CPD's table may be positive now or after any EM update: its
+    positive entries, and every entry EM may change (a zero that is neither fixed nor
+    frozen can become positive, e.g. through a prior).  Unknown CPD types: everywhere."""
+    from .cpds.tabular import TabularCPD
+
+    table = cpd.table
+    if getattr(cpd, "frozen", False):
+        return table > 0
+    if isinstance(cpd, TabularCPD):
+        return (table > 0) | ~cpd.fixed if cpd.fixed is not None else np.ones(table.shape, bool)
+    return np.ones(table.shape, bool)
+
+
+def deferrable(engine) -> tuple[str, ...]:
+    """Interface nodes that can be summed into the next step's transition instead of
+    being carried in the chain's state (an HHMM's finish flags: P(F_t | Q_t) multiplies
+    into the step t -> t+1, as a flat chain over the Q's does).
+
+    A node x qualifies when it has no previous-slice parents and one CPD for every
+    slice, its parents are interface nodes, no likelihood factor involves it, and its
+    same-slice children qualify too; evidence on x (checked per batch) disables it."""
+    dbn = engine.dbn
+    interface = set(engine.interface)
+    in_lik = set()
+    for c in engine.continuous:
+        for part in (0, 1):
+            in_lik.update(dbn.family_parents(c, part))
+    out = {
+        x
+        for x in engine.interface
+        if not dbn.previous[x]
+        and dbn.cpd_at(x, 0) is dbn.cpd_at(x, 1)
+        and set(dbn.parents[x]) <= interface
+        and x not in in_lik
+    }
+    children = {x: [c for c in dbn.order if x in dbn.parents[c]] for x in out}
+    changed = True
+    while changed:
+        changed = False
+        for x in sorted(out):
+            if any(c not in out for c in children[x]):
+                out.discard(x)
+                changed = True
+    if len(out) == len(interface):  # keep something to carry
+        return ()
+    return tuple(v for v in engine.interface if v in out)
 
 
 class Chain:
-    """The flattened 1.5-slice network of an :class:`~dbn.interface.InterfaceEngine`.
+    """The flattened 1.5-slice network of an :class:`~dbn.interface.InterfaceEngine`,
+    over the configurations its CPDs' supports can reach.
+
+    The state of the chain is the joint configuration J of the slice's discrete nodes
+    minus the *deferred* ones (:func:`deferrable`), restricted to the configurations
+    reachable through the supports (:func:`support`) of the CPDs: a configuration is
+    reachable at slice 0 if the slice-0 tables give it positive probability, and
+    later if a reachable one reaches it through the transition's support (a fixed
+    point).  Unreachable states have probability exactly zero under any parameters EM
+    can produce, so dropping them changes no number; an HHMM's grammar (a task calls
+    only its children) and its copy rows then cost nothing.
 
     Attributes
     ----------
+    deferred : tuple of str
+        Interface nodes summed into the next step (their distribution given the kept
+        interface, ``D``, multiplies the transition).
+    interface : tuple of str
+        The kept interface nodes (I' = I minus ``deferred``).
     slice_vars : tuple of str
-        The discrete nodes of a slice in the order of J (the interface first).
-    J_shape : tuple of int
-    n_I, n_H : int
-        |I| and |J| / |I|.
+        The chain's nodes in the order of J (the kept interface first).
+    R_J, R_I : ndarray of int
+        Flat indices of the reachable configurations of ``slice_vars`` and of
+        ``interface`` (sorted); n_J, n_I their numbers.
     """
 
-    def __init__(self, engine):
+    def __init__(self, engine, defer: bool, supports: tuple[list, list]):
         dbn = engine.dbn
         self.engine = engine
-        self.interface = engine.interface
-        others = [v for v in engine.hidden if v not in self.interface]
+        self.deferred = deferrable(engine) if defer else ()
+        self.interface = tuple(v for v in engine.interface if v not in self.deferred)
+        others = [v for v in engine.hidden if v not in engine.interface]
         self.slice_vars = (*self.interface, *others)
-        self.cards = {v: dbn.variables[v].card for v in self.slice_vars}
+        self.cards = {v: dbn.variables[v].card for v in engine.hidden}
         self.J_shape = tuple(self.cards[v] for v in self.slice_vars)
-        self.n_I = int(np.prod([self.cards[v] for v in self.interface], dtype=np.int64))
-        self.n_J = int(np.prod(self.J_shape, dtype=np.int64))
-        self.n_H = self.n_J // self.n_I
+        self.I_shape = tuple(self.cards[v] for v in self.interface)
+        self.X_shape = tuple(self.cards[v] for v in self.deferred)
+        self.n_X = int(np.prod(self.X_shape, dtype=np.int64))
+        self.full_I = int(np.prod(self.I_shape, dtype=np.int64))
+        self.full_J = int(np.prod(self.J_shape, dtype=np.int64))
+        self.full_H = self.full_J // self.full_I
+        K0, Kx, D = self._products(*supports)
+        reach = K0 > 0
+        step = np.einsum("ix,ixj->ij", D, Kx) > 0
+        while True:
+            rows = reach.reshape(self.full_I, self.full_H).any(axis=1)
+            new = reach | step[rows].any(axis=0)
+            if (new == reach).all():
+                break
+            reach = new
+        self.R_J = np.flatnonzero(reach)
+        self.R_I = np.unique(self.R_J // self.full_H)
+        self.n_J, self.n_I = len(self.R_J), len(self.R_I)
+        self.j_to_i = np.searchsorted(self.R_I, self.R_J // self.full_H)
+        self._to_interface = _Groups(self.j_to_i, self.n_I)
+        codes = np.unravel_index(self.R_J, self.J_shape)
+        self._codes = dict(zip(self.slice_vars, codes, strict=True))
+        self._groups: dict = {}
 
     @staticmethod
     def eligible(engine) -> bool:
-        """Whether the chain applies: K small enough, and every likelihood factor over
-        slice-t nodes only (no continuous node with a previous-slice parent)."""
+        """Whether the chain applies: the full products small enough to form, and every
+        likelihood factor over slice-t nodes only (no continuous node with a
+        previous-slice parent)."""
         dbn = engine.dbn
         if not engine.interface:
             return False
-        if Chain.size(engine) > MAX_CHAIN_ENTRIES:
+        if Chain.size(engine) > MAX_FULL_ENTRIES:
             return False
         return all(not dbn.previous[n] for n in engine.continuous)
 
     @staticmethod
     def size(engine) -> int:
-        """|I| x |J|: the entries of K, the work of one step per sequence."""
+        """|I| x |J| before pruning: the entries of the full product of the CPDs."""
         dbn = engine.dbn
         n_J = int(np.prod([dbn.variables[v].card for v in engine.hidden], dtype=np.int64))
         n_I = int(np.prod([dbn.variables[v].card for v in engine.interface], dtype=np.int64))
         return n_I * n_J
 
-    @staticmethod
-    def preferred(engine) -> bool:
-        """The cost model of ``inference_path = "auto"``: the chain when it is eligible
-        and its step (|I| x |J| multiply-adds per sequence) costs no more than twice the
-        junction tree's (the sum of its cliques' sizes), or is tiny (per-step overhead
-        then dominates, and the chain has the fewest numpy calls).  A factored model
-        (an HHMM: cliques of 11,400 entries against 144,400 for K) keeps the trees."""
-        if not Chain.eligible(engine):
+    @property
+    def step_cost(self) -> int:
+        """Multiply-adds of one step per sequence: n_I x n_J (the deferred nodes'
+        marginals need n_X times that on the way back)."""
+        return self.n_I * self.n_J
+
+    def preferred(self) -> bool:
+        """The cost model of ``inference_path = "auto"``: the chain when its step
+        (n_I x n_J multiply-adds per sequence, over the reachable states) costs at most
+        four times the junction tree's cliques (the sum of their sizes: the trees
+        touch every clique several times per step, in several numpy calls each), or is
+        small (per-step overhead then dominates, and the chain has the fewest numpy
+        calls)."""
+        if self.step_cost > MAX_CHAIN_ENTRIES:
             return False
-        tree = engine.slice1.tree
+        tree = self.engine.slice1.tree
         cliques = sum(tree.size(i) for i in range(len(tree.cliques)))
-        return Chain.size(engine) <= max(2 * cliques, 4096)
+        return self.step_cost <= max(4 * cliques, 1 << 16)
 
     # -------------------------------------------------------------- the model
-    def _labels(self):
+    def _products(self, tables0, tables1):
+        """Full (unpruned) K0 (|J|,), Kx (|I'|, |X|, |J|) and D (|I'|, |X|) from factor
+        lists of tables (or of supports, as booleans)."""
+        dbn = self.engine.dbn
+        sl0, sl1 = self.engine.slice0, self.engine.slice1
         labels = {v: i for i, v in enumerate(self.slice_vars)}
-        prev = {v: len(labels) + i for i, v in enumerate(self.interface)}
-        return labels, prev
+        prev_nodes = (*self.interface, *self.deferred)
+        prev = {v: len(labels) + i for i, v in enumerate(prev_nodes)}
+
+        def table(tables, sl, node):
+            return np.asarray(tables[sl.layout.table_of[node]], dtype=float)
+
+        ops = []
+        for node in self.slice_vars:
+            pa = dbn.family_parents(node, 0)
+            ops += [table(tables0, sl0, node), [*(labels[p] for p in pa), labels[node]]]
+        K0 = np.einsum(*ops, [labels[v] for v in self.slice_vars]).reshape(-1)
+        ops = []
+        for node in self.slice_vars:
+            pa = dbn.family_parents(node, 1)
+            n_prev = len(dbn.previous[node])
+            sub = [prev[p] if i < n_prev else labels[p] for i, p in enumerate(pa)]
+            ops += [table(tables1, sl1, node), [*sub, labels[node]]]
+        target = [prev[v] for v in prev_nodes] + [labels[v] for v in self.slice_vars]
+        Kx = np.einsum(*ops, target, optimize=True)
+        Kx = Kx.reshape(self.full_I, self.n_X, self.full_J)
+        if not self.deferred:
+            return K0, Kx, np.ones((self.full_I, 1))
+        ops = []
+        for node in self.deferred:  # slice t-1's nodes: every label a previous one
+            pa = dbn.family_parents(node, 1)
+            ops += [table(tables1, sl1, node), [*(prev[p] for p in pa), prev[node]]]
+        D = np.einsum(*ops, [prev[v] for v in prev_nodes], optimize=True)
+        return K0, Kx, D.reshape(self.full_I, self.n_X)
 
     def matrices(self, tables0, tables1) -> ChainMatrices:
-        """K0 and K from the engine's factor lists of CPD tables."""
-        dbn = self.engine.dbn
-        labels, prev = self._labels()
-        out = []
-        for part, tables, sl in (
-            (0, tables0, self.engine.slice0),
-            (1, tables1, self.engine.slice1),
-        ):
-            ops = []
-            for node in self.slice_vars:
-                table = tables[sl.layout.table_of[node]]
-                pa = dbn.family_parents(node, part)
-                n_prev = len(dbn.previous[node]) if part == 1 else 0
-                sub = [prev[p] if i < n_prev else labels[p] for i, p in enumerate(pa)]
-                ops += [table, [*sub, labels[node]]]
-            target = [prev[v] for v in self.interface] if part == 1 else []
-            target += [labels[v] for v in self.slice_vars]
-            K = np.einsum(*ops, target)
-            out.append(K.reshape(-1) if part == 0 else K.reshape(self.n_I, self.n_J))
+        """K0, K (and D, D Kx) over the reachable states from the engine's factor lists
+        of CPD tables."""
+        K0, Kx, D = self._products(tables0, tables1)
+        K0 = K0[self.R_J]
+        Kx = Kx[self.R_I][:, :, self.R_J]
+        D = D[self.R_I]
+        if self.deferred:
+            DK = D[:, :, None] * Kx
+            K = DK.sum(axis=1)
+        else:
+            DK, K = None, Kx[:, 0]
         with np.errstate(divide="ignore"):
-            low = [float(np.log(np.where(k > 0, k, np.inf).min())) for k in out]
-        return ChainMatrices(out[0], out[1], *low)
+            low = [
+                float(np.log(np.where(k > 0, k, np.inf).min()))
+                for k in (K0, K if DK is None else DK)
+            ]
+        return ChainMatrices(K0, K, *low, self, D, DK)
 
     def frame_factors(self, inputs, batch, log: bool) -> np.ndarray:
-        """e_t(J) for every frame: (T, B, |J|) (log e_t with ``log``)."""
+        """e_t(J) for every frame over the reachable states: (T, B, n_J) (log e_t with
+        ``log``), cached on ``inputs`` (the forward and backward passes share it).
+
+        Each factor (an evidence indicator, a likelihood over its parents) is gathered
+        at the reachable states' codes of its scope: one indexing per factor."""
+        cache = inputs.frames
+        if log in cache:
+            return cache[log]
         T, B = batch.T, batch.B
-        e = np.zeros((T, B, *self.J_shape)) if log else np.ones((T, B, *self.J_shape))
-        axis = {v: 2 + i for i, v in enumerate(self.slice_vars)}
-        for node, ind in inputs.evidence.items():
-            shape = [T, B] + [1] * len(self.slice_vars)
-            shape[axis[node]] = ind.shape[-1]
-            if log:
-                with np.errstate(divide="ignore"):
-                    e = e + np.log(ind).reshape(shape)
-            else:
-                e = e * ind.reshape(shape)
-        lik = inputs.lik
         dbn = self.engine.dbn
+        lik = inputs.lik
+        # (scope, factor, slice 0 only, in the probability domain)
+        parts = [((node,), ind, False, True) for node, ind in inputs.evidence.items()]
         for node in lik.log:
             arr = lik.log[node] if log else lik.scaled[node]
-            e = _combine(e, arr, dbn.family_parents(node, 1), axis, log, T, B)
+            parts.append((dbn.family_parents(node, 1), arr, False, not log))
         for node in lik.log0:  # slice-0 factors of their own
             arr = (lik.log0 if log else lik.scaled0)[node]
-            first = e[:1]
-            e[:1] = _combine(first, arr[None], dbn.family_parents(node, 0), axis, log, 1, B)
-        return e.reshape(T, B, self.n_J)
+            parts.append((dbn.family_parents(node, 0), arr[None], True, not log))
+        e = None
+        for scope, arr, first, prob in parts:
+            f = arr.reshape(1 if first else T, B, -1)[:, :, self._group(scope).code]
+            if log and prob:
+                with np.errstate(divide="ignore"):
+                    f = np.log(f)
+            if e is None:
+                if not first:
+                    e = f
+                    continue
+                e = np.zeros((T, B, self.n_J)) if log else np.ones((T, B, self.n_J))
+            if first:
+                e[:1] = e[:1] + f if log else e[:1] * f
+            else:
+                e = e + f if log else e * f
+        if e is None:
+            e = np.zeros((T, B, self.n_J)) if log else np.ones((T, B, self.n_J))
+        cache[log] = e
+        return e
 
     # -------------------------------------------------------------- passes
+    def _group(self, scope) -> _Groups:
+        scope = tuple(scope)
+        if scope not in self._groups:
+            cards = [self.cards[v] for v in scope]
+            code = np.ravel_multi_index([self._codes[v] for v in scope], cards)
+            self._groups[scope] = _Groups(code, int(np.prod(cards, dtype=np.int64)))
+        return self._groups[scope]
+
     def interface_of(self, a: np.ndarray) -> np.ndarray:
-        """(n, |J|) over J -> (n, |I|) summed over the non-interface nodes."""
-        return a.reshape(len(a), self.n_I, self.n_H).sum(axis=2)
+        """(n, n_J) over the reachable J -> (n, n_I) summed over the other nodes."""
+        return self._to_interface.sum(a)
+
+    def expand(self, b: np.ndarray) -> np.ndarray:
+        """(n, n_I) over the interface -> (n, n_J): each J's interface entry."""
+        return b if self._to_interface.identity else b[:, self.j_to_i]
 
     def marginal(self, a: np.ndarray, node: str) -> np.ndarray:
-        """(n, |J|) normalised -> (n, card) marginal of ``node``."""
-        full = a.reshape(len(a), *self.J_shape)
-        axis = 1 + self.slice_vars.index(node)
-        other = tuple(k for k in range(1, full.ndim) if k != axis)
-        return full.sum(axis=other) if other else full
+        """(n, n_J) normalised -> (n, card) marginal of a node of ``slice_vars``."""
+        return self._group((node,)).sum(a)
 
-    def family(self, xi: np.ndarray, node: str, part: int) -> np.ndarray:
-        """Counts (P, card) of ``node``'s family from xi: (|I|, |J|) for slices t >= 1
-        (previous parents on the I axis) or (|J|,) for slice 0."""
-        dbn = self.engine.dbn
-        if part == 0:
-            full = xi.reshape(self.J_shape)
-            names = list(self.slice_vars)
-        else:
-            full = xi.reshape(*[self.cards[v] for v in self.interface], *self.J_shape)
-            names = [("prev", v) for v in self.interface] + list(self.slice_vars)
-        pa = dbn.family_parents(node, part)
-        n_prev = len(dbn.previous[node]) if part == 1 else 0
-        want = [("prev", p) if i < n_prev else p for i, p in enumerate(pa)] + [node]
-        other = tuple(k for k, v in enumerate(names) if v not in want)
-        m = full.sum(axis=other) if other else full
-        kept = [v for v in names if v in want]
-        m = m.transpose([kept.index(v) for v in want])
-        return m.reshape(-1, self.cards[node])
+    def deferred_marginals(self, a_I: np.ndarray, D: np.ndarray, nodes) -> dict:
+        """Marginals {node: (n, card)} of deferred ``nodes`` at a frame whose interface
+        belief (n, n_I) is ``a_I`` and whose future adds nothing (the filter; a
+        sequence's last frame): sum_i a(i) D(i, x)."""
+        px = (a_I @ D).reshape(len(a_I), *self.X_shape)
+        return self.deferred_of(px, nodes)
+
+    def deferred_of(self, px: np.ndarray, nodes) -> dict:
+        """{node: (n, card)} from (n, *X_shape) joint probabilities of the deferred."""
+        out = {}
+        for v in nodes:
+            k = 1 + self.deferred.index(v)
+            other = tuple(a for a in range(1, px.ndim) if a != k)
+            out[v] = px.sum(axis=other) if other else px
+        return out
 
     def scope_marginal(self, a: np.ndarray, scope) -> np.ndarray:
-        """(n, |J|) -> (n, P) marginal over the nodes ``scope`` (in that order)."""
-        full = a.reshape(len(a), *self.J_shape)
-        other = tuple(1 + k for k, v in enumerate(self.slice_vars) if v not in scope)
-        m = full.sum(axis=other) if other else full
-        kept = [v for v in self.slice_vars if v in scope]
-        m = m.transpose([0, *(1 + kept.index(v) for v in scope)])
-        return m.reshape(len(a), -1)
+        """(n, n_J) -> (n, P) marginal over the nodes ``scope`` (in that order)."""
+        return self._group(scope).sum(a)
+
+    def _full(self, x: np.ndarray, rows, cols) -> np.ndarray:
+        """Scatter a reduced array onto the full configurations."""
+        out = np.zeros((self.full_I if rows else 1, self.n_X, self.full_J if cols else 1))
+        r = self.R_I if rows else [0]
+        c = self.R_J if cols else [0]
+        out[np.ix_(r, np.arange(self.n_X), c)] = x.reshape(len(r), self.n_X, len(c))
+        return out
+
+    def counts(self, xi: np.ndarray, xi0: np.ndarray, last: np.ndarray | None, D) -> dict:
+        """Expected family counts {(node, slice): (P, card)} from xi (n_I, n_X, n_J)
+        (the pairs (I'_{t-1}, X_{t-1}, J_t) summed over t >= 1), xi0 (n_J,) (slice 0)
+        and ``last`` (n_I,) (the interface at each sequence's last frame, where the
+        deferred nodes have no step after them)."""
+        dbn = self.engine.dbn
+        icards = [self.cards[v] for v in self.interface]
+        xcards = [self.cards[v] for v in self.deferred]
+        full = self._full(xi, True, True).reshape(*icards, *xcards, *self.J_shape)
+        names = [("prev", v) for v in (*self.interface, *self.deferred)] + list(self.slice_vars)
+        out: dict = {}
+
+        def add(key, c):
+            out[key] = out[key] + c if key in out else c
+
+        for node in self.slice_vars:
+            for part in (0, 1):
+                key = (node, dbn.stats_slice(node, part))
+                pa = dbn.family_parents(node, part)
+                if part == 0:
+                    x0 = np.zeros(self.full_J)
+                    x0[self.R_J] = xi0
+                    add(key, _family(x0.reshape(self.J_shape), list(self.slice_vars), pa, node))
+                else:
+                    n_prev = len(dbn.previous[node])
+                    want = [("prev", p) if i < n_prev else p for i, p in enumerate(pa)]
+                    add(key, _family(full, names, want, node))
+        if self.deferred:
+            tail = self._full(last[:, None] * D, True, False).reshape(*icards, *xcards)
+            tail_names = names[: len(icards) + len(xcards)]
+            for node in self.deferred:
+                key = (node, dbn.stats_slice(node, 1))
+                want = [("prev", p) for p in dbn.family_parents(node, 1)]
+                add(key, _family(full, names, want, ("prev", node)))
+                add(key, _family(tail, tail_names, want, ("prev", node)))
+        return {k: v.reshape(-1, self.cards[k[0]]) for k, v in out.items()}
 
     def log_step(self, K0, K, log_e_t: np.ndarray, log_alpha_prev) -> tuple:
-        """One exact forward step: (normalised log alpha over J (n, |J|), log c_t (n,))."""
+        """One exact forward step: (normalised log alpha over J (n, n_J), log c_t (n,))."""
         if log_alpha_prev is None:
             with np.errstate(divide="ignore"):
                 a = np.log(K0)[None] + log_e_t
@@ -253,19 +484,14 @@ class Chain:
         return a - np.where(np.isfinite(log_c), log_c, 0.0)[:, None], log_c
 
     def log_interface(self, log_a: np.ndarray) -> np.ndarray:
-        """(n, |J|) log -> (n, |I|) log, summed over the non-interface nodes."""
-        if self.n_H == 1:
-            return log_a
-        r = log_a.reshape(len(log_a) * self.n_I, self.n_H)
-        return _logsumexp_rows(r).reshape(len(log_a), self.n_I)
+        """(n, n_J) log -> (n, n_I) log, summed over the non-interface nodes."""
+        return self._to_interface.logsum(log_a)
 
 
-def _combine(e, arr, scope, axis, log, T, B):
-    """e (T, B, *J) times (plus, in logs) a factor (T, B, *scope cards)."""
-    order = sorted(range(len(scope)), key=lambda i: axis[scope[i]])
-    arr = arr.transpose((0, 1) + tuple(2 + i for i in order))
-    shape = [T, B] + [1] * (e.ndim - 2)
-    for i in order:
-        shape[axis[scope[i]]] = arr.shape[2 + order.index(i)]
-    arr = arr.reshape(shape)
-    return e + arr if log else e * arr
+def _family(full: np.ndarray, names: list, want: list, node) -> np.ndarray:
+    """The marginal of ``full`` (axes ``names``) over ``want`` + [node], in that order."""
+    want = [*want, node]
+    other = tuple(k for k, v in enumerate(names) if v not in want)
+    m = full.sum(axis=other) if other else full
+    kept = [v for v in names if v in want]
+    return m.transpose([kept.index(v) for v in want])

@@ -62,7 +62,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._chain import Chain, ChainMatrices, _logsumexp_rows, log_matmul
+from ._chain import MAX_CHAIN_ENTRIES, Chain, ChainMatrices, _logsumexp_rows, log_matmul, support
 from .errors import ParameterError, ZeroProbabilityError
 from .junction_tree import JunctionTree
 from .network import indicator, layout_families
@@ -195,6 +195,8 @@ class StepInputs:
     #: the flattened chain's matrices, when the engine uses it
     chain: ChainMatrices | None = None
     _log_tables: tuple | None = field(default=None, repr=False)
+    #: the chain's frame factors {log: (T, B, n_J)}, computed once per batch
+    frames: dict = field(default_factory=dict, repr=False)
 
     def log_tables(self) -> tuple[list, list]:
         if self._log_tables is None:
@@ -221,8 +223,9 @@ class ForwardResult(NamedTuple):
 
     Attributes
     ----------
-    alpha : ndarray (T, B, *I_shape)
-        P(I_t | y_{1:t}) (zero beyond a sequence's end).
+    alpha : ndarray (T, B, *I_shape), or (T, B, n_I) on the chain
+        P(I_t | y_{1:t}) (zero beyond a sequence's end); the chain's is over its kept
+        interface's reachable configurations (see :class:`dbn._chain.Chain`).
     log_c : ndarray (T, B)
         log P(y_t | y_{1:t-1}) (zero beyond the end).
     filtered : dict node -> ndarray (T, B, card)
@@ -244,6 +247,9 @@ class ForwardResult(NamedTuple):
     uncertain: np.ndarray
     log_flush: np.ndarray
     log_error: np.ndarray
+    #: the chain's alpha over its reachable slice states (T, B, n_J), when they are
+    #: more than the interface's
+    joint: np.ndarray | None = None
 
 
 class SmoothResult(NamedTuple):
@@ -321,13 +327,50 @@ class InterfaceEngine:
         self.slice1 = _Slice(dbn, False, heuristic)
         self.hidden = [n for n in dbn.order if dbn.variables[n].discrete]
         self.continuous = [n for n in dbn.order if not dbn.variables[n].discrete]
-        #: the flattened 1.5-slice network when it is small (one matrix product per
-        #: step); None: the junction trees are used
-        eligible = Chain.eligible(self)
-        if path == "chain" and not eligible:
+        #: the flattened 1.5-slice network over its reachable states when it is small
+        #: (one matrix product per step); None: the junction trees are used.  Each
+        #: call rebuilds it if the CPDs' supports changed or a deferred node is observed
+        #: (:meth:`_chain_for`)
+        self._chains: dict = {}
+        chain = self._chain_for(True) if path != "tree" and Chain.eligible(self) else None
+        if path == "chain" and chain is None:
             raise ParameterError("this network cannot be flattened into a chain (see dbn._chain)")
-        use = path == "chain" or (path == "auto" and Chain.preferred(self))
-        self.chain = Chain(self) if use else None
+        use = path == "chain" or (path == "auto" and chain is not None and chain.preferred())
+        self.chain = chain if use else None
+
+    def _supports(self) -> tuple[list, list]:
+        """:func:`dbn._chain.support` of every CPD table, in the layout of
+        :meth:`tables` (every entry possible for a node without parameters yet)."""
+        out = []
+        for sl in (self.slice0, self.slice1):
+            factors = [None] * len(sl.layout.scopes)
+            for node, k in sl.layout.table_of.items():
+                part = 0 if sl.first else 1
+                try:
+                    cpd = self.dbn.cpd_at(node, part)
+                except ParameterError:
+                    cpd = None
+                if cpd is None or not hasattr(cpd, "table"):
+                    cards = [
+                        self.dbn.variables[p].card for p in self.dbn.family_parents(node, part)
+                    ]
+                    factors[k] = np.ones((*cards, self.dbn.variables[node].card), bool)
+                else:
+                    factors[k] = support(cpd).reshape(cpd.parent_cards + (cpd.card,))
+            out.append(factors)
+        return out[0], out[1]
+
+    def _chain_for(self, defer: bool) -> Chain | None:
+        """The chain over the states the current CPDs' supports reach (deferring what
+        :func:`dbn._chain.deferrable` allows when ``defer``); None when it is too large."""
+        supports = self._supports()
+        key = (defer, *(s.tobytes() for part in supports for s in part if s is not None))
+        if key not in self._chains:
+            if len(self._chains) >= 8:  # supports rarely change; keep the cache small
+                self._chains.clear()
+            chain = Chain(self, defer, supports)
+            self._chains[key] = chain if chain.step_cost <= MAX_CHAIN_ENTRIES else None
+        return self._chains[key]
 
     # -------------------------------------------------------------- parameters
     def tables(self) -> tuple[list, list]:
@@ -429,8 +472,13 @@ class InterfaceEngine:
     def inputs(self, batch: EncodedBatch) -> StepInputs:
         """The CPD tables of both slices, the likelihoods and the discrete evidence."""
         tables0, tables1 = self.tables()
-        chain = self.chain.matrices(tables0, tables1) if self.chain is not None else None
-        return StepInputs(tables0, tables1, self.likelihoods(batch), self.evidence(batch), chain)
+        evidence = self.evidence(batch)
+        chain = None
+        if self.chain is not None:
+            # evidence on a deferred node: carry it in the state for this batch
+            model = self._chain_for(not any(x in evidence for x in self.chain.deferred))
+            chain = model.matrices(tables0, tables1) if model is not None else None
+        return StepInputs(tables0, tables1, self.likelihoods(batch), evidence, chain)
 
     def evidence(self, batch: EncodedBatch) -> dict:
         """Indicator factors (T, B, card) of discrete nodes observed in some frame."""
@@ -499,7 +547,7 @@ class InterfaceEngine:
 
     def _exact_forward(self, batch, inputs, beliefs):
         """Filtering in the log domain: (log alpha (T, B, *I), log_c (T, B), filtered)."""
-        if self.chain is not None:
+        if inputs.chain is not None:
             return self._chain_exact_forward(batch, inputs, beliefs)
         T, B = batch.T, batch.B
         log_alpha = np.full((T, B, *self.I_shape), -np.inf)
@@ -522,7 +570,7 @@ class InterfaceEngine:
     def _exact_smooth(self, batch, inputs, beliefs, stats):
         """Forward-backward in the log domain; returns a :class:`SmoothResult` whose
         counts are summed, {key: (P, card)}."""
-        if self.chain is not None:
+        if inputs.chain is not None:
             return self._chain_exact_smooth(batch, inputs, beliefs, stats)
         T, B = batch.T, batch.B
         log_alpha, log_c, _ = self._exact_forward(batch, inputs, ())
@@ -569,7 +617,7 @@ class InterfaceEngine:
 
     def _scaled_forward(self, batch, inputs, beliefs=()) -> ForwardResult:
         """The scaled pass with its error bound (see the module docstring)."""
-        if self.chain is not None:
+        if inputs.chain is not None:
             return self._chain_forward(batch, inputs, beliefs)
         T, B = batch.T, batch.B
         alpha = np.zeros((T, B, *self.I_shape))
@@ -652,12 +700,13 @@ class InterfaceEngine:
 
     def _backward(self, batch, inputs, fwd, beliefs, stats, weight):
         """(smoothed, counts, posteriors, uncertain) by the chain or the trees."""
-        if self.chain is None:
+        if inputs.chain is None:
             return self._tree_backward(batch, inputs, fwd, beliefs, stats, weight)
-        smoothed, xi, xi0, posteriors, uncertain = self._chain_backward(
+        smoothed, xi, xi0, last, posteriors, uncertain = self._chain_backward(
             batch, inputs, fwd, beliefs, stats, weight
         )
-        return smoothed, self._chain_counts(xi, xi0) if stats else {}, posteriors, uncertain
+        counts = inputs.chain.chain.counts(xi, xi0, last, inputs.chain.D) if stats else {}
+        return smoothed, counts, posteriors, uncertain
 
     def smooth(self, batch: EncodedBatch, beliefs: Sequence[str] = (), stats: bool = False):
         """Forward-backward: a scaled pass, with the sequences it cannot certify (error
@@ -695,137 +744,201 @@ class InterfaceEngine:
 
     # -------------------------------------------------------------- the chain
     def _chain_forward(self, batch, inputs, beliefs) -> ForwardResult:
-        """The scaled pass over the flattened chain (see :mod:`dbn._chain`)."""
-        chain, (K0, K) = self.chain, inputs.chain[:2]
+        """The scaled pass over the flattened chain (see :mod:`dbn._chain`); ``alpha``
+        is over the chain's reachable interface states (T, B, n_I), ``joint`` over its
+        reachable slice states (T, B, n_J) when they differ.  The loop over time does
+        one product and a normalisation per step; everything else is done after it,
+        over all frames at once."""
+        mats = inputs.chain
+        chain, K0, K = mats.chain, mats.K0, mats.K
         T, B = batch.T, batch.B
         e = chain.frame_factors(inputs, batch, log=False)
-        alpha = np.zeros((T, B, chain.n_I))
+        same = chain.n_J == chain.n_I  # J is the interface: one array serves both
+        joint = np.zeros((T, B, chain.n_J))
+        alpha = joint if same else np.zeros((T, B, chain.n_I))
         z = np.ones((T, B))
-        filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
         a = None
         for t, n in enumerate(batch.active_counts()):
             a = (a[:n] @ K) * e[t, :n] if t else K0 * e[0, :n]
             z[t, :n] = total = a.sum(axis=1)
             a /= np.where(total > 0, total, 1.0)[:, None]
-            for v in beliefs:
-                filtered[v][t, :n] = chain.marginal(a, v)
-            if chain.n_H > 1:
-                a = chain.interface_of(a)
-            alpha[t, :n] = a
+            joint[t, :n] = a
+            if not same:
+                a = alpha[t, :n] = chain.interface_of(a)
+        filtered = self._chain_beliefs(mats, joint, alpha, beliefs)
         # a step can flush only if its smallest positive product underflows
         floor = inputs.lik.log_floor + np.where(
             np.arange(T)[:, None] > 0,
             np.concatenate([[np.zeros(B)], _log_min_positive(alpha[:-1], axis=2)]),
             0.0,
         )
-        floor += np.where(
-            np.arange(T)[:, None] > 0, inputs.chain.log_min_K, inputs.chain.log_min_K0
-        )
+        floor += np.where(np.arange(T)[:, None] > 0, mats.log_min_K, mats.log_min_K0)
         log_flush = np.where(batch.valid() & (floor < _LOG_FLUSH), _LOG_FLUSH, -np.inf)
         with np.errstate(divide="ignore"):
             log_z = np.log(z)
-        alpha = alpha.reshape(T, B, *self.I_shape)
-        return _certified(alpha, log_z, filtered, log_flush, batch, inputs.lik.log_scale)
+        res = _certified(alpha, log_z, filtered, log_flush, batch, inputs.lik.log_scale)
+        return res._replace(joint=None if same else joint)
+
+    def _chain_beliefs(self, mats, joint, alpha, beliefs) -> dict:
+        """{node: (T, B, card)} marginals of normalised beliefs over J (T, B, n_J) and
+        their interface sums (T, B, n_I); deferred nodes through D (no future)."""
+        chain = mats.chain
+        T, B = joint.shape[:2]
+        out = {}
+        flat_J, flat_I = joint.reshape(T * B, -1), alpha.reshape(T * B, -1)
+        later = [v for v in beliefs if v in chain.deferred]
+        for v in beliefs:
+            if v not in chain.deferred:
+                out[v] = chain.marginal(flat_J, v).reshape(T, B, -1)
+        for v, m in chain.deferred_marginals(flat_I, mats.D, later).items():
+            out[v] = m.reshape(T, B, -1)
+        return out
 
     def _chain_backward(self, batch, inputs, fwd, beliefs, stats, weight):
-        """The scaled backward pass over the chain: (smoothed, xi, xi0, posteriors,
-        uncertain per sequence); ``weight`` (B,) selects the sequences whose
-        statistics are summed."""
-        chain, (K0, K) = self.chain, inputs.chain[:2]
+        """The scaled backward pass over the chain: (smoothed, xi (n_I, n_X, n_J), xi0
+        (n_J,), last (n_I,), posteriors, uncertain per sequence); ``weight`` (B,)
+        selects the sequences whose statistics are summed.
+
+        gamma_t(J) is the forward's alpha_t(J) times beta_t(I(J)), normalised, so the
+        loop does one product per step (w_t K^T); the marginals, the certificate's
+        totals and the smallest products are formed after it over all frames.  A
+        deferred node x of frame t-1 is summed at step t: its smoothed marginal is
+        sum_i alpha_{t-1}(i) D(i, x) b_x(i) / z_t with b_x = Kx(., x, .) w_t (one
+        product for every configuration of the deferred nodes, whose sum is beta), and
+        at a sequence's last frame sum_i gamma(i) D(i, x)."""
+        mats = inputs.chain
+        chain, K0, K, D, DK = mats.chain, mats.K0, mats.K, mats.D, mats.DK
         T, B = batch.T, batch.B
         e = chain.frame_factors(inputs, batch, log=False)
-        smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        later = [v for v in beliefs if v in chain.deferred]
         posteriors = self._posterior_arrays(batch) if stats else {}
-        scopes = {node: self.dbn.family_parents(node, 1) for node in posteriors}
         xi, xi0 = np.zeros((chain.n_I, chain.n_J)), np.zeros(chain.n_J)
-        z, dot, top = np.ones((T, B)), np.ones((T, B)), np.ones((T, B))
-        floor = inputs.lik.log_floor.copy()  # of step t's products (see below)
-        beta = np.ones((B, chain.n_I))
-        alpha = fwd.alpha.reshape(T, B, -1)
+        # b_x for every x in one product: w (n, n_J) @ (n_J, n_X n_I)
+        split = DK.transpose(2, 1, 0).reshape(chain.n_J, -1) if later else None
+        px_all = np.zeros((T, B, chain.n_X)) if later else None
+        z = np.ones((T, B))
+        betas = np.ones((T, B, chain.n_I))  # beta^ = 1 at (and beyond) a last frame
+        alpha = fwd.alpha
+        KT = np.ascontiguousarray(K.T)
         counts = batch.active_counts()
         for t in range(T - 1, -1, -1):
             n = counts[t]
-            b = beta[:n]
-            dot[t, :n] = np.einsum("ij,ij->i", alpha[t, :n], b)
-            top[t, :n] = b.max(axis=1)
-            floor[t, :n] += _log_min_positive(b, axis=1) + (
-                _log_min_positive(alpha[t - 1, :n], axis=1) + inputs.chain.log_min_K
-                if t
-                else inputs.chain.log_min_K0
-            )
-            w = e[t, :n] * (np.repeat(b, chain.n_H, axis=1) if chain.n_H > 1 else b)
-            g = (alpha[t - 1, :n] @ K if t else K0) * w
-            z[t, :n] = total = g.sum(axis=1)
-            scale = np.where(total > 0, total, 1.0)
-            if beliefs or stats:
-                gamma = g / scale[:, None]
-                for v in beliefs:
-                    smoothed[v][t, :n] = chain.marginal(gamma, v)
-                for node, scope in scopes.items():
-                    posteriors[node][t, :n] = chain.scope_marginal(gamma, scope)
+            w = e[t, :n] * chain.expand(betas[t, :n])
+            if t:
+                if later:
+                    bx = (w @ split).reshape(n, chain.n_X, chain.n_I)
+                    px_all[t - 1, :n] = np.einsum("ni,nxi->nx", alpha[t - 1, :n], bx)
+                    nb = bx.sum(axis=1)  # D is inside DK
+                else:
+                    nb = w @ KT
+                z[t, :n] = total = np.einsum("ni,ni->n", alpha[t - 1, :n], nb)
+            else:
+                z[0, :n] = total = w @ K0
             if stats:
+                scale = np.where(total > 0, total, 1.0)
                 if t:
                     xi += (alpha[t - 1, :n] * (weight[:n] / scale)[:, None]).T @ w
                 else:
-                    xi0 += weight[:n] @ gamma
+                    xi0 += (weight[:n] / scale) @ (K0 * w)
             if t:  # sequences that end at t - 1 keep beta = 1
-                nb = w @ K.T
-                beta[:n] = nb / np.where((s := nb.sum(axis=1)) > 0, s, 1.0)[:, None]
-        log_flush = np.where(batch.valid() & (floor < _LOG_FLUSH), _LOG_FLUSH, -np.inf)
+                s = nb.sum(axis=1)
+                betas[t - 1, :n] = nb / np.where(s > 0, s, 1.0)[:, None]
+        valid = batch.valid()
+        joint = fwd.alpha if fwd.joint is None else fwd.joint
+        gamma = joint * (betas if fwd.joint is None else betas[:, :, chain.j_to_i])
+        tot = gamma.sum(axis=2, keepdims=True)
+        gamma /= np.where(tot > 0, tot, 1.0)
+        kept = [v for v in beliefs if v not in chain.deferred]
+        smoothed = self._chain_beliefs(mats, gamma, _interface(chain, gamma), kept)
+        flat = gamma.reshape(T * B, -1)
+        for node in posteriors:
+            scope = self.dbn.family_parents(node, 1)
+            posteriors[node][...] = chain.scope_marginal(flat, scope).reshape(T, B, -1)
+        ends, rows = batch.lengths - 1, np.arange(B)
+        last = np.zeros(chain.n_I)
+        if later or (stats and chain.deferred):
+            g_last = chain.interface_of(gamma[ends, rows])  # (B, n_I)
+            if stats:
+                last = weight @ g_last
+            if later:
+                px_all[:-1] /= np.where(z[1:] > 0, z[1:], 1.0)[:, :, None]  # z_{t+1}
+                px_all[ends, rows] = g_last @ D
+                for v, m in chain.deferred_of(px_all.reshape(T * B, *chain.X_shape), later).items():
+                    smoothed[v] = m.reshape(T, B, -1)
+        # the certificate's totals (see BackwardTotals) and the steps that may flush
+        dot = np.where(valid, np.einsum("tbi,tbi->tb", alpha, betas), 1.0)
+        top = betas.max(axis=2)
+        floor = inputs.lik.log_floor + _log_min_positive(betas, axis=2)
+        floor[0] += mats.log_min_K0
+        floor[1:] += _log_min_positive(alpha[:-1], axis=2) + mats.log_min_K
+        log_flush = np.where(valid & (floor < _LOG_FLUSH), _LOG_FLUSH, -np.inf)
         with np.errstate(divide="ignore"):
             totals = BackwardTotals(np.log(z), np.log(dot), np.log(top), log_flush)
         uncertain = _smoothing_uncertain(totals, fwd, batch, inputs.lik.log_scale)
-        return smoothed, xi * K, xi0, posteriors, uncertain
-
-    def _chain_counts(self, xi, xi0) -> dict:
-        counts: dict = {}
-        for node in self.chain.slice_vars:
-            for part, x in ((0, xi0), (1, xi)):
-                key = (node, self.dbn.stats_slice(node, part))
-                c = self.chain.family(x, node, part)
-                counts[key] = counts[key] + c if key in counts else c
-        return counts
+        xi = xi[:, None, :] * (DK if DK is not None else K[:, None, :])
+        return smoothed, xi, xi0, last, posteriors, uncertain
 
     def _chain_exact_forward(self, batch, inputs, beliefs):
-        """Filtering over the chain in the log domain."""
-        chain, (K0, K) = self.chain, inputs.chain[:2]
+        """Filtering over the chain in the log domain (log alpha over the chain's
+        reachable interface states, (T, B, n_I))."""
+        mats = inputs.chain
+        chain, K0, K = mats.chain, mats.K0, mats.K
         T, B = batch.T, batch.B
         le = chain.frame_factors(inputs, batch, log=True)
         log_alpha = np.full((T, B, chain.n_I), -np.inf)
         log_c = np.zeros((T, B))
         filtered = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        kept = [v for v in beliefs if v not in chain.deferred]
+        later = [v for v in beliefs if v in chain.deferred]
         for t in range(T):
             n = batch.active(t)
             la, log_c[t, :n] = chain.log_step(K0, K, le[t, :n], log_alpha[t - 1, :n] if t else None)
             self._check(log_c[t, :n], t, batch)
             log_alpha[t, :n] = chain.log_interface(la)
-            for v in beliefs:
-                filtered[v][t, :n] = chain.marginal(np.exp(la), v)
-        return log_alpha.reshape(T, B, *self.I_shape), log_c, filtered
+            a = np.exp(la)
+            for v in kept:
+                filtered[v][t, :n] = chain.marginal(a, v)
+            for v, m in chain.deferred_marginals(chain.interface_of(a), mats.D, later).items():
+                filtered[v][t, :n] = m
+        return log_alpha, log_c, filtered
 
     def _chain_exact_smooth(self, batch, inputs, beliefs, stats) -> SmoothResult:
         """Forward-backward over the chain in the log domain (counts summed)."""
-        chain, (K0, K) = self.chain, inputs.chain[:2]
+        mats = inputs.chain
+        chain, K0, K, D, DK = mats.chain, mats.K0, mats.K, mats.D, mats.DK
         T, B = batch.T, batch.B
         log_alpha, log_c, _ = self._chain_exact_forward(batch, inputs, ())
-        log_alpha = log_alpha.reshape(T, B, -1)
         le = chain.frame_factors(inputs, batch, log=True)
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):
             log_K, log_K0 = np.log(K), np.log(K0)
+            # the deferred split of each pair: D Kx / K (0 where K is)
+            ratio = np.where(K[:, None, :] > 0, DK / K[:, None, :], 0.0) if DK is not None else None
         smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
+        kept = [v for v in beliefs if v not in chain.deferred]
+        later = [v for v in beliefs if v in chain.deferred]
         posteriors = self._posterior_arrays(batch) if stats else {}
         xi, xi0 = np.zeros((chain.n_I, chain.n_J)), np.zeros(chain.n_J)
+        last = np.zeros(chain.n_I)
+        split = DK.transpose(2, 1, 0).reshape(chain.n_J, -1) if later else None
         log_beta = np.zeros((B, chain.n_I))
         rows = max(1, (1 << 22) // (chain.n_I * chain.n_J))  # rows per block of xi
+        counts = batch.active_counts() + [0]
         for t in range(T - 1, -1, -1):
-            n = batch.active(t)
-            lw = le[t, :n] + np.repeat(log_beta[:n], chain.n_H, axis=1)
+            n = counts[t]
+            lw = le[t, :n] + chain.expand(log_beta[:n])
             lpred = log_matmul(log_alpha[t - 1, :n], K) if t else log_K0[None]
             lg = lpred + lw
             lz = _logsumexp_rows(lg)
             gamma = np.exp(lg - lz[:, None])
-            for v in beliefs:
+            for v in kept:
                 smoothed[v][t, :n] = chain.marginal(gamma, v)
+            ending = slice(counts[t + 1], n)
+            if (later or stats and chain.deferred) and counts[t + 1] < n:
+                g_I = chain.interface_of(gamma[ending])
+                for v, m in chain.deferred_marginals(g_I, D, later).items():
+                    smoothed[v][t, ending] = m
+                if stats:
+                    last += g_I.sum(axis=0)
             if stats:
                 if t:
                     for s in range(0, n, rows):
@@ -838,12 +951,22 @@ class InterfaceEngine:
                     scope = self.dbn.family_parents(node, 1)
                     posteriors[node][t, :n] = chain.scope_marginal(gamma, scope)
             if t:
-                lb = log_matmul(lw, K.T)
+                if later:
+                    # log b_x (n, n_X, n_I), each D Kx(., x, .) w: D already inside
+                    lbx = log_matmul(lw, split).reshape(n, chain.n_X, chain.n_I)
+                    lp = log_alpha[t - 1, :n][:, None, :] + lbx - lz[:, None, None]
+                    px = np.exp(lp).sum(axis=2)
+                    for v, m in chain.deferred_of(px.reshape(n, *chain.X_shape), later).items():
+                        smoothed[v][t - 1, :n] = m
+                    lb = np.logaddexp.reduce(lbx, axis=1)
+                else:
+                    lb = log_matmul(lw, K.T)
                 total = _logsumexp_rows(lb)
                 log_beta = np.zeros((B, chain.n_I))
                 log_beta[:n] = lb - np.where(np.isfinite(total), total, 0.0)[:, None]
-        counts = self._chain_counts(xi, xi0) if stats else {}
-        return SmoothResult(log_c.sum(axis=0), smoothed, counts, posteriors)
+        xi = xi[:, None, :] * (ratio if ratio is not None else 1.0)
+        counts_out = chain.counts(xi, xi0, last, D) if stats else {}
+        return SmoothResult(log_c.sum(axis=0), smoothed, counts_out, posteriors)
 
     # -------------------------------------------------------------- viterbi
     def viterbi(self, batch: EncodedBatch):
@@ -894,6 +1017,12 @@ def _certified(alpha, log_z, filtered, log_flush, batch, lik_scale) -> ForwardRe
         log_error = np.logaddexp.accumulate(log_flush + before, axis=0) - C
     certified = np.isfinite(log_c).all(axis=0) & (log_error[-1] <= _LOG_TOLERANCE)
     return ForwardResult(alpha, log_c, filtered, ~certified, log_flush, log_error)
+
+
+def _interface(chain, a: np.ndarray) -> np.ndarray:
+    """(T, B, n_J) -> (T, B, n_I) through the chain's interface sums."""
+    T, B = a.shape[:2]
+    return chain.interface_of(a.reshape(T * B, -1)).reshape(T, B, -1)
 
 
 def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
