@@ -1032,9 +1032,15 @@ def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
 
 
 def _log_min_positive(a: np.ndarray, axis: int) -> np.ndarray:
-    """log of the smallest positive entry along ``axis`` (0 where there is none)."""
+    """log of the smallest positive entry along ``axis`` (0 where there is none), for
+    a >= 0: the plain minimum where it is positive, the masked one elsewhere only."""
+    m = a.min(axis=axis)
+    zero = m <= 0
+    if zero.any():
+        sub = np.moveaxis(a, axis, -1)[zero]
+        m[zero] = np.where(sub > 0, sub, np.inf).min(axis=-1)
     with np.errstate(divide="ignore"):
-        m = np.log(np.where(a > 0, a, np.inf).min(axis=axis))
+        m = np.log(m)
     return np.where(np.isinf(m) & (m > 0), 0.0, m)
 
 
