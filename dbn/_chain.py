@@ -400,6 +400,10 @@ class Chain:
         """(n, n_J) over the reachable J -> (n, n_I) summed over the other nodes."""
         return self._to_interface.sum(a)
 
+    @property
+    def expand_is_identity(self) -> bool:
+        return self._to_interface.identity
+
     def expand(self, b: np.ndarray) -> np.ndarray:
         """(n, n_I) over the interface -> (n, n_J): each J's interface entry."""
         return b if self._to_interface.identity else b[:, self.j_to_i]

@@ -758,13 +758,19 @@ class InterfaceEngine:
         alpha = joint if same else np.zeros((T, B, chain.n_I))
         z = np.ones((T, B))
         a = None
+        add = np.add.reduce
         for t, n in enumerate(batch.active_counts()):
-            a = (a[:n] @ K) * e[t, :n] if t else K0 * e[0, :n]
-            z[t, :n] = total = a.sum(axis=1)
-            a /= np.where(total > 0, total, 1.0)[:, None]
-            joint[t, :n] = a
+            out = joint[t, :n]  # written in place: the fewest numpy calls per step
+            if t:
+                np.matmul(a[:n], K, out=out)
+                out *= e[t, :n]
+            else:
+                np.multiply(K0, e[0, :n], out=out)
+            z[t, :n] = total = add(out, axis=1)
+            np.divide(out, total[:, None], out=out, where=total[:, None] > 0)
+            a = out if same else chain.interface_of(out)
             if not same:
-                a = alpha[t, :n] = chain.interface_of(a)
+                alpha[t, :n] = a
         filtered = self._chain_beliefs(mats, joint, alpha, beliefs)
         # a step can flush only if its smallest positive product underflows
         floor = inputs.lik.log_floor + np.where(
@@ -821,29 +827,38 @@ class InterfaceEngine:
         alpha = fwd.alpha
         KT = np.ascontiguousarray(K.T)
         counts = batch.active_counts()
+        norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
+        add = np.add.reduce
+        expand = not chain.expand_is_identity
         for t in range(T - 1, -1, -1):
             n = counts[t]
-            w = e[t, :n] * chain.expand(betas[t, :n])
-            if t:
-                if later:
-                    bx = (w @ split).reshape(n, chain.n_X, chain.n_I)
-                    px_all[t - 1, :n] = np.einsum("ni,nxi->nx", alpha[t - 1, :n], bx)
-                    nb = bx.sum(axis=1)  # D is inside DK
-                else:
-                    nb = w @ KT
-                z[t, :n] = total = np.einsum("ni,ni->n", alpha[t - 1, :n], nb)
-            else:
+            w = e[t, :n] * (chain.expand(betas[t, :n]) if expand else betas[t, :n])
+            if t == 0:
                 z[0, :n] = total = w @ K0
+            elif later:
+                bx = (w @ split).reshape(n, chain.n_X, chain.n_I)
+                px_all[t - 1, :n] = np.einsum("ni,nxi->nx", alpha[t - 1, :n], bx)
+                nb = bx.sum(axis=1)  # D is inside DK
+            else:
+                nb = w @ KT
             if stats:
+                if t:
+                    total = np.einsum("ni,ni->n", alpha[t - 1, :n], nb)
                 scale = np.where(total > 0, total, 1.0)
                 if t:
                     xi += (alpha[t - 1, :n] * (weight[:n] / scale)[:, None]).T @ w
                 else:
                     xi0 += (weight[:n] / scale) @ (K0 * w)
             if t:  # sequences that end at t - 1 keep beta = 1
-                s = nb.sum(axis=1)
-                betas[t - 1, :n] = nb / np.where(s > 0, s, 1.0)[:, None]
+                norm[t, :n] = s = add(nb, axis=1)
+                out = betas[t - 1, :n]
+                np.divide(nb, s[:, None], out=out, where=s[:, None] > 0)
+                if not s.all():  # evidence impossible: beta~ is zero (as is alpha)
+                    out[s == 0] = 0.0
         valid = batch.valid()
+        # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
+        dot = np.where(valid, np.einsum("tbi,tbi->tb", alpha, betas), 1.0)
+        z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
         joint = fwd.alpha if fwd.joint is None else fwd.joint
         gamma = joint * (betas if fwd.joint is None else betas[:, :, chain.j_to_i])
         tot = gamma.sum(axis=2, keepdims=True)
@@ -866,7 +881,6 @@ class InterfaceEngine:
                 for v, m in chain.deferred_of(px_all.reshape(T * B, *chain.X_shape), later).items():
                     smoothed[v] = m.reshape(T, B, -1)
         # the certificate's totals (see BackwardTotals) and the steps that may flush
-        dot = np.where(valid, np.einsum("tbi,tbi->tb", alpha, betas), 1.0)
         top = betas.max(axis=2)
         floor = inputs.lik.log_floor + _log_min_positive(betas, axis=2)
         floor[0] += mats.log_min_K0
