@@ -8,6 +8,7 @@ the CPD (log-sum-exp) for inference, and recovered as responsibilities in
 
 from __future__ import annotations
 
+import hashlib
 import warnings
 from collections.abc import Mapping, Sequence
 
@@ -131,7 +132,25 @@ class GMMCPD(gm.GaussianFamilyCPD):
 
     # ------------------------------------------------------------------ inference
     def _log_joint(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """log w_pm + log N(x_n | p, m), (N, P, M), and its log-sum-exp over m, (N, P)."""
+        """log w_pm + log N(x_n | p, m), (N, P, M), and its log-sum-exp over m, (N, P).
+
+        The last result is remembered: an E-step evaluates the same rows twice (the
+        likelihood factors of inference, then the responsibilities of
+        :meth:`accumulate`), and the component log-densities are most of its cost.
+        The memo is keyed by a digest of the rows and holds the very parameter
+        objects it was computed with (so a CPD from :meth:`maximize`, which copies
+        the attributes but not those objects, never reads a stale one)."""
+        key = (x.shape, hashlib.blake2b(np.ascontiguousarray(x).view(np.uint8)).digest())
+        memo = self.__dict__.get("_memo")
+        if memo is not None and memo[0] == key and memo[1] is self._g and memo[2] is self.weights:
+            return memo[3], memo[4]
+        joint, total = self._compute_log_joint(x)
+        joint.flags.writeable = False
+        total.flags.writeable = False
+        self.__dict__["_memo"] = (key, self._g, self.weights, joint, total)
+        return joint, total
+
+    def _compute_log_joint(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         with np.errstate(divide="ignore"):
             log_w = np.log(self.weights)
         joint = self._g.log_pdf(x).reshape((len(x),) + self._prefix) + log_w
@@ -158,7 +177,7 @@ class GMMCPD(gm.GaussianFamilyCPD):
         values : ndarray, shape (N, D)
             NaN marks a missing component; a wholly missing row gives 0.
         """
-        return self._log_joint(self._values(values))[1]
+        return self._log_joint(self._values(values))[1].copy()
 
     def sample(self, parent_config: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One draw per parent configuration index (N,): a component, then a Gaussian."""

@@ -1,0 +1,58 @@
+"""The GMM's component log-densities are computed once per E-step (the likelihood
+factors, then the responsibilities), and never reused across parameter changes."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import dbn
+from dbn.cpds.gmm import GMMCPD
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from _hhmm_dbn import hhmm_dbn_spec  # noqa: E402
+
+
+def _model():
+    return dbn.load(hhmm_dbn_spec(K=3, J=4, dim=3, components=2, seed=5))
+
+
+def test_e_step_evaluates_the_mixture_once(monkeypatch):
+    model = _model()
+    seqs = [{"O": s["O"]} for s in model.sample(3, [12, 7, 9], seed=1)]
+    calls = []
+    real = GMMCPD._compute_log_joint
+
+    def counting(self, x):
+        calls.append(len(x))
+        return real(self, x)
+
+    monkeypatch.setattr(GMMCPD, "_compute_log_joint", counting)
+    stats, _ = model._e_step(seqs)
+    assert calls == [28]  # all frames once, for inference and for the statistics
+    # the statistics equal a fresh CPD's (no memo), computed independently
+    monkeypatch.setattr(GMMCPD, "_compute_log_joint", real)
+    fresh = _model()
+    ref, _ = fresh._e_step(seqs)
+    for name in stats["1:O"]:
+        np.testing.assert_allclose(stats["1:O"][name], ref["1:O"][name], rtol=1e-12, atol=1e-12)
+
+
+def test_memo_is_not_read_after_maximize():
+    model = _model()
+    cpd = model.cpds["O"]
+    x = np.random.default_rng(0).normal(size=(10, 3))
+    before = cpd.log_likelihood(x)
+    stats = cpd.init_stats()
+    stats = cpd.accumulate(stats, np.full((10, cpd.n_parent_configs), 1 / cpd.n_parent_configs), x)
+    new = cpd.maximize(stats)
+    after = new.log_likelihood(x)
+    rebuilt = GMMCPD.from_dict(
+        new.to_dict(), "O", new.parents, new.parent_cards, dim=3, components=2
+    )
+    np.testing.assert_allclose(after, rebuilt.log_likelihood(x), rtol=1e-12)
+    assert not np.allclose(after, before)
+    after[0, 0] = 1.0  # the caller's own copy
+    assert new.log_likelihood(x)[0, 0] != 1.0
