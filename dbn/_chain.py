@@ -14,6 +14,17 @@ One matrix product per step and direction (batched over sequences), and the expe
 transition counts sum_t xi_t as one product per step (the Baum-Welch form), from which
 every family's counts are marginals.  The results equal the junction tree's (tested).
 
+Two reductions make the chain small where the structure allows it (:class:`Chain`):
+
+* only the configurations reachable through the CPDs' supports are states (fixed
+  zeros pruned, free zeros kept since EM may make them positive): with an HHMM's
+  grammar a task's sub-model reaches only its children, and copy rows cost nothing;
+* interface nodes with no previous-slice parents, no evidence and no likelihood factor
+  (an HHMM's finish flags) are summed into the next step's transition,
+  K(i, j) = sum_x D(i, x) Kx(i, x, j), as a hand-written flat chain over the Q's does;
+  their marginals and counts come from the pairs (i, x, j) of the step after them
+  (and from the interface at a sequence's last frame).
+
 The log-domain versions (for sequences the scaled pass cannot certify, and the online
 filter) use :func:`log_matmul`, which splits the log message into bands of 300 nats and
 multiplies each band in the probability domain: exact unless an entry of K is below
@@ -290,7 +301,7 @@ class Chain:
             return False
         tree = self.engine.slice1.tree
         cliques = sum(tree.size(i) for i in range(len(tree.cliques)))
-        return self.step_cost <= max(4 * cliques, 1 << 16)
+        return self.step_cost <= max(4 * cliques, 4096)
 
     # -------------------------------------------------------------- the model
     def _products(self, tables0, tables1):
