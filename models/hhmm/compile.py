@@ -25,39 +25,14 @@ over previous-slice parents then same-slice parents, the last varying fastest.
 
 from __future__ import annotations
 
-import itertools
 from typing import Any
 
 import numpy as np
 
+from .layout import Row, f_layout, f_parents, q_layout, q_parents
 from .spec import FLAG_STATES, HHMMStructure, finish_node
 
 __all__ = ["compile_dbn", "q_parents", "f_parents", "read_parameters"]
-
-
-def q_parents(s: HHMMStructure, l: int) -> tuple[list[str], list[str]]:
-    """(previous-slice, same-slice) parents of Q_l in the compiled DBN."""
-    names = [lv.name for lv in s.levels]
-    prev = [names[l]]
-    if l < s.depth - 1:
-        prev.append(finish_node(names[l + 1]))
-    if l > 0 or s.top_finish:
-        prev.append(finish_node(names[l]))
-    return prev, names[:l]
-
-
-def f_parents(s: HHMMStructure, l: int) -> list[str]:
-    """Same-slice parents of F_l in the compiled DBN."""
-    names = [lv.name for lv in s.levels]
-    out = names[: l + 1]
-    if l < s.depth - 1:
-        out.append(finish_node(names[l + 1]))
-    return out
-
-
-def _cards(s: HHMMStructure, names: list[str]) -> list[int]:
-    level_card = {lv.name: lv.card for lv in s.levels}
-    return [level_card.get(n, 2) for n in names]
 
 
 class _Rows:
@@ -95,27 +70,19 @@ class _Rows:
 
 def _q_cpd(s: HHMMStructure, l: int) -> dict[str, Any]:
     lv = s.levels[l]
-    prev, same = q_parents(s, l)
     rows = _Rows(lv.card)
-    has_below = l < s.depth - 1
-    has_own = l > 0 or s.top_finish  # F_l is a previous-slice parent
     zt = lv.zero_trans if lv.fixed_zeros else np.zeros_like(lv.zero_trans)
     zr = lv.zero_restart if lv.fixed_zeros else np.zeros_like(lv.zero_restart)
-    for config in itertools.product(*(range(c) for c in _cards(s, prev + same))):
-        i = config[0]
-        below = config[1] if has_below else 1  # the bottom's "level below" always finished
-        own = config[-1 - len(same)] if has_own else 0
-        k = config[len(prev) + l - 1] if l > 0 else 0  # immediate parent (root for the top)
-        if below == 0:  # the level below is still running: copy
-            rows.add(np.eye(lv.card)[i], True, ("copy", config))
-        elif own == 1:  # this level finished too: the parent restarts it
-            rows.add(lv.restart[k], zr[k], ("restart", k))
-        elif l == 0 and lv.restart_after_child:  # the paper's eq. 2: restart every time
-            rows.add(lv.restart[k], zr[k], ("restart", k))
-        elif i not in lv.children[k]:  # Q_l(t-1) = i is no child of k: unreachable
-            rows.add(lv.trans[k, i], True, ("unreachable", config))
+    eye = np.eye(lv.card)
+    for r, (kind, k, i) in enumerate(q_layout(s, l).rows()):
+        if kind is Row.COPY:
+            rows.add(eye[i], True, (kind, r))
+        elif kind is Row.RESTART:
+            rows.add(lv.restart[k], zr[k], (kind, k))
+        elif kind is Row.UNREACHABLE:
+            rows.add(lv.trans[k, i], True, (kind, r))
         else:
-            rows.add(lv.trans[k, i], zt[k, i], ("trans", k, i))
+            rows.add(lv.trans[k, i], zt[k, i], (kind, k, i))
     return rows.cpd(lv.prior)
 
 
@@ -123,29 +90,21 @@ def _q_initial(s: HHMMStructure, l: int) -> dict[str, Any]:
     lv = s.levels[l]
     rows = _Rows(lv.card)
     zi = lv.zero_initial if lv.fixed_zeros else np.zeros_like(lv.zero_initial)
-    for config in itertools.product(*(range(c) for c in _cards(s, q_parents(s, l)[1]))):
-        k = config[-1] if l > 0 else 0
-        rows.add(lv.initial[k], zi[k], ("initial", k))
+    for kind, k in q_layout(s, l).initial_rows():
+        rows.add(lv.initial[k], zi[k], (kind, k))
     return rows.cpd(lv.prior)
 
 
 def _f_cpd(s: HHMMStructure, l: int) -> dict[str, Any]:
     lv = s.levels[l]
-    parents = f_parents(s, l)
     rows = _Rows(2)
-    has_below = l < s.depth - 1
     ze = lv.zero_end if lv.fixed_zeros else np.zeros_like(lv.zero_end)
-    for config in itertools.product(*(range(c) for c in _cards(s, parents))):
-        below = config[-1] if has_below else 1
-        i = config[l]
-        k = config[l - 1] if l > 0 else 0
-        if below == 0:  # a level can only finish when the level below finished
-            rows.add([1.0, 0.0], True, ("no", config))
-        elif i not in lv.children[k]:
-            rows.add([1.0, 0.0], True, ("unreachable", config))
-        else:
+    for r, (kind, k, i) in enumerate(f_layout(s, l).rows()):
+        if kind is Row.END:
             e = lv.end[k, i]
-            rows.add([1.0 - e, e], [False, ze[k, i]], ("end", k, i))
+            rows.add([1.0 - e, e], [False, ze[k, i]], (kind, k, i))
+        else:  # running (the level below has not finished) or unreachable: no end
+            rows.add([1.0, 0.0], True, (kind, r))
     return rows.cpd(lv.prior)
 
 
@@ -186,10 +145,6 @@ def compile_dbn(s: HHMMStructure) -> dict[str, Any]:
     return {"kind": "dbn", "nodes": nodes}
 
 
-def _first_config(cards: list[int], fixed: dict[int, int]) -> tuple[int, ...]:
-    return tuple(fixed.get(a, 0) for a in range(len(cards)))
-
-
 def read_parameters(
     s: HHMMStructure, tables: dict[str, np.ndarray], initial: dict[str, np.ndarray]
 ) -> None:
@@ -203,39 +158,17 @@ def read_parameters(
         Slice-0 tables of the Q nodes.
     """
     for l, lv in enumerate(s.levels):
-        prev, same = q_parents(s, l)
-        cards = _cards(s, prev + same)
-        q = np.asarray(tables[lv.name]).reshape(*cards, lv.card)
-        q0 = np.asarray(initial[lv.name]).reshape(*_cards(s, same), lv.card)
-        has_below = l < s.depth - 1
-        own_axis = len(prev) - 1 if (l > 0 or s.top_finish) else None
-        f = None
-        if lv.end is not None:
-            fp = f_parents(s, l)
-            f = np.asarray(tables[finish_node(lv.name)]).reshape(*_cards(s, fp), 2)
+        qa = q_layout(s, l)
+        q, q0 = np.asarray(tables[lv.name]), np.asarray(initial[lv.name])
+        fa = f_layout(s, l) if lv.end is not None else None
+        f = np.asarray(tables[fa.node]) if fa is not None else None
         for k in range(lv.n_parents):
-            anc = {len(prev) + l - 1: k} if l > 0 else {}
-            base = {**anc}
-            if has_below:
-                base[1] = 1
-            trans_at = dict(base)
-            if own_axis is not None:
-                trans_at[own_axis] = 0
             for i in lv.children[k]:
-                trans_at[0] = int(i)
-                lv.trans[k, i] = q[_first_config(cards, trans_at)]
-            if own_axis is not None:
-                restart_at = dict(base)
-                restart_at[own_axis] = 1
-                lv.restart[k] = q[_first_config(cards, restart_at)]
-            elif l == 0 and lv.restart_after_child:
-                lv.restart[k] = q[_first_config(cards, trans_at)]
-            lv.initial[k] = q0[_first_config(_cards(s, same), {l - 1: k} if l > 0 else {})]
-            if f is not None:
+                lv.trans[k, i] = q[qa.transition_row(k, int(i))]
+            r = qa.restart_row(k)
+            if r is not None:
+                lv.restart[k] = q[r]
+            lv.initial[k] = q0[qa.initial_row(k)]
+            if fa is not None:
                 for i in lv.children[k]:
-                    at = {l: int(i)}
-                    if l > 0:
-                        at[l - 1] = k
-                    if has_below:
-                        at[l + 1] = 1
-                    lv.end[k, i] = f[_first_config(_cards(s, f_parents(s, l)), at)][1]
+                    lv.end[k, i] = f[fa.end_row(k, int(i)), 1]

@@ -36,7 +36,6 @@ inference per group, because the engine shares its tables over a batch.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -46,8 +45,8 @@ import numpy as np
 import dbn
 import dbn.cpds
 
-from .compile import q_parents
-from .spec import HHMMStructure, finish_node
+from .layout import Row, f_layout, q_layout
+from .spec import HHMMStructure
 
 __all__ = [
     "SequenceObservation",
@@ -292,39 +291,26 @@ def modulated_cpds(model, l: np.ndarray) -> tuple[Any, Any]:
     top = s.levels[0]
     net = model.dbn
     cpd, cpd0 = net.cpds[top.name], net.initial_cpds[top.name]
-    prev, same = q_parents(s, 0)
-    cards = [top.card if p == top.name else 2 for p in prev]
+    layout = q_layout(s, 0)
     table = np.array(cpd.table, dtype=float)
-    below_axis = prev.index(finish_node(s.levels[1].name))
-    own_axis = prev.index(finish_node(top.name)) if s.top_finish else None
-    configs = list(itertools.product(*(range(c) for c in cards)))
-    trans = np.eye(top.card)
-    restart_rows = []
-    for r, config in enumerate(configs):
-        if config[below_axis] != 1:
-            continue  # copy rows: the child is still running
-        if own_axis is not None and config[own_axis] == 1:
-            restart_rows.append(r)
-        else:
-            trans[config[0]] = table[r]
+    # the rows used when the child finished and the top did not, per previous state
+    trans = table[[layout.transition_row(0, i) for i in range(top.card)]]
     if s.top_finish:
-        end_cpd = net.cpds[finish_node(top.name)]
-        # F^1 rows: parents (Q^1, F^2); P(end | i) where the child finished
-        end = np.asarray(end_cpd.table).reshape(top.card, 2, 2)[:, 1, 1]
+        f = f_layout(s, 0)
+        end = np.asarray(net.cpds[f.node].table)[[f.end_row(0, i) for i in range(top.card)], 1]
     elif top.restart_after_child:
         end = np.ones(top.card)  # every finished child restarts: every step is an entry
     else:
         end = None
     h = _h(trans, end, l)
     lh = l * h
-    for r, config in enumerate(configs):
-        if config[below_axis] != 1:
-            continue
+    for r, (kind, _, i) in enumerate(layout.rows()):
+        if kind is Row.COPY:
+            continue  # the child is still running: no entry
         row = table[r]
-        if r in restart_rows or top.restart_after_child:
+        if kind is Row.RESTART:
             new = row * lh
-        else:
-            i = config[0]
+        else:  # a transition from i: a self transition is no new entry
             new = row * lh / h[i]
             new[i] = row[i]
         total = new.sum()
