@@ -10,6 +10,7 @@ interface algorithm of :mod:`dbn.interface`.
 
 from __future__ import annotations
 
+import copy
 import os
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -129,6 +130,42 @@ class DynamicBayesianNetwork:
         if var.discrete and cpd.card != var.card:
             raise ParameterError(f"{which} of '{node}' has {cpd.card} states, the node {var.card}")
         return cpd
+
+    def with_cpds(
+        self,
+        cpds: Mapping[str, CPD] | None = None,
+        initial_cpds: Mapping[str, CPD] | None = None,
+    ) -> DynamicBayesianNetwork:
+        """A new network with some CPDs replaced; this one is unchanged.
+
+        The structure, the other CPDs (immutable values) and the emission weights are
+        shared or copied; the new network builds its own inference engine.
+
+        Parameters
+        ----------
+        cpds, initial_cpds : mapping of str -> CPD, optional
+            Replacements of transition CPDs and of slice-0 CPDs, checked as the
+            constructor checks them.
+
+        Raises
+        ------
+        ParameterError
+            An unknown node, or a CPD whose parents or states do not fit the node.
+        """
+        new = copy.copy(self)
+        for given, part in ((cpds or {}, 1), (initial_cpds or {}, 0)):
+            unknown = [n for n in given if n not in (self.cpds if part else self.initial_cpds)]
+            if unknown:
+                which = "node" if part else "node with an initial CPD"
+                raise ParameterError(f"with_cpds: no {which} '{unknown[0]}'")
+        new.cpds = {**self.cpds, **{n: self._check(n, c, 1) for n, c in (cpds or {}).items()}}
+        new.initial_cpds = {
+            **self.initial_cpds,
+            **{n: self._check(n, c, 0) for n, c in (initial_cpds or {}).items()},
+        }
+        new.weights = dict(self.weights)
+        new._engine = None  # an engine may hold what it derived from the old CPDs
+        return new
 
     def cpd_at(self, node: str, part: int) -> CPD:
         """The CPD used in slice 0 (part 0) or slices t >= 1 (part 1)."""

@@ -308,3 +308,22 @@ def test_emission_weight_tempers_the_log_likelihood():
     with pytest.raises(SpecError, match=r"nodes\.Y\.weight"):
         bad = {**spec, "nodes": {**spec["nodes"], "Y": {**spec["nodes"]["Y"], "weight": -1}}}
         dbn.load(bad)
+
+
+def test_with_cpds_replaces_in_a_copy():
+    """A replaced CPD is used by the new network only; both give the log-likelihood
+    of their own parameters (unrolled reference)."""
+    model = dbn.load(UMBRELLA)
+    seq = {"Umbrella": np.array([1, 1, 0, 1])}
+    before = model.log_probability(seq)
+    cpd = model.cpds["Rain"]
+    flipped = type(cpd)("Rain", np.asarray(cpd.table)[:, ::-1], cpd.parents, cpd.parent_cards)
+    other = model.with_cpds({"Rain": flipped})
+    assert model.cpds["Rain"] is cpd
+    assert model.log_probability(seq) == before
+    assert other.cpds["Rain"] is flipped
+    assert other.log_probability(seq) != pytest.approx(before)
+    bn, ev = unroll(other, 4), unrolled_evidence(seq, 4)
+    assert other.log_probability(seq) == pytest.approx(bn.log_probability(ev), abs=1e-10)
+    with pytest.raises(dbn.errors.ParameterError):
+        model.with_cpds(initial_cpds={"Umbrella": cpd})

@@ -746,3 +746,33 @@ def test_three_level_example_compiles_samples_and_learns():
     mean = np.array(model.structure.observations[0].node["cpd"]["mean"])
     for j in np.unique(prim):
         np.testing.assert_allclose(mean[j], hand[prim == j].mean(axis=0), atol=1e-6)
+
+
+def test_with_cpds_gives_a_new_model_and_leaves_this_one_unchanged():
+    """The compiled CPDs own the parameters: a replaced end CPD shows in the new
+    model's structure and spec, read through the table layout, and the original keeps
+    its own numbers and its inference."""
+    m = from_spec(random_spec(2, np.random.default_rng(3)))
+    seq = random_sequence(m, 4, np.random.default_rng(4))
+    before = m.log_probability(seq)
+    lv = m.structure.levels[1]
+    end0 = lv.end.copy()
+    flag = f"F_{lv.name}"
+    cpd = m.dbn.cpds[flag]
+    table = np.array(cpd.table, dtype=float)
+    table[:, 1] = np.where(table[:, 1] > 0, 0.5, 0.0)  # every reachable end: 0.5
+    table[:, 0] = 1.0 - table[:, 1]
+    new = m.with_cpds({flag: dbn.cpds.TabularCPD(flag, table, cpd.parents, cpd.parent_cards)})
+    got = new.structure.levels[1]
+    for k in range(got.n_parents):
+        np.testing.assert_allclose(got.end[k, got.children[k]], 0.5)
+    np.testing.assert_allclose(m.structure.levels[1].end, end0)
+    assert m.log_probability(seq) == before
+    assert new.log_probability(seq) != pytest.approx(before)
+    assert from_spec(new.to_spec()).log_probability(seq) == pytest.approx(
+        new.log_probability(seq), abs=1e-10
+    )
+    with pytest.raises(dbn.errors.ParameterError, match="no node 'nope'"):
+        m.with_cpds({"nope": cpd})
+    with pytest.raises(dbn.errors.ParameterError, match="parent cardinalities"):
+        m.with_cpds({lv.name: cpd})

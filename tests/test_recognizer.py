@@ -288,17 +288,16 @@ def test_sequence_observation_is_exact_when_the_task_is_entered_after_the_approa
     assert cpd.parents == ("task", "F_primitive")  # row 1: APPRH whose child finished
     exit_row = np.asarray(cpd.table[1], dtype=float)  # over APPRH, A, B, RETRT
     weights, parts = [], []
-    try:
-        for k, l in ((1, 0.3), (2, 0.8)):
-            table = np.array(cpd.table, dtype=float)
-            table[1, [1, 2]] = 0.0
-            table[1, k] = exit_row[1] + exit_row[2]
-            net.cpds["task"] = dbn.cpds.TabularCPD("task", table, cpd.parents, cpd.parent_cards)
-            share = exit_row[k] / (exit_row[1] + exit_row[2])
-            weights.append(rec.model.log_probability(seq) + np.log(share * l))
-            parts.append(rec.model.predict_proba(seq))
-    finally:
-        net.cpds["task"] = cpd
+    for k, l in ((1, 0.3), (2, 0.8)):
+        table = np.array(cpd.table, dtype=float)
+        table[1, [1, 2]] = 0.0
+        table[1, k] = exit_row[1] + exit_row[2]
+        only_k = rec.model.with_cpds(
+            {"task": dbn.cpds.TabularCPD("task", table, cpd.parents, cpd.parent_cards)}
+        )
+        share = exit_row[k] / (exit_row[1] + exit_row[2])
+        weights.append(only_k.log_probability(seq) + np.log(share * l))
+        parts.append(only_k.predict_proba(seq))
     w = np.exp(np.array(weights) - max(weights))
     w /= w.sum()
     for level in ("task", "primitive"):

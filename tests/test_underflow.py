@@ -276,14 +276,14 @@ def test_random_2tbns_with_conflicting_runs_equal_log_space(seed, path, run):
     rng = np.random.default_rng(seed)
     model = random_dbn(rng, n_hidden=2, max_card=3, gaussian=True)
     model.inference_path = path
-    g = model.cpds["G"]
-    g = model.cpds["G"] = type(g)("G", g.mean * 4.0, g.cov, g.parents, g.parent_cards)
-    h0 = model.cpds["H0"]
+    g, h0 = model.cpds["G"], model.cpds["H0"]
+    g = type(g)("G", g.mean * 4.0, g.cov, g.parents, g.parent_cards)
     k = model.variables["H0"].card
     rows = h0.table.shape[0]
     sticky = 0.98 * np.eye(k)[np.arange(rows) % k] + 0.02 * h0.table
     sticky /= sticky.sum(axis=1, keepdims=True)
-    model.cpds["H0"] = type(h0)("H0", sticky, h0.parents, h0.parent_cards)
+    h0 = type(h0)("H0", sticky, h0.parents, h0.parent_cards)
+    model = model.with_cpds({"G": g, "H0": h0})
     T = 2 * run
     y = np.concatenate([np.tile(g.mean[0], (run, 1)), np.tile(g.mean[-1], (run, 1))])
     y = y + rng.normal(0, 0.3, size=y.shape)
@@ -303,7 +303,7 @@ def _glitch_reference(path=GLITCH / "pour_03_glitch.csv"):
     the sequence in ``path``), by a log-space forward-backward over the model's flat HMM
     (models.hhmm.flat), with the object class entered as the recogniser enters it."""
     from models.activity.recognizer import Recognizer, load_sequences
-    from models.hhmm.sequence_obs import entry_factors, modulated_cpds, sequence_value
+    from models.hhmm.sequence_obs import entry_factors, modulated_model, sequence_value
 
     model = dbn.load_model(GLITCH / "demo_model.npz")
     rec = Recognizer(model)
@@ -311,26 +311,21 @@ def _glitch_reference(path=GLITCH / "pour_03_glitch.csv"):
     states = list(model.states(rec.top_level))
     key = tuple(sequence_value(seq, o) for o in rec.sequence_observations)
     factors = entry_factors(rec.sequence_observations, key, states)
-    net, top = model.dbn, rec.top_level
-    saved = net.cpds[top], net.initial_cpds[top]
-    try:
-        if factors is not None:
-            net.cpds[top], net.initial_cpds[top] = modulated_cpds(model, factors)
-        flat = model.to_flat_hmm()
-        ev = model.evidence(rec._evidence(seq, False))
-        # the emissions with their spec weights (the flat oracle's own emission has none)
-        log_emit = np.zeros((len(ev[next(iter(ev))]), flat.n_states))
-        for ob in model.structure.observations:
-            if ob.name not in ev:
-                continue
-            cpd = net.cpds[ob.name]
-            ll = np.asarray(cpd.log_likelihood(np.asarray(ev[ob.name], float)))
-            cols = [flat.values[:, flat.variables.index(d)] for d in ob.depends_on]
-            cards = [len(model.states(d)) for d in ob.depends_on]
-            row = np.ravel_multi_index(cols, cards) if cols else np.zeros(flat.n_states, int)
-            log_emit += net.weights.get(ob.name, 1.0) * ll[:, row]
-    finally:
-        net.cpds[top], net.initial_cpds[top] = saved
+    entered = model if factors is None else modulated_model(model, factors)
+    net = entered.dbn
+    flat = entered.to_flat_hmm()
+    ev = model.evidence(rec._evidence(seq, False))
+    # the emissions with their spec weights (the flat oracle's own emission has none)
+    log_emit = np.zeros((len(ev[next(iter(ev))]), flat.n_states))
+    for ob in model.structure.observations:
+        if ob.name not in ev:
+            continue
+        cpd = net.cpds[ob.name]
+        ll = np.asarray(cpd.log_likelihood(np.asarray(ev[ob.name], float)))
+        cols = [flat.values[:, flat.variables.index(d)] for d in ob.depends_on]
+        cards = [len(model.states(d)) for d in ob.depends_on]
+        row = np.ravel_multi_index(cols, cards) if cols else np.zeros(flat.n_states, int)
+        log_emit += net.weights.get(ob.name, 1.0) * ll[:, row]
     with np.errstate(divide="ignore"):
         _, post, _ = log_forward_backward(np.log(flat.start), np.log(flat.transition), log_emit)
     ref = {

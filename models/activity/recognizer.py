@@ -48,7 +48,7 @@ from ..hhmm.model import HHMM, from_spec
 from ..hhmm.sequence_obs import (
     SequenceObservation,
     entry_factors,
-    modulated_cpds,
+    modulated_model,
     parse_sequence_observations,
     sequence_value,
 )
@@ -668,6 +668,7 @@ class Recognizer:
             shared.fit(batch, max_iter=max_iter, tol=tol, seed=seed)
         cards = {lv.name: lv.card for lv in self.model.structure.levels}
         net = self.model.dbn
+        backed_off = {}
         for ob in nodes:
             axes = [cards[d] for d in ob.depends_on]
             frames = {d: np.concatenate([p[d] for p in posterior]) for d in ob.depends_on}
@@ -690,10 +691,11 @@ class Recognizer:
                 arr = np.array(data[key], dtype=float)
                 arr[empty] = np.asarray(value, dtype=float)[rows[empty]]
                 data[key] = arr
-            net.cpds[ob.name] = type(cpd).from_dict(
+            backed_off[ob.name] = type(cpd).from_dict(
                 data, ob.name, list(ob.depends_on), axes, prior=ob.node.get("prior")
             )
-        self.model._read_back()  # to_spec / save carry the backed-off parameters
+        if backed_off:  # a new model: its to_spec / save carry the backed-off parameters
+            self.model = self.model.with_cpds(backed_off)
 
     def _choice_weights(self, seqs, posterior) -> np.ndarray:
         """Each training sequence's top-level choice, shape (n, K): the labels with
@@ -735,19 +737,12 @@ class Recognizer:
             groups.setdefault(key, []).append(i)
         proba: list = [None] * len(seqs)
         paths: list = [None] * len(seqs)
-        net = self.model.dbn
-        top = self.top_level
         for key, idx in groups.items():
             l = entry_factors(self.sequence_observations, key, states)
             batch = [ev[i] for i in idx]
-            saved = net.cpds[top], net.initial_cpds[top]
-            try:
-                if l is not None:
-                    net.cpds[top], net.initial_cpds[top] = modulated_cpds(self.model, l)
-                p = self.model.predict_proba(batch)
-                v = self.model.viterbi(batch) if viterbi else [None] * len(batch)
-            finally:
-                net.cpds[top], net.initial_cpds[top] = saved
+            model = self.model if l is None else modulated_model(self.model, l)
+            p = model.predict_proba(batch)
+            v = model.viterbi(batch) if viterbi else [None] * len(batch)
             for i, pi, vi in zip(idx, p, v, strict=True):
                 proba[i], paths[i] = pi, vi
         return proba, paths

@@ -97,8 +97,12 @@ class HHMM:
     def __init__(self, spec: Mapping[str, Any], source: str | None = None):
         self.source = source
         self._raw_spec = copy.deepcopy(dict(spec))
-        self.structure: HHMMStructure = parse_spec(spec, source)
-        s = self.structure
+        # the grammar, and the parameters until the DBN is compiled: from then on the
+        # compiled CPDs own them and the structure's arrays are read from the CPDs
+        # (see `structure`)
+        self._structure: HHMMStructure = parse_spec(spec, source)
+        self._read_from: tuple = ()  # the CPDs the structure's parameters were read from
+        s = self._structure
         self.levels = [lv.name for lv in s.levels]
         self.finish_flags = [finish_node(n) for n in reversed(self.levels)]
         if not s.top_finish:
@@ -114,6 +118,71 @@ class HHMM:
         self.added_moves_: list[str] = []
 
     # ------------------------------------------------------------------ structure
+    @property
+    def structure(self) -> HHMMStructure:
+        """The levels, grammar and observation nodes, with the current parameters.
+
+        The compiled DBN's CPDs own the parameters once it exists: whenever they have
+        been replaced (by :meth:`fit`, :meth:`with_cpds`) the structure's parameter
+        arrays are read from them again (:func:`models.hhmm.compile.read_parameters`).
+        """
+        if self._dbn is not None and not _same(self._read_from, self._parameters()):
+            self._read_parameters()
+        return self._structure
+
+    @structure.setter
+    def structure(self, value: HHMMStructure) -> None:
+        """A new structure (a widened grammar): the DBN is compiled again from it."""
+        self._structure, self._dbn, self._read_from = value, None, ()
+
+    def _parameters(self) -> tuple:
+        net = self._dbn
+        return (*net.cpds.values(), *net.initial_cpds.values())
+
+    def _read_parameters(self) -> None:
+        """Read the structure's parameter arrays from the compiled CPDs."""
+        cpds, init = self._dbn.cpds, self._dbn.initial_cpds
+        s = self._structure
+        tables = {n: np.asarray(cpds[n].table) for n in self._hidden_names()}
+        initial = {n: np.asarray(init[n].table) for n in self.levels}
+        read_parameters(s, tables, initial)
+        for ob in s.observations:
+            if cpds[ob.name] is not None:
+                ob.node["cpd"] = _plain(cpds[ob.name].to_dict())
+        self._read_from = self._parameters()
+
+    def with_cpds(
+        self,
+        cpds: Mapping[str, Any] | None = None,
+        initial_cpds: Mapping[str, Any] | None = None,
+    ) -> HHMM:
+        """A new model whose compiled DBN has some CPDs replaced; this one is unchanged.
+
+        Parameters
+        ----------
+        cpds, initial_cpds : mapping of str -> dbn.cpds.CPD, optional
+            New CPDs of nodes of the compiled DBN (levels, finish flags, observation
+            nodes) for slices t >= 1, and of the levels for slice 0.
+
+        Returns
+        -------
+        HHMM
+            Its structure, :meth:`to_spec` and model file carry the new parameters.
+
+        Raises
+        ------
+        dbn.errors.ParameterError
+            An unknown node or a CPD that does not fit it.
+        """
+        net = self.dbn.with_cpds(cpds, initial_cpds)
+        new = copy.copy(self)
+        new._structure = copy.deepcopy(self.structure)
+        new.features = copy.deepcopy(self.features)
+        new.metadata = copy.deepcopy(self.metadata)
+        new.history_, new.added_moves_ = list(self.history_), list(self.added_moves_)
+        new._dbn, new._read_from = net, ()
+        return new
+
     @property
     def depth(self) -> int:
         return self.structure.depth
@@ -138,6 +207,7 @@ class HHMM:
         """The compiled DynamicBayesianNetwork (built on first use)."""
         if self._dbn is None:
             self._dbn = dbn.load(self.to_dbn_spec())
+            self._read_from = self._parameters()  # compiled from the structure's values
         return self._dbn
 
     # ------------------------------------------------------------------ evidence
@@ -288,7 +358,6 @@ class HHMM:
             **kwargs,
         )
         self.history_ = list(getattr(self.dbn, "history_", []))
-        self._read_back()
         return self
 
     def _fit_structure(
@@ -331,17 +400,7 @@ class HHMM:
         for line in self.added_moves_:
             warnings.warn(line, moves.GrammarWidenedWarning, stacklevel=3)
         if widened is not s:
-            self.structure = widened
-            self._dbn = None  # recompiled from the new structure (learned values kept)
-
-    def _read_back(self) -> None:
-        """Copy the learned CPDs into the structure (for to_spec and to_flat_hmm)."""
-        cpds, init = self.dbn.cpds, self.dbn.initial_cpds
-        tables = {n: np.asarray(cpds[n].table) for n in self._hidden_names()}
-        initial = {n: np.asarray(init[n].table) for n in self.levels}
-        read_parameters(self.structure, tables, initial)
-        for ob in self.structure.observations:
-            ob.node["cpd"] = _plain(cpds[ob.name].to_dict())
+            self.structure = widened  # recompiled from it (the learned values kept)
 
     def sample(self, n: int, length: int, seed: int | None = None) -> list[dict[str, np.ndarray]]:
         """Draw ``n`` sequences of ``length`` frames from the generative model.
@@ -636,6 +695,11 @@ def _rows(matrix: np.ndarray, labels: list[str]) -> list[list[float]] | dict[str
     for i, j, p in zip(rows.tolist(), cols.tolist(), matrix[rows, cols].tolist(), strict=True):
         out[labels[i]][labels[j]] = p
     return out
+
+
+def _same(a: tuple, b: tuple) -> bool:
+    """The same CPD objects (CPDs are values: a changed parameter is a new object)."""
+    return len(a) == len(b) and all(x is y for x, y in zip(a, b, strict=True))
 
 
 def _plain(obj):

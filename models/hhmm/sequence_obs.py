@@ -54,6 +54,7 @@ __all__ = [
     "sequence_value",
     "entry_factors",
     "modulated_cpds",
+    "modulated_model",
 ]
 
 _KEYS = {"column", "states", "informs", "independent_of", "prior", "table", "description"}
@@ -285,7 +286,8 @@ def modulated_cpds(model, l: np.ndarray) -> tuple[Any, Any]:
     Returns
     -------
     (TabularCPD, TabularCPD)
-        Replacements for ``model.dbn.cpds[top]`` and ``model.dbn.initial_cpds[top]``.
+        The top level's transition and slice-0 CPDs for :meth:`HHMM.with_cpds`
+        (:func:`modulated_model` makes that model).
     """
     s: HHMMStructure = model.structure
     top = s.levels[0]
@@ -322,3 +324,21 @@ def modulated_cpds(model, l: np.ndarray) -> tuple[Any, Any]:
     kw0 = dict(fixed=cpd0.fixed, tie=cpd0.tie, prior=cpd0.prior, frozen=cpd0.frozen)
     new_cpd0 = dbn.cpds.TabularCPD(top.name, init, cpd0.parents, cpd0.parent_cards, **kw0)
     return new_cpd, new_cpd0
+
+
+def modulated_model(model, l: np.ndarray):
+    """A new model whose top level enters k weighted by l(k) (:func:`modulated_cpds`);
+    ``model`` is unchanged.
+
+    Parameters
+    ----------
+    model : HHMM
+    l : ndarray, shape (K,)
+
+    Returns
+    -------
+    HHMM
+    """
+    top = model.structure.levels[0].name
+    cpd, cpd0 = modulated_cpds(model, l)
+    return model.with_cpds({top: cpd}, initial_cpds={top: cpd0})
