@@ -9,6 +9,7 @@ import dbn
 from models.hhmm.features import (
     FeaturePipeline,
     ObservationFeatures,
+    OptionError,
     backward_difference,
     discrete_indices,
     norm,
@@ -245,3 +246,22 @@ def test_columns_of_refuses_features_that_lose_information(options, key):
 def test_columns_of_refuses_a_quaternion():
     f = ObservationFeatures("o", ["h_qw", "h_qx", "h_qy", "h_qz"])
     assert f.not_invertible()[0] == "quaternion"
+
+
+@pytest.mark.parametrize(
+    "options, key, detail",
+    [
+        ({"transform": "log"}, "transform", "expected one of"),
+        ({"derive": ["raw", "acceleration"]}, "derive", "expected a non-empty list"),
+        ({"transform": "up"}, "transform", "transform 'up' takes 4 columns, got 1"),
+    ],
+)
+def test_option_errors_carry_the_key_and_the_bare_message(options, key, detail):
+    """A spec reader extends its YAML path with ``key`` and quotes ``detail``: both are
+    carried by the error, so that nobody parses them out of its text."""
+    with pytest.raises(OptionError) as info:
+        ObservationFeatures("o", ["a"], **options)
+    assert info.value.key == key
+    assert info.value.detail.startswith(detail)
+    assert str(info.value).startswith("observation 'o': ")
+    assert str(info.value).endswith(info.value.detail)

@@ -619,7 +619,8 @@ def _reference_grammar(children, starts, exits, successors, self_loops, dur):
 @pytest.mark.parametrize("seed", range(12))
 def test_grammar_tables_equal_the_row_by_row_automaton(seed):
     """Sparse and dense grammars, with and without self loops: identical numbers."""
-    from models.hhmm.spec import _Ctx, _grammar_tables
+    from models.hhmm._grammar import _grammar_tables
+    from models.hhmm._reader import _Ctx
 
     rng = np.random.default_rng(seed)
     n = int(rng.integers(1, 12))

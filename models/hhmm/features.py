@@ -59,6 +59,7 @@ __all__ = [
     "norm",
     "backward_difference",
     "ObservationFeatures",
+    "OptionError",
     "FeaturePipeline",
     "OnlineFeatures",
     "discrete_indices",
@@ -231,18 +232,14 @@ def derive_outputs(derive: str | Sequence[str], where: str = "derive") -> tuple[
     """
     if isinstance(derive, str):
         if derive not in _DERIVE_ALIASES and derive not in DERIVED:
-            raise dbn.errors.ParameterError(
-                f"{where}: expected raw, velocity, both or a list of {list(DERIVED)}, got {derive!r}",
-                key="derive",
-            )
+            detail = f"expected raw, velocity, both or a list of {list(DERIVED)}, got {derive!r}"
+            raise OptionError(f"{where}: {detail}", "derive", detail)
         return _DERIVE_ALIASES.get(derive, (derive,))
     out = tuple(derive) if isinstance(derive, Sequence) else ()
     bad = [d for d in out if not isinstance(d, str) or d not in DERIVED]
     if bad or not out or len(set(out)) != len(out):
-        raise dbn.errors.ParameterError(
-            f"{where}: expected a non-empty list of distinct {list(DERIVED)}, got {derive!r}",
-            key="derive",
-        )
+        detail = f"expected a non-empty list of distinct {list(DERIVED)}, got {derive!r}"
+        raise OptionError(f"{where}: {detail}", "derive", detail)
     return out
 
 
@@ -321,17 +318,13 @@ class ObservationFeatures:
         if transform is not None:
             needs = TRANSFORMS[transform][2]
             if needs is not None and needs != len(self.columns):
-                raise dbn.errors.ParameterError(
-                    f"observation '{name}': transform {transform!r} takes {needs} columns, "
-                    f"got {len(self.columns)}",
-                    key="transform",
-                )
+                detail = f"transform {transform!r} takes {needs} columns, got {len(self.columns)}"
+                raise OptionError(f"observation '{name}': {detail}", "transform", detail)
         if origin is not None and origin != "start":
             raise _option_error(name, "origin", f"expected 'start', got {origin!r}")
         if origin is not None and self.quaternion:
-            raise dbn.errors.ParameterError(
-                f"observation '{name}': origin does not apply to a quaternion", key="origin"
-            )
+            detail = "origin does not apply to a quaternion"
+            raise OptionError(f"observation '{name}': {detail}", "origin", detail)
         self.origin = origin
         self.standardize = _option(name, "standardize", dbn.validate.boolean, standardize)
         self.every = _option(name, "every", dbn.validate.count, every)
@@ -675,9 +668,26 @@ class OnlineFeatures:
         return out
 
 
-def _option_error(name: str, key: str, message: str) -> dbn.errors.ParameterError:
+class OptionError(dbn.errors.ParameterError):
+    """A bad option of an observation's feature layer.
+
+    Attributes
+    ----------
+    key : str
+        The option (``derive``, ``transform`` ...).
+    detail : str
+        The message without the observation's and the option's names, for a spec
+        reader to quote after its YAML path (never parsed out of the text).
+    """
+
+    def __init__(self, message: str, key: str, detail: str):
+        super().__init__(message, key=key)
+        self.detail = detail
+
+
+def _option_error(name: str, key: str, message: str) -> OptionError:
     """The error of one option of observation ``name``, carrying the option's key."""
-    return dbn.errors.ParameterError(f"observation '{name}': {key}: {message}", key=key)
+    return OptionError(f"observation '{name}': {key}: {message}", key, message)
 
 
 def _option(name: str, key: str, check, value):

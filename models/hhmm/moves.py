@@ -41,8 +41,11 @@ import numpy as np
 
 import dbn
 
+from ._grammar import _grammar_tables
+from ._levels import LevelArrays, SubModel, _scatter
+from ._reader import _Ctx, _positions
 from .features import discrete_indices
-from .spec import HHMMStructure, Level, _Ctx, _grammar_tables, _positions, _scatter
+from .spec import HHMMStructure, Level
 
 __all__ = [
     "Move",
@@ -457,16 +460,16 @@ def structure_from_labels(
         if not any(d is not None for d in lv.from_labels):
             continue
         lv = _copy_level(lv)
-        out = {
-            "initial": lv.initial,
-            "restart": lv.restart,
-            "trans": lv.trans,
-            "zero_initial": lv.zero_initial,
-            "zero_restart": lv.zero_restart,
-            "zero_trans": lv.zero_trans,
-        }
-        if lv.end is not None:
-            out["end"], out["zero_end"] = lv.end, lv.zero_end
+        out = LevelArrays(
+            lv.initial,
+            lv.restart,
+            lv.trans,
+            lv.end,
+            lv.zero_initial,
+            lv.zero_restart,
+            lv.zero_trans,
+            lv.zero_end,
+        )
         for k, duration in enumerate(lv.from_labels):
             if duration is None:
                 continue
@@ -500,13 +503,8 @@ def structure_from_labels(
                 "self_loops": False,
                 "duration": {lv.states[c]: float(duration[c]) for c in children},
             }
-            start, trans, end, zs, zt, ze = _grammar_tables(
-                ctx, g, names, f"levels[{l}].grammar (from labels)", False
-            )
-            sub = {"children": names, "start": start, "trans": trans, "end": end}
-            sub.update(zero_start=zs, zero_trans=zt, zero_end=ze)
-            if lv.end is None:
-                sub["end"], sub["zero_end"] = None, None
+            tables = _grammar_tables(ctx, g, names, f"levels[{l}].grammar (from labels)", False)
+            sub = SubModel(names, tables if lv.end is not None else tables.without_end())
             lv.children[k] = _scatter(sub, _positions(lv.states), k, out, lv.fixed_zeros)
             lv.from_labels[k] = None
         levels[l] = lv
