@@ -36,7 +36,6 @@ inference per group, because the engine shares its tables over a batch.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -46,8 +45,8 @@ import numpy as np
 import dbn
 import dbn.cpds
 
-from .compile import q_parents
-from .spec import HHMMStructure, finish_node
+from .layout import Row, f_layout, q_layout
+from .spec import HHMMStructure
 
 __all__ = [
     "SequenceObservation",
@@ -55,6 +54,7 @@ __all__ = [
     "sequence_value",
     "entry_factors",
     "modulated_cpds",
+    "modulated_model",
 ]
 
 _KEYS = {"column", "states", "informs", "independent_of", "prior", "table", "description"}
@@ -286,45 +286,33 @@ def modulated_cpds(model, l: np.ndarray) -> tuple[Any, Any]:
     Returns
     -------
     (TabularCPD, TabularCPD)
-        Replacements for ``model.dbn.cpds[top]`` and ``model.dbn.initial_cpds[top]``.
+        The top level's transition and slice-0 CPDs for :meth:`HHMM.with_cpds`
+        (:func:`modulated_model` makes that model).
     """
     s: HHMMStructure = model.structure
     top = s.levels[0]
     net = model.dbn
     cpd, cpd0 = net.cpds[top.name], net.initial_cpds[top.name]
-    prev, same = q_parents(s, 0)
-    cards = [top.card if p == top.name else 2 for p in prev]
+    layout = q_layout(s, 0)
     table = np.array(cpd.table, dtype=float)
-    below_axis = prev.index(finish_node(s.levels[1].name))
-    own_axis = prev.index(finish_node(top.name)) if s.top_finish else None
-    configs = list(itertools.product(*(range(c) for c in cards)))
-    trans = np.eye(top.card)
-    restart_rows = []
-    for r, config in enumerate(configs):
-        if config[below_axis] != 1:
-            continue  # copy rows: the child is still running
-        if own_axis is not None and config[own_axis] == 1:
-            restart_rows.append(r)
-        else:
-            trans[config[0]] = table[r]
+    # the rows used when the child finished and the top did not, per previous state
+    trans = table[[layout.transition_row(0, i) for i in range(top.card)]]
     if s.top_finish:
-        end_cpd = net.cpds[finish_node(top.name)]
-        # F^1 rows: parents (Q^1, F^2); P(end | i) where the child finished
-        end = np.asarray(end_cpd.table).reshape(top.card, 2, 2)[:, 1, 1]
+        f = f_layout(s, 0)
+        end = np.asarray(net.cpds[f.node].table)[[f.end_row(0, i) for i in range(top.card)], 1]
     elif top.restart_after_child:
         end = np.ones(top.card)  # every finished child restarts: every step is an entry
     else:
         end = None
     h = _h(trans, end, l)
     lh = l * h
-    for r, config in enumerate(configs):
-        if config[below_axis] != 1:
-            continue
+    for r, (kind, _, i) in enumerate(layout.rows()):
+        if kind is Row.COPY:
+            continue  # the child is still running: no entry
         row = table[r]
-        if r in restart_rows or top.restart_after_child:
+        if kind is Row.RESTART:
             new = row * lh
-        else:
-            i = config[0]
+        else:  # a transition from i: a self transition is no new entry
             new = row * lh / h[i]
             new[i] = row[i]
         total = new.sum()
@@ -336,3 +324,21 @@ def modulated_cpds(model, l: np.ndarray) -> tuple[Any, Any]:
     kw0 = dict(fixed=cpd0.fixed, tie=cpd0.tie, prior=cpd0.prior, frozen=cpd0.frozen)
     new_cpd0 = dbn.cpds.TabularCPD(top.name, init, cpd0.parents, cpd0.parent_cards, **kw0)
     return new_cpd, new_cpd0
+
+
+def modulated_model(model, l: np.ndarray):
+    """A new model whose top level enters k weighted by l(k) (:func:`modulated_cpds`);
+    ``model`` is unchanged.
+
+    Parameters
+    ----------
+    model : HHMM
+    l : ndarray, shape (K,)
+
+    Returns
+    -------
+    HHMM
+    """
+    top = model.structure.levels[0].name
+    cpd, cpd0 = modulated_cpds(model, l)
+    return model.with_cpds({top: cpd}, initial_cpds={top: cpd0})
