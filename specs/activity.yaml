@@ -5,7 +5,7 @@
 # the primitive only).  Each task's sub-HMM is a grammar over primitives (Fig. 1:
 # POUR = grasp, lift, tilt, untilt, put back, release); the grammar initialises the
 # tables and its zeros stay zeros (levels[*].zeros: fixed); everything else is
-# learned by EM from the training repetitions.  docs/hhmm_spec.md explains each key.
+# learned by EM from the training repetitions.  docs/spec_reference.md explains each key.
 kind: hhmm
 name: activity
 description: Tasks over action primitives from hand-object features (the paper's HHMM)

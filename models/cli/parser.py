@@ -108,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--spec",
         default=None,
         help="sample from this kind: hhmm spec (or model file) instead of the synthetic "
-        "world: --reps sequences per top-level state (docs/hhmm_spec.md, Sampling)",
+        "world: --reps sequences per top-level state (docs/spec_reference.md, Sampling limits)",
     )
     p.add_argument(
         "--length", type=_positive_int, default=None, help="frames per sequence (--spec; 200)"
