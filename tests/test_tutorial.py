@@ -31,6 +31,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -241,7 +242,12 @@ def test_the_spec_uses_none_of_the_papers_names(tutorial):
     assert ours.isdisjoint(paper_names)
     assert [lv["name"] for lv in spec["levels"]] == ["chore", "motion"]
     assert spec["levels"][0]["independent"] == ["idle"]
-    assert len(spec["observations"]["hand"]["columns"]) == 3
+    hand = spec["observations"]["hand"]
+    assert len(hand["columns"]) == 3
+    # every two motions' means at least 3 standard deviations apart
+    mean, sd = np.asarray(hand["cpd"]["mean"], float), np.sqrt(np.asarray(hand["cpd"]["cov"]))
+    gap = np.linalg.norm(mean[:, None] - mean[None], axis=2) / sd.max()
+    assert (gap + 100 * np.eye(len(mean))).min() >= 3
 
 
 # ---------------------------------------------------------------------- reading the files
