@@ -871,3 +871,20 @@ def test_demo_through_rendered_frames_and_the_tracker(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["render"] is True and 0 <= summary["primitive_accuracy"] <= 1
     assert len(list((out / "data").glob("*.csv"))) == 16
+
+
+def test_the_em_summary_names_nodes_from_the_warnings_attribute(caplog):
+    """The one-line summary of DegenerateEMWarning names the nodes the warnings carry
+    (their ``node`` attribute), whatever their messages say."""
+    import logging
+    import warnings
+
+    import dbn.cpds
+    from models.cli.common import _degenerate_em_summary
+
+    with caplog.at_level(logging.INFO, logger="hhmm"):
+        with _degenerate_em_summary():
+            warnings.warn(dbn.cpds.DegenerateEMWarning("no data", node="hand"), stacklevel=1)
+            warnings.warn(dbn.cpds.DegenerateEMWarning("a 'quoted' text", node="obj"), stacklevel=1)
+    line = next(r.getMessage() for r in caplog.records if "regularised" in r.getMessage())
+    assert "2 times" in line and "(hand, obj)" in line

@@ -751,9 +751,11 @@ def m_step(
         where = "; ".join(label(k) or "the only Gaussian" for k in empty[:5])
         more = f" and {empty.size - 5} more" if empty.size > 5 else ""
         warnings.warn(
-            f"EM for '{child}': no expected data for {where}{more}; "
-            "kept the previous mean and covariance",
-            DegenerateEMWarning,
+            DegenerateEMWarning(
+                f"EM for '{child}': no expected data for {where}{more}; "
+                "kept the previous mean and covariance",
+                child,
+            ),
             stacklevel=4,  # m_step <- _fit_gaussians <- maximize <- the caller
         )
     if floored:
@@ -763,9 +765,11 @@ def m_step(
             else "; ".join(label(k) or "the only Gaussian" for k in floored[:5])
         )
         warnings.warn(
-            f"EM for '{child}': singular or near-singular covariance ({where}); variances / "
-            f"eigenvalues raised to cov_floor = {cov_floor:g}",
-            DegenerateEMWarning,
+            DegenerateEMWarning(
+                f"EM for '{child}': singular or near-singular covariance ({where}); "
+                f"variances / eigenvalues raised to cov_floor = {cov_floor:g}",
+                child,
+            ),
             stacklevel=4,  # m_step <- _fit_gaussians <- maximize <- the caller
         )
     return Gaussians(means, cov, covariance)

@@ -46,7 +46,18 @@ __all__ = [
 
 
 class DegenerateEMWarning(UserWarning):
-    """EM met a degenerate case (empty component, singular covariance) and regularised it."""
+    """EM met a degenerate case (empty component, singular covariance) and regularised it.
+
+    Attributes
+    ----------
+    node : str or None
+        The node whose CPD it was (for a summary that names nodes without parsing the
+        message).
+    """
+
+    def __init__(self, message: str = "", node: str | None = None):
+        super().__init__(message)
+        self.node = node
 
 
 _REGISTRY: dict[str, type[CPD]] = {}

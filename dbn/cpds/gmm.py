@@ -218,9 +218,11 @@ class GMMCPD(gm.GaussianFamilyCPD):
         weights = np.where(empty[:, None], self.weights, new_w)
         if empty.any() and self.n_components > 1:
             warnings.warn(
-                f"EM for '{self.child}': no expected data for parent configuration(s) "
-                f"{np.flatnonzero(empty)[:10].tolist()}; kept their mixture weights",
-                DegenerateEMWarning,
+                DegenerateEMWarning(
+                    f"EM for '{self.child}': no expected data for parent configuration(s) "
+                    f"{np.flatnonzero(empty)[:10].tolist()}; kept their mixture weights",
+                    self.child,
+                ),
                 stacklevel=2,
             )
         weights.flags.writeable = False

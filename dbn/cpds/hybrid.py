@@ -431,8 +431,9 @@ class HybridCPD(CPD):
         rows = stats["rows"].canonical()
         if not rows.w.sum() > gm.EMPTY_WEIGHT:
             warnings.warn(
-                f"EM for '{self.child}': no observed rows; kept its classifier",
-                DegenerateEMWarning,
+                DegenerateEMWarning(
+                    f"EM for '{self.child}': no observed rows; kept its classifier", self.child
+                ),
                 stacklevel=2,
             )
             return self

@@ -220,7 +220,7 @@ def _degenerate_em_summary() -> Iterator[None]:
             seen.add(key)
             log.warning("%s", w.message)
     if degenerate:
-        nodes = sorted({str(w.message).split("'")[1] for w in degenerate if "'" in str(w.message)})
+        nodes = sorted({n for w in degenerate if (n := getattr(w.message, "node", None))})
         log.info(
             "EM: %d times a mixture component had no data and was regularised (%s); "
             "normal with few training sequences",
