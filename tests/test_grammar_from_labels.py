@@ -179,6 +179,99 @@ def test_move_detection_against_a_hand_written_list():
     assert all(lm.sequence == 0 for lm in found)
 
 
+def restart_spec(top_self: bool = True, a_grammar: dict | None = None) -> dict:
+    """small_spec with A over x, y, z: x -> y -> z -> end (``a_grammar`` replaces it);
+    the top allows A -> A when ``top_self``."""
+    successors = {"A": ["A", "B"] if top_self else ["B"], "B": ["A"]}
+    spec = small_spec(top_labels_grammar={"starts": ["A", "B"], "successors": successors})
+    a = {"starts": ["x"], "successors": {"x": ["y"], "y": ["z"], "z": []}, "exits": ["z"]}
+    spec["levels"][1]["models"]["A"] = {
+        "children": ["x", "y", "z"],
+        "grammar": {**a, "duration": 4, **(a_grammar or {})},
+    }
+    return spec
+
+
+@pytest.mark.parametrize(
+    "top_self, a_grammar, bottom, added",
+    [
+        # z exits A, A -> A, A starts at x: the labels A, A with z -> x are that
+        (True, None, "xyzx", []),
+        (False, None, "xyzx", [("z", "x")]),  # the top forbids A -> A
+        (True, None, "xyzy", [("z", "y")]),  # y is no start of A
+        (True, None, "xyx", [("y", "x")]),  # y is no exit of A
+        # the bottom's self loop: z z without a self loop of z, read as z ending A and
+        # A starting again at z
+        (True, {"starts": ["x", "z"], "self_loops": False}, "xyzz", []),
+        (True, {"self_loops": False}, "xyzz", [("z", "z")]),  # z is no start
+    ],
+)
+def test_an_exit_and_restart_of_the_parent_explains_a_forbidden_transition(
+    top_self, a_grammar, bottom, added
+):
+    """A change i -> j under an unchanged parent label k is added only if no allowed
+    reading explains it: k exiting after i, entered anew and starting at j is one."""
+    model = dbn.load(restart_spec(top_self, a_grammar))
+    s = model.structure
+    index = {n: k for k, n in enumerate(s.levels[1].states)}
+    bot = np.array([index[c] for c in bottom])
+    top = np.zeros(len(bot), dtype=np.int64)  # A throughout
+    found = forbidden_moves(s, labelled_moves(s, [[top, bot]]))
+    expected = [Move(1, 0, TRANSITION, index[i], index[j]) for i, j in added]
+    assert [lm.move for lm in found] == expected
+
+
+def three_level_labels(s, activity, task, primitive) -> list:
+    """The index arrays of three label lists (None: the level unlabelled)."""
+    out = []
+    for lv, names in zip(s.levels, (activity, task, primitive), strict=True):
+        out.append(None if names is None else np.array([lv.states.index(n) for n in names]))
+    return out
+
+
+@pytest.mark.parametrize("activity_known", [True, False])
+def test_a_restart_two_levels_up_explains_a_forbidden_transition(activity_known):
+    """tidy_up, SHIFT throughout and RELSE -> GRMID: SHIFT exits after RELSE, tidy_up
+    exits after SHIFT (SHIFT -> SHIFT is no move of tidy_up), the activity goes
+    tidy_up -> tidy_up, tidy_up starts at SHIFT and SHIFT at GRMID: allowed, nothing
+    added (with the activity unlabelled, some activity allows it).  With tidy_up never
+    entered anew (no self transition, no restart in it) the transition is added."""
+    spec = dbn.read_spec(REPO / "specs" / "three_level_sampling.yaml")
+    prim = ["GRMID", "LIFT", "PUTBK", "RELSE", "GRMID", "LIFT"]
+    activity = ["tidy_up"] * 6 if activity_known else None
+    s = HHMM(spec).structure
+    rows = [three_level_labels(s, activity, ["SHIFT"] * 6, prim)]
+    assert forbidden_moves(s, labelled_moves(s, rows)) == []
+    top = spec["levels"][0]
+    top["transitions"], top["start"] = [[0.2, 0.8], [1.0, 0.0]], [1.0, 0.0]
+    s = HHMM(spec).structure
+    found = forbidden_moves(s, labelled_moves(s, rows))
+    shift, relse, grmid = 2, 6, 0  # the spec's state orders
+    assert [(lm.frame, lm.move) for lm in found] == [(4, Move(2, shift, TRANSITION, relse, grmid))]
+
+
+def test_the_tutorials_three_level_data_adds_no_move():
+    """docs/tutorial_own_hierarchy.md section 7's training data (hhmm simulate --spec
+    three_level_sampling --reps 3 --length 150 --missing 0.02 --seed 1): tidy_up_01
+    holds, at frame 43, an activity tidy_up ending after SHIFT and tidy_up beginning
+    again with SHIFT (RELSE -> GRMID under unchanged labels above); nothing is added."""
+    from models.hhmm.model import from_spec
+
+    model = from_spec(REPO / "specs" / "three_level_sampling.yaml")
+    seqs = model.sample_dataset(3, 150, seed=1, missing=0.02)
+    tidy = next(s.columns for s in seqs if s.name == "tidy_up_01")
+    assert [tidy[c][42:44].tolist() for c in ("activity", "task", "primitive")] == [
+        ["tidy_up", "tidy_up"],
+        ["SHIFT", "SHIFT"],
+        ["RELSE", "GRMID"],
+    ]
+    s = model.structure
+    rows = labels_of(model.levels, model.states, [q.columns for q in seqs])
+    found = labelled_moves(s, rows)
+    assert len(found) > 800  # every frame's moves were read
+    assert forbidden_moves(s, found) == []
+
+
 def test_move_detection_three_levels_and_unlabelled_parents():
     spec = dbn.read_spec(REPO / "specs" / "three_level_example.yaml")
     model = HHMM(spec)

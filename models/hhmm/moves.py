@@ -29,6 +29,18 @@ parent is unlabelled in either frame gives no move (it cannot be attributed to a
 sub-HMM).  A label above that is unknown is taken as unchanged.  A move is reported at
 the first frame after it (``frame t``: between frames t-1 and t; a start at frame 0 is
 at frame 0); frames count from 0, as the engine's.
+
+A move is forbidden (:func:`forbidden_moves`) only if no allowed reading of the labels
+explains it.  Labels cannot tell a state entered anew from one that goes on, so a
+transition i -> j of sub-model k (k's label and every known label above unchanged;
+also a bottom self loop i -> i) that k's sub-model forbids is also read as: k's
+sub-model exits after i (``end[k, i] > 0``), k is entered anew, and k's sub-model starts
+at j (``restart[k, j] > 0``).  k is entered anew (:func:`_anew`) when its parent p's
+sub-model allows the self transition k -> k (``(1 - end[p, k]) trans[p, k, k] > 0``; at
+the top also a finish and restart, with a finish flag), or, below the top, p's
+sub-model exits after k, p is entered anew in turn and its sub-model starts at k again;
+an unknown label above stands for any state.  When the structure allows that reading,
+nothing is added.
 """
 
 from __future__ import annotations
@@ -101,6 +113,10 @@ class LabelledMove:
     move: Move
     sequence: int
     frame: int
+    #: for a transition below the top: the labels of the levels above it (0..level-1)
+    #: at the move, -1 where unknown in both frames (a label known in one frame only is
+    #: taken from it: unknown is unchanged); empty otherwise
+    above: tuple[int, ...] = ()
 
 
 class ForbiddenMoveError(dbn.errors.EvidenceError):
@@ -154,13 +170,14 @@ def labelled_moves(s: HHMMStructure, labels: Sequence[Sequence[np.ndarray | None
         )
         a, b = lab[:, :-1], lab[:, 1:]  # (D, T-1): the pairs of frames (t-1, t), t >= 1
         changed = (a >= 0) & (b >= 0) & (a != b)
+        known = np.where(a >= 0, a, b)  # (D, T-1): each level's label across (t-1, t)
         # per level l: does a known label above l change between t-1 and t?
         above = np.zeros_like(changed)
         if D > 1:
             above[1:] = np.cumsum(changed, axis=0)[:-1] > 0
         frames = np.arange(1, T)
         for l in range(D):
-            found = []  # (frame, order, Move)
+            found = []  # (frame, order, Move[, labels above])
             if lab[l, 0] >= 0 and (l == 0 or lab[l - 1, 0] >= 0):
                 k = 0 if l == 0 else int(lab[l - 1, 0])
                 found.append((0, 1, Move(l, k, START, -1, int(lab[l, 0]))))
@@ -178,9 +195,8 @@ def labelled_moves(s: HHMMStructure, labels: Sequence[Sequence[np.ndarray | None
                 step = keeps & both & ((a[l] != b[l]) | (l == D - 1))
                 for t in frames[step]:
                     k = int(a[l - 1, t - 1])
-                    found.append(
-                        (int(t), 1, Move(l, k, TRANSITION, int(a[l, t - 1]), int(b[l, t - 1])))
-                    )
+                    m = Move(l, k, TRANSITION, int(a[l, t - 1]), int(b[l, t - 1]))
+                    found.append((int(t), 1, m, tuple(known[:l, t - 1].tolist())))
                 for t in frames[ends & (a[l] >= 0)]:
                     found.append(
                         (int(t), 0, Move(l, int(a[l - 1, t - 1]), EXIT, int(a[l, t - 1]), -1))
@@ -189,7 +205,7 @@ def labelled_moves(s: HHMMStructure, labels: Sequence[Sequence[np.ndarray | None
                     found.append(
                         (int(t), 2, Move(l, int(b[l - 1, t - 1]), START, -1, int(b[l, t - 1])))
                     )
-            out.extend((t, l, order, LabelledMove(m, n, t)) for t, order, m in found)
+            out.extend((x[0], l, x[1], LabelledMove(x[2], n, x[0], *x[3:])) for x in found)
     # within a sequence: by frame, then level, then exit / transition / start
     out.sort(key=lambda x: (x[3].sequence, x[0], x[1], x[2]))
     return [x[3] for x in out]
@@ -215,13 +231,53 @@ def _allowed(lv: Level, m: Move, first: bool, top_finish: bool) -> bool:
     return bool(go)
 
 
+def _anew(s: HHMMStructure, l: int, k: int, above: Sequence[int]) -> bool:
+    """Whether state ``k`` of level ``l`` may be left and entered again while the labels
+    of the levels above (``above[:l]``, -1 = unknown: any parent) stay the same: a self
+    transition k -> k of its parent's sub-model (at the top also a finish and restart),
+    or, below the top, the parent's sub-model exiting after k, the parent entered anew
+    (recursively) and its sub-model starting at k again."""
+    lv = s.levels[l]
+    if l == 0:
+        return _allowed(lv, Move(0, 0, TRANSITION, k, k), False, s.top_finish)
+    parents = [above[l - 1]] if above[l - 1] >= 0 else range(s.levels[l - 1].card)
+    for p in parents:
+        if _allowed(lv, Move(l, p, TRANSITION, k, k), False, s.top_finish):
+            return True
+        if (
+            _allowed(lv, Move(l, p, EXIT, k, -1), False, s.top_finish)
+            and _allowed(lv, Move(l, p, START, -1, k), False, s.top_finish)
+            and _anew(s, l - 1, p, above)
+        ):
+            return True
+    return False
+
+
+def _restarted(s: HHMMStructure, lm: LabelledMove) -> bool:
+    """Whether transition i -> j of sub-model k (its parent's label unchanged) is also
+    read as k's sub-model exiting after i, k entered anew (:func:`_anew`) and its
+    sub-model starting at j, and the structure allows that reading."""
+    m = lm.move
+    if m.kind != TRANSITION or m.level == 0 or len(lm.above) != m.level:
+        return False
+    lv = s.levels[m.level]
+    return (
+        _allowed(lv, Move(m.level, m.parent, EXIT, m.source, -1), False, s.top_finish)
+        and _allowed(lv, Move(m.level, m.parent, START, -1, m.target), False, s.top_finish)
+        and _anew(s, m.level - 1, m.parent, lm.above)
+    )
+
+
 def forbidden_moves(s: HHMMStructure, moves: Sequence[LabelledMove]) -> list[LabelledMove]:
     """The labelled moves ``s`` forbids, each once (its first occurrence).
 
-    The self loop of a bottom state that is no child of the sub-model yet is not
-    listed: the move that makes it a child brings it (:func:`widen`)."""
+    A transition i -> j of sub-model k under unchanged labels above is not forbidden
+    when the structure allows reading it as k exiting after i and starting again at j
+    (:func:`_restarted`).  The self loop of a bottom state that is no child of the
+    sub-model yet is not listed: the move that makes it a child brings it
+    (:func:`widen`)."""
     out, seen = [], set()
-    allowed: dict[tuple[Move, bool], bool] = {}  # most moves recur every few frames
+    allowed: dict[tuple, bool] = {}  # most moves recur every few frames
     bottom = s.depth - 1
     for lm in moves:
         m = lm.move
@@ -237,6 +293,11 @@ def forbidden_moves(s: HHMMStructure, moves: Sequence[LabelledMove]) -> list[Lab
         key = (m, lm.frame == 0)
         if key not in allowed:
             allowed[key] = _allowed(lv, m, lm.frame == 0, s.top_finish)
+        if allowed[key]:
+            continue
+        key = (m, lm.above)
+        if key not in allowed:
+            allowed[key] = _restarted(s, lm)
         if not allowed[key]:
             seen.add(m)
             out.append(lm)
