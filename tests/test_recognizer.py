@@ -18,10 +18,12 @@ from models.activity.recognizer import (
     DEFAULT_SPEC,
     Recognizer,
     confusion_matrix,
+    evaluate_levels,
     evaluate_predictions,
     split_by_repetition,
     top_truth,
 )
+from models.activity.report import format_confusion, summary_dict, write_confusion_csv
 
 # ---------------------------------------------------------------------- a tiny world
 TINY = {
@@ -153,11 +155,63 @@ def test_confusion_and_accuracy_definitions():
     assert ev.task_accuracy == pytest.approx(3 / 4)
     assert ev.primitive_accuracy == pytest.approx(5 / 7)
     assert ev.sequence_accuracy == 1.0
-    np.testing.assert_allclose(ev.task_confusion, [[50, 50], [0, 100]])
+    # columns: the scored tasks, then the independent states (none predicted here)
+    np.testing.assert_allclose(ev.task_confusion, [[50, 50, 0, 0], [0, 100, 0, 0]])
     assert ev.summary()["task_labels"] == ["POUR", "DRINK"]
+    assert ev.summary()["task_columns"] == ["POUR", "DRINK", *PAPER_INDEPENDENT]
     assert "POUR" in ev.format_table("task")
     C = confusion_matrix(["a", "b", "x"], ["a", "a", "a"], ["a", "b"])
     assert C.tolist() == [[1, 0], [1, 0]]
+
+
+def test_a_scored_frame_recognised_as_independent_stays_in_its_row(tmp_path):
+    # 4 chore frames: 2 right, 1 recognised as the independent `idle`, 1 as `cook`;
+    # the idle-truth frame is not scored (no row), whatever it is recognised as
+    truths = [{"chore": ["clean", "clean", "clean", "clean", "idle", "cook"]}]
+    preds = [{"levels": {"chore": ["clean", "idle", "clean", "cook", "cook", "cook"]}}]
+    ev = evaluate_levels(
+        truths, preds, {"chore": ["clean", "cook"]}, ["clean"], independent={"chore": ["idle"]}
+    )
+    assert ev.column_labels("chore") == ["clean", "cook", "idle"]
+    assert ev.counts["chore"].tolist() == [[2, 1, 1], [0, 1, 0]]
+    np.testing.assert_allclose(ev.confusion("chore"), [[50, 25, 25], [0, 100, 0]])
+    np.testing.assert_allclose(ev.confusion("chore").sum(axis=1), 100)
+    assert ev.accuracy["chore"] == pytest.approx(3 / 5)  # the idle miss is an error
+    summary = ev.summary()
+    assert summary["columns"]["chore"] == ["clean", "cook", "idle"]
+    assert summary["confusion"]["chore"][0] == [50.0, 25.0, 25.0]
+    head, first = ev.format_table("chore").splitlines()[:2]
+    assert head.split() == ["clean", "cook", "idle"] and first.split()[1:] == [
+        "50.00",
+        "25.00",
+        "25.00",
+    ]
+    table = format_confusion(
+        ev.labels["chore"],
+        ev.confusion("chore"),
+        ev.counts["chore"],
+        columns=ev.column_labels("chore"),
+    )
+    assert table.splitlines()[0].split()[:3] == ["clean", "cook", "idle"]
+    assert table.splitlines()[1].split() == ["clean", "50.00", "25.00", "25.00", "4", "50.0"]
+    summary_json = summary_dict(ev)
+    assert summary_json["per_class_accuracy"]["chore"] == {"clean": 0.5, "cook": 1.0}
+    write_confusion_csv(
+        tmp_path / "c.csv",
+        ev.labels["chore"],
+        ev.counts["chore"],
+        "{:d}",
+        ev.column_labels("chore"),
+    )
+    assert (tmp_path / "c.csv").read_text().splitlines() == [
+        "truth \\ recognised,clean,cook,idle",
+        "clean,2,1,1",
+        "cook,0,1,0",
+    ]
+    # without independent states the matrix is square, as before
+    assert evaluate_levels(truths, preds, {"chore": ["clean", "cook"]}, ["clean"]).counts[
+        "chore"
+    ].shape == (2, 2)
 
 
 def test_bad_top_option():
@@ -446,7 +500,9 @@ def test_paper_protocol_on_the_simulator(tmp_path):
     ev = rec.evaluate(test)
     assert ev.primitive_accuracy > 0.4
     assert ev.task_accuracy > 0.3
-    assert ev.task_confusion.shape == (8, 8)
+    assert ev.task_confusion.shape == (8, 10)  # 8 tasks, then recognised APPRH, RETRT
+    assert ev.column_labels("task")[8:] == ["APPRH", "RETRT"]
+    np.testing.assert_allclose(ev.task_confusion.sum(axis=1), 100, atol=1e-9)
     assert ev.primitive_confusion.shape == (19, 19)
 
 

@@ -108,13 +108,23 @@ def test_sequence_observation_keys():
 
 
 def test_top_level_keys_are_the_ones_read():
-    # the parser keeps keys it does not read in `extra` (it refuses none): the
-    # documented keys other than the recogniser's sequence_observations are read
+    # the parser refuses an unknown top-level key and keeps only the recogniser's
+    # sequence_observations in `extra`: the other documented keys are read
     documented_keys = keys_in(documented()["spec"])
+    assert accepted(lambda s: s.update(zzz=1)) == documented_keys
     spec = copy.deepcopy(BASE)
     spec.update(name="n", description="d")
     assert set(spec) == documented_keys
     assert set(dbn.load(spec).structure.extra) == {"sequence_observations"}
+
+
+def test_a_misspelt_top_level_key_is_refused_at_that_key():
+    spec = copy.deepcopy(BASE)
+    spec["sequence_observation"] = spec.pop("sequence_observations")
+    with pytest.raises(dbn.errors.SpecError, match="unknown key") as info:
+        Recognizer(spec)
+    assert info.value.path == "sequence_observation"
+    assert "'sequence_observations'" in str(info.value)
 
 
 def test_the_complete_example_loads():

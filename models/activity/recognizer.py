@@ -231,17 +231,28 @@ def split_by_repetition(
 
 
 def confusion_matrix(
-    truth: Iterable[str | None], predicted: Iterable[str | None], labels: Sequence[str]
+    truth: Iterable[str | None],
+    predicted: Iterable[str | None],
+    labels: Sequence[str],
+    columns: Sequence[str] | None = None,
 ) -> np.ndarray:
-    """Counts C[i, j] of frames with truth ``labels[i]`` predicted ``labels[j]``
-    (frames whose truth is not in ``labels`` are skipped)."""
-    index = {lab: i for i, lab in enumerate(labels)}
-    C = np.zeros((len(labels), len(labels)), dtype=np.int64)
+    """Counts C[i, j] of frames with truth ``labels[i]`` predicted ``columns[j]``,
+    shape (len(labels), len(columns)).
+
+    ``columns`` (default ``labels``) starts with ``labels`` and may add more
+    predictions (a level's independent states), so that a scored frame recognised as
+    one of them stays in its row; frames whose truth is not in ``labels`` are skipped,
+    and a prediction in no column counts in no cell.
+    """
+    columns = list(labels) if columns is None else list(columns)
+    if columns[: len(labels)] != list(labels):
+        raise ValueError(f"columns {columns} do not start with the labels {list(labels)}")
+    rows = {lab: i for i, lab in enumerate(labels)}
+    cols = {lab: j for j, lab in enumerate(columns)}
+    C = np.zeros((len(labels), len(columns)), dtype=np.int64)
     for t, p in zip(truth, predicted, strict=True):
-        if t in index and p in index:
-            C[index[t], index[p]] += 1
-        elif t in index:  # predicted outside the label set: counts as an error only
-            C[index[t], index[t]] += 0
+        if t in rows and p in cols:
+            C[rows[t], cols[p]] += 1
     return C
 
 
@@ -259,9 +270,10 @@ class Evaluation:
     levels : list of str
         The levels, top to bottom, under the spec's names.
     labels : dict of str -> list of str
-        Row/column order of each level's matrix (its states less its independent ones).
-    counts : dict of str -> ndarray of int, shape (K, K)
-        Confusion counts per level (truth rows, prediction columns).
+        Row order of each level's matrix (its states less its independent ones: the
+        scored states), and its first K columns.
+    counts : dict of str -> ndarray of int, shape (K, K + I)
+        Confusion counts per level (truth rows, prediction columns ``columns[level]``).
     accuracy : dict of str -> float
         Frame-level accuracy per level in [0, 1], over the labelled frames whose truth
         is one of ``labels[level]`` (NaN where there are none).
@@ -272,6 +284,10 @@ class Evaluation:
     per_sequence : list of dict
         Name, true and predicted task of each test sequence (keys ``name``, the top
         level's name, ``predicted``).
+    columns : dict of str -> list of str
+        Column order of each level's matrix: ``labels[level]`` then the level's I
+        independent states (a scored frame recognised as one of them is an error of
+        its row); a level not given has ``labels[level]`` (see :meth:`column_labels`).
 
     The paper's names stay as properties: ``task_*`` is the top level, ``primitive_*``
     the bottom one.
@@ -284,9 +300,14 @@ class Evaluation:
     viterbi_accuracy: dict[str, float]
     sequence_accuracy: float
     per_sequence: list[dict[str, Any]] = field(default_factory=list)
+    columns: dict[str, list[str]] = field(default_factory=dict)
+
+    def column_labels(self, level: str) -> list[str]:
+        """A level's matrix columns: its scored states, then its independent ones."""
+        return list(self.columns.get(level, self.labels[level]))
 
     def confusion(self, level: str) -> np.ndarray:
-        """A level's confusion matrix as row-normalised percentages."""
+        """A level's confusion matrix as row-normalised percentages, shape (K, K + I)."""
         return _percent(self.counts[level])
 
     @property
@@ -346,6 +367,7 @@ class Evaluation:
             "viterbi_accuracy": dict(self.viterbi_accuracy),
             "sequence_accuracy": self.sequence_accuracy,
             "labels": {lv: list(self.labels[lv]) for lv in self.levels},
+            "columns": {lv: self.column_labels(lv) for lv in self.levels},
             "confusion": {lv: self.confusion(lv).round(2).tolist() for lv in self.levels},
         }
         if self.paper_levels:
@@ -353,6 +375,7 @@ class Evaluation:
                 out[f"{lv}_accuracy"] = self.accuracy[lv]
                 out[f"viterbi_{lv}_accuracy"] = self.viterbi_accuracy[lv]
                 out[f"{lv}_labels"] = list(self.labels[lv])
+                out[f"{lv}_columns"] = self.column_labels(lv)
                 out[f"{lv}_confusion"] = out["confusion"][lv]
         out["per_sequence"] = self.per_sequence
         return out
@@ -365,14 +388,16 @@ class Evaluation:
         else:
             level = {"task": self.levels[0], "primitive": self.levels[-1]}[which]
         labels, M = self.labels[level], self.confusion(level)
-        width = max(7, max(len(x) for x in labels) + 1)
-        lines = [" " * width + "".join(f"{x:>{width}}" for x in labels)]
+        columns = self.column_labels(level)
+        width = max(7, max(len(x) for x in columns) + 1)
+        lines = [" " * width + "".join(f"{x:>{width}}" for x in columns)]
         for lab, row in zip(labels, M, strict=True):
             lines.append(f"{lab:<{width}}" + "".join(f"{v:>{width}.2f}" for v in row))
         return "\n".join(lines)
 
 
 def _accuracy(C: np.ndarray, n_frames: int) -> float:
+    # C is (K, K + I): its diagonal is the K scored states' right frames
     return float(np.trace(C) / n_frames) if n_frames else float("nan")
 
 
@@ -827,6 +852,7 @@ class Recognizer:
             [self.sequence_label(s) for s in seqs],
             [s.get("name") for s in seqs],
             top_key=self.top_level,
+            independent={lv: self.independent(lv) for lv in self.model.levels},
         )
 
 
@@ -837,6 +863,7 @@ def evaluate_levels(
     sequence_truth: Sequence[str | None],
     names: Sequence[str | None] | None = None,
     top_key: str | None = None,
+    independent: Mapping[str, Sequence[str]] | None = None,
 ) -> Evaluation:
     """Confusion matrices and accuracies of every level from per-frame predictions.
 
@@ -854,10 +881,19 @@ def evaluate_levels(
     names : sequence of (str or None), optional
     top_key : str, optional
         Key of the true task in ``per_sequence`` (default the first level's name).
+    independent : mapping level -> sequence of str, optional
+        Each level's independent states: extra columns after ``labels[level]``, so
+        that a scored frame recognised as one of them shows in its row (which then
+        sums to 100 %) instead of vanishing from the matrix.
     """
     levels = list(labels)
     labels = {lv: list(labels[lv]) for lv in levels}
-    counts = {lv: np.zeros((len(labels[lv]),) * 2, dtype=np.int64) for lv in levels}
+    independent = independent or {}
+    columns = {
+        lv: labels[lv] + [s for s in independent.get(lv, ()) if s not in labels[lv]]
+        for lv in levels
+    }
+    counts = {lv: np.zeros((len(labels[lv]), len(columns[lv])), dtype=np.int64) for lv in levels}
     vcounts = {lv: c.copy() for lv, c in counts.items()}
     frames = dict.fromkeys(levels, 0)
     vframes = dict.fromkeys(levels, 0)
@@ -871,10 +907,10 @@ def evaluate_levels(
                 continue
             n = sum(x in labels[lv] for x in t)
             if lv in p.get("levels", {}):
-                counts[lv] += confusion_matrix(t, p["levels"][lv], labels[lv])
+                counts[lv] += confusion_matrix(t, p["levels"][lv], labels[lv], columns[lv])
                 frames[lv] += n
             if lv in (p.get("viterbi") or {}):
-                vcounts[lv] += confusion_matrix(t, p["viterbi"][lv], labels[lv])
+                vcounts[lv] += confusion_matrix(t, p["viterbi"][lv], labels[lv], columns[lv])
                 vframes[lv] += n
         guess = p.get("sequence_task")
         right += int(seq_truth is not None and guess == seq_truth)
@@ -888,6 +924,7 @@ def evaluate_levels(
         {lv: _accuracy(vcounts[lv], vframes[lv]) for lv in levels},
         right / n if n else float("nan"),
         per_sequence,
+        columns,
     )
 
 
@@ -926,4 +963,5 @@ def evaluate_predictions(
         {"task": list(task_labels), "primitive": list(primitive_labels)},
         seq_truth,
         [s.get("name") for s in seqs],
+        independent={"task": independent},
     )

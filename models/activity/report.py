@@ -143,25 +143,31 @@ def format_confusion(
     percent: np.ndarray,
     counts: np.ndarray,
     paper: Mapping[str, float] | None = None,
+    columns: Sequence[str] | None = None,
 ) -> str:
     """A confusion matrix as the paper prints it, plus frame count and accuracy columns.
 
     Parameters
     ----------
     labels : sequence of str, length K
-    percent : ndarray, shape (K, K)
+        The rows (truth), and the first K columns.
+    percent : ndarray, shape (K, C)
         Row-normalised percentages (rows: truth, columns: recognised).
-    counts : ndarray, shape (K, K)
+    counts : ndarray, shape (K, C)
         The frame counts behind them.
     paper : mapping, optional
         The paper's per-class accuracy (percent), printed in a last column.
+    columns : sequence of str, length C >= K, optional
+        The column labels (default ``labels``): the scored states, then the level's
+        independent ones.
 
     Returns
     -------
     str
     """
-    width = max(7, max(len(x) for x in labels) + 1)
-    head = " " * width + "".join(f"{x:>{width}}" for x in labels) + f"{'frames':>8}"
+    columns = list(labels) if columns is None else list(columns)
+    width = max(7, max(len(x) for x in columns) + 1)
+    head = " " * width + "".join(f"{x:>{width}}" for x in columns) + f"{'frames':>8}"
     head += "    ours" + ("   paper" if paper else "")
     lines = [head]
     for i, lab in enumerate(labels):
@@ -176,13 +182,18 @@ def format_confusion(
 
 
 def write_confusion_csv(
-    path: str | os.PathLike, labels: Sequence[str], matrix: np.ndarray, fmt: str = "{:.2f}"
+    path: str | os.PathLike,
+    labels: Sequence[str],
+    matrix: np.ndarray,
+    fmt: str = "{:.2f}",
+    columns: Sequence[str] | None = None,
 ) -> None:
-    """One row per true class: ``truth, <recognised label>..., frames``."""
+    """One row per true class (``labels``): ``truth, <recognised label>...``, the
+    recognised labels being ``columns`` (default ``labels``; matrix shape (K, C))."""
     matrix = np.asarray(matrix)
     buf = io.StringIO(newline="")
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["truth \\ recognised", *labels])
+    w.writerow(["truth \\ recognised", *(labels if columns is None else columns)])
     for lab, row in zip(labels, matrix, strict=True):
         w.writerow([lab, *(fmt.format(v) for v in row)])
     with atomic_file(path) as fh:
@@ -199,6 +210,7 @@ def plot_confusion(
     title: str,
     what: str = "task",
     counts: np.ndarray | None = None,
+    columns: Sequence[str] | None = None,
 ) -> None:
     """A row-normalised confusion matrix as an annotated heat map (PNG).
 
@@ -206,23 +218,28 @@ def plot_confusion(
     ----------
     path : path
     labels : sequence of str, length K
-    percent : ndarray, shape (K, K)
+        The rows (truth), and the first K columns.
+    percent : ndarray, shape (K, C)
         Rows: truth; columns: recognised; each row sums to 100 (or 0 if unseen).
     title : str
     what : str
         Names the axes ("true task", "recognised task").
-    counts : ndarray, shape (K, K), optional
+    counts : ndarray, shape (K, C), optional
         Frame counts: each row's total is shown next to its label, and rows without
         test frames are greyed out (0 % there means "not tested", not "never right").
+    columns : sequence of str, length C >= K, optional
+        The column labels (default ``labels``): the scored states, then the level's
+        independent ones.
     """
-    k = len(labels)
+    columns = list(labels) if columns is None else list(columns)
+    k, c = len(labels), len(columns)
     size = max(5.0, 0.5 * k + 2.5)
-    fig = _figure(size + 1.2, size)
+    fig = _figure(size + 1.2 + 0.5 * (c - k), size)
     ax = fig.add_subplot()
     im = ax.imshow(percent, cmap="Blues", vmin=0, vmax=100, aspect="equal")
     font = 9 if k <= 10 else 7
     for i in range(k):
-        for j in range(k):
+        for j in range(c):
             v = percent[i, j]
             if v >= 0.5:
                 ax.text(
@@ -234,7 +251,7 @@ def plot_confusion(
                     fontsize=font,
                     color="white" if v > 55 else "black",
                 )
-    ax.set_xticks(range(k), labels, rotation=60, ha="right", rotation_mode="anchor", fontsize=9)
+    ax.set_xticks(range(c), columns, rotation=60, ha="right", rotation_mode="anchor", fontsize=9)
     rows = None if counts is None else np.asarray(counts).sum(axis=1)
     ylabels = (
         list(labels) if rows is None else [f"{a} ({n})" for a, n in zip(labels, rows, strict=True)]
@@ -244,7 +261,7 @@ def plot_confusion(
         for i in np.flatnonzero(rows == 0):
             ax.axhspan(i - 0.5, i + 0.5, color="#dddddd", zorder=2)
             ax.text(
-                (k - 1) / 2, i, "no test frames", ha="center", va="center", fontsize=8, zorder=3
+                (c - 1) / 2, i, "no test frames", ha="center", va="center", fontsize=8, zorder=3
             )
     ax.set_xlabel(f"recognised {what}", fontsize=10)
     ax.set_ylabel(f"true {what}" + (" (frames)" if rows is not None else ""), fontsize=10)
@@ -609,8 +626,11 @@ def write_report(
         pictures = False
     files = []
     for lv in ev.levels:
-        write_confusion_csv(folder / f"{lv}_confusion.csv", ev.labels[lv], ev.confusion(lv))
-        write_confusion_csv(folder / f"{lv}_counts.csv", ev.labels[lv], ev.counts[lv], "{:d}")
+        cols = ev.column_labels(lv)
+        write_confusion_csv(
+            folder / f"{lv}_confusion.csv", ev.labels[lv], ev.confusion(lv), columns=cols
+        )
+        write_confusion_csv(folder / f"{lv}_counts.csv", ev.labels[lv], ev.counts[lv], "{:d}", cols)
         files += [f"{lv}_confusion.csv", f"{lv}_counts.csv"]
     timelines: list[str] = []
     if pictures:
@@ -630,6 +650,7 @@ def write_report(
                 title,
                 lv,
                 ev.counts[lv],
+                ev.column_labels(lv),
             )
             files.append(f"{lv}_confusion.png")
         if model_to_draw is not None:

@@ -452,7 +452,10 @@ def _print_tables(ev, out=None) -> None:
             title = f"{lv} (rows: true {lv}, columns: recognised; % of the row's frames)"
             diagonal = None
         print(title, file=out)
-        print(format_confusion(ev.labels[lv], ev.confusion(lv), ev.counts[lv], diagonal), file=out)
+        table = format_confusion(
+            ev.labels[lv], ev.confusion(lv), ev.counts[lv], diagonal, ev.column_labels(lv)
+        )
+        print(table, file=out)
         print(file=out)
 
     def pct(x):

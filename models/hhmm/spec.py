@@ -58,6 +58,12 @@ def finish_node(level: str) -> str:
     return f"F_{level}"
 
 
+# The top-level keys parse_spec reads, and those it keeps unread in ``extra`` for
+# the layers above it (the recogniser's and the sampler's sequence observations).
+_TOP_KEYS = ("kind", "name", "description", "levels", "observations")
+PASS_THROUGH = ("sequence_observations",)
+
+
 @dataclass
 class HHMMStructure:
     """A validated ``kind: hhmm`` spec.
@@ -70,7 +76,8 @@ class HHMMStructure:
         Whether the top level has a finish flag F^1 (then ``levels[0].end`` is set).
     name, description : str or None
     extra : dict
-        Unknown top-level keys kept verbatim (``recognizer`` options and the like).
+        The pass-through top-level keys (``PASS_THROUGH``: ``sequence_observations``),
+        kept verbatim for the recogniser and the sampler; other unknown keys are refused.
     """
 
     levels: list[Level]
@@ -116,6 +123,12 @@ def parse_spec(spec: Mapping[str, Any], source: str | None = None) -> HHMMStruct
     """
     ctx = _Ctx(source)
     spec = ctx.mapping(spec, "")
+    # a misspelt key (``sequence_observation:``) must not be dropped silently;
+    # sequence_observations is read by the recogniser, not here (it stays in ``extra``)
+    allowed = sorted({*_TOP_KEYS, *PASS_THROUGH})
+    for key in spec:
+        if str(key) not in allowed:
+            ctx.fail(str(key), f"unknown key (expected one of {allowed})")
     if spec.get("kind", "hhmm") != "hhmm":
         ctx.fail("kind", f"expected 'hhmm', got {spec.get('kind')!r}")
     raw_levels = spec.get("levels")
@@ -149,8 +162,7 @@ def parse_spec(spec: Mapping[str, Any], source: str | None = None) -> HHMMStruct
         if key in taken:
             ctx.fail(f"observations.{key}", "name already used by a level or a finish flag")
         observations.append(_parse_observation(ctx, key, raw, f"observations.{key}", levels))
-    known = {"kind", "name", "description", "levels", "observations"}
-    extra = {k: v for k, v in spec.items() if k not in known}
+    extra = {k: v for k, v in spec.items() if k in PASS_THROUGH}
     return HHMMStructure(
         levels, observations, finish, spec.get("name"), spec.get("description"), extra
     )
