@@ -276,14 +276,21 @@ def test_demo_prints_tables_and_writes_the_report(demo):
         c = np.array(summary[f"{name}_counts"])
         majority = c.sum(axis=1).max() / c.sum()
         assert summary[f"{name}_accuracy"] > majority + 0.3, (name, summary[f"{name}_accuracy"])
-    assert np.array(summary["task_confusion"]).shape == (8, 8)
+    # rows: the 8 tasks; columns: the 8 tasks, then the independent APPRH and RETRT
+    assert np.array(summary["task_confusion"]).shape == (8, 10)
+    assert summary["task_columns"] == [*summary["task_labels"], "APPRH", "RETRT"]
+    task_counts = np.array(summary["task_counts"])
+    np.testing.assert_allclose(
+        np.array(summary["task_confusion"]).sum(axis=1)[task_counts.sum(axis=1) > 0], 100, atol=0.1
+    )
     assert np.array(summary["primitive_counts"]).shape == (19, 19)
     md = (out / "report.md").read_text()
     for link in ("task_confusion.png", "timelines/pour_02.png", "dbn.png", "summary.json"):
         assert f"({link})" in md
     with open(out / "task_confusion.csv") as fh:
         rows = list(csv.reader(fh))
-    assert rows[0][1:] == summary["task_labels"]
+    assert rows[0][1:] == summary["task_columns"]
+    assert [r[0] for r in rows[1:]] == summary["task_labels"]
     np.testing.assert_allclose(
         [[float(x) for x in r[1:]] for r in rows[1:]], summary["task_confusion"], atol=0.01
     )
@@ -298,6 +305,23 @@ def test_demo_model_streams_online(demo):
     assert len(lines) == T + 2  # a header, one line per frame, a summary
     assert lines[1].split()[0] == "0.00s" and "APPRH/APPRH" in lines[1]
     assert "frames/s" in lines[-1] and "online primitive accuracy" in lines[-1]
+
+
+def test_stream_columns_stay_aligned_with_long_state_names():
+    from models.cli.stream import _belief, _width
+
+    states = ["idle", "water_the_plants", "wipe_table"]
+    width = _width(states)
+    shown = [
+        _belief(np.array(p), states, *width)
+        for p in ([0.9, 0.1, 0.0], [0.0, 0.7, 0.3], [0.2, 0.0, 0.8], [0.0, 0.0, 1.0])
+    ]
+    assert len({len(x) for x in shown}) == 1  # every line as wide: the next column aligned
+    n = len("water_the_plants")  # the best state's probability in one column too
+    assert [x[n : n + 5] for x in shown] == [" 0.90", " 0.70", " 0.80", " 1.00"]
+    assert shown[1].startswith("water_the_plants 0.70 (wipe_table 0.30)")
+    # short names keep the former widths
+    assert _width(["rest", "reach"]) == (8, 26)
 
 
 def test_train_then_evaluate_on_users_data(trained, user_data, tmp_path):

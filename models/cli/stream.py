@@ -28,7 +28,8 @@ def _cmd_stream(args) -> int:
     frames = replay(args.file, realtime=not args.no_wait, speed=args.speed)
     right = {lv: [0, 0] for lv in levels}
     spent, n = 0.0, 0
-    print(f"{'time':>8}  " + " ".join(f"{lv:<26}" for lv in levels) + " truth")
+    width = {lv: _width(states[lv]) for lv in levels}
+    print(f"{'time':>8}  " + " ".join(f"{lv:<{width[lv][1]}}" for lv in levels) + " truth")
     for i, frame in frames:
         # the label columns named after the levels are the truth, not evidence
         labels = {lv: [frame.pop(lv, None)] for lv in levels}
@@ -47,7 +48,7 @@ def _cmd_stream(args) -> int:
                 right[lv][1] += 1
         if i % args.every == 0:
             shown = "/".join(str(truth[lv]) for lv in levels) if any(truth.values()) else ""
-            beliefs_shown = " ".join(_belief(beliefs[lv], states[lv]) for lv in levels)
+            beliefs_shown = " ".join(_belief(beliefs[lv], states[lv], *width[lv]) for lv in levels)
             print(f"{i / fps:>7.2f}s  {beliefs_shown} {shown}", flush=True)
     summary = f"streamed {n} frames; recognition {n / spent:.0f} frames/s" if spent else ""
     for lv in levels:
@@ -58,10 +59,21 @@ def _cmd_stream(args) -> int:
     return EXIT_OK
 
 
-def _belief(p: np.ndarray, states: Sequence[str]) -> str:
-    """``BEST 0.97 (SECOND 0.02)``: the filtered belief's two most probable states."""
+def _width(states: Sequence[str]) -> tuple[int, int]:
+    """(name, column) widths of a level's belief column, sized from its longest state
+    name so that the columns stay aligned (at least 8 and 26, the widths of short names).
+    """
+    longest = max(len(str(s)) for s in states)
+    name = max(8, longest)
+    # "BEST" padded, " 0.97", " (", the second name, " 0.02)"
+    return name, max(26, name + 5 + 2 + longest + 6)
+
+
+def _belief(p: np.ndarray, states: Sequence[str], name: int = 8, column: int = 26) -> str:
+    """``BEST 0.97 (SECOND 0.02)``: the filtered belief's two most probable states,
+    the best one's name padded to ``name`` characters, the whole to ``column``."""
     order = np.argsort(p)[::-1]
-    text = f"{states[int(order[0])]:<8} {p[order[0]]:4.2f}"
+    text = f"{states[int(order[0])]:<{name}} {p[order[0]]:4.2f}"
     if len(p) > 1:
         text += f" ({states[int(order[1])]} {p[order[1]]:.2f})"
-    return f"{text:<26}"
+    return f"{text:<{column}}"
