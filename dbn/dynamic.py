@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import os
+from collections import deque
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -353,9 +354,12 @@ class DynamicBayesianNetwork:
             return out, (float(lp[0]) if single else lp)
         return out
 
-    def online(self) -> OnlineFilter:
-        """A streaming filter: ``step(frame) -> {node: (card,)}`` in O(1) memory."""
-        return OnlineFilter(self)
+    def online(self, lag: int = 0) -> OnlineFilter:
+        """A streaming filter: ``step(frame) -> {node: (card,)}`` in O(1) memory; with
+        ``lag=L`` frames the fixed-lag smoothed beliefs about frame t - L (None for the
+        first L frames; :meth:`OnlineFilter.flush` gives the last L at the end) in O(L)
+        memory and O(L) work per frame (see :class:`OnlineFilter`)."""
+        return OnlineFilter(self, lag)
 
     # -------------------------------------------------------------- sampling
     def sample(self, n: int, length: int | Sequence[int], seed: int | None = None) -> list[dict]:
@@ -541,16 +545,39 @@ class DynamicBayesianNetwork:
 
 
 class OnlineFilter:
-    """Streaming filtering: one frame at a time, O(1) memory.
+    """Streaming filtering and fixed-lag smoothing: one frame at a time.
 
-    ``step(frame)`` takes ``{node: value}`` for the current frame (missing nodes
-    unobserved) and returns P(X_t | y_{1:t}) for every discrete node; ``log_likelihood``
-    accumulates log P(y_{1:t}).  Equal to :meth:`DynamicBayesianNetwork.filter`.
+    ``step(frame)`` takes ``{node: value}`` for the current frame t (missing nodes
+    unobserved); ``log_likelihood`` accumulates log P(y_{1:t}).
+
+    With ``lag=0`` it returns P(X_t | y_{1:t}) for every discrete node, equal to
+    :meth:`DynamicBayesianNetwork.filter`, in O(1) memory.
+
+    With ``lag=L > 0`` it returns P(X_{t-L} | y_{1:t}) (frames counted from 0): the
+    beliefs about the frame L frames back, given every frame so far, equal to
+    :meth:`DynamicBayesianNetwork.predict_proba` of the prefix y_{0:t} at frame t - L.
+    For the first L frames (t < L) there is no such frame yet and ``step`` returns
+    None.  :meth:`flush` returns the beliefs of the frames not yet returned (the last
+    L, or all of them for a stream shorter than L + 1 frames), smoothed on everything
+    seen: at the end of a stream, the smoothed beliefs of its last L frames.
+
+    Memory is O(L), independent of the stream's length: a window of the last L + 1
+    frames, each kept as its step's inputs (its likelihood factors and evidence) and
+    the normalised log alpha_{s-1} carried into it.  Each step runs a backward pass
+    over the window (Murphy 2002, sec. 3.4, restricted to the window): beta over the
+    newest frame's interface is 1, each earlier frame's beta is the Shafer-Shenoy
+    message of the later frame's 1.5-slice tree towards its alpha factor, and the
+    oldest frame's tree, with its alpha_{t-L-1} and beta_{t-L} entered, gives its
+    smoothed beliefs.  O(L) calibrations per frame, all in the log domain like the
+    filter (so no underflow certificate is needed, see :mod:`dbn.interface`).
     """
 
-    def __init__(self, dbn: DynamicBayesianNetwork):
+    def __init__(self, dbn: DynamicBayesianNetwork, lag: int = 0):
+        if isinstance(lag, bool) or not isinstance(lag, int | np.integer) or lag < 0:
+            raise ParameterError(f"lag: expected a number of frames >= 0, got {lag!r}")
         self.dbn = dbn
         self.engine = dbn.engine
+        self.lag = int(lag)
         self.reset()
 
     def reset(self) -> None:
@@ -558,9 +585,20 @@ class OnlineFilter:
         self.log_alpha = None
         self.log_likelihood = 0.0
         self._tables = self.engine.tables()
+        #: the last lag + 1 frames (oldest first): (inputs, t_local, log alpha carried
+        #: into the frame (1, *I_shape) or None at the stream's first frame)
+        self._window: deque = deque(maxlen=self.lag + 1)
+        #: the newest frame's calibration (fully calibrated): its backward message
+        self._last_cal = None
 
-    def step(self, frame: Mapping[str, Any]) -> dict[str, np.ndarray]:
-        """Absorb one frame; returns the filtered beliefs {node: (card,)}."""
+    @property
+    def window(self) -> int:
+        """Number of frames held (at most lag + 1; 0 with ``lag=0``)."""
+        return len(self._window)
+
+    def step(self, frame: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
+        """Absorb one frame; returns the beliefs {node: (card,)} about frame
+        t - lag (None while t < lag)."""
         eng = self.engine
         t_local = 0 if self.t == 0 else 1
         seq = {}
@@ -580,18 +618,55 @@ class OnlineFilter:
         batch = encode_batch(self.dbn, [seq])
         inputs = StepInputs(*self._tables, eng.likelihoods(batch), eng.evidence(batch))
         beliefs = self.dbn.hidden_nodes
-        full = any(v not in eng.interface for v in beliefs)
+        # the backward pass needs the newest tree's message towards its alpha factor
+        full = self.lag > 0 or any(v not in eng.interface for v in beliefs)
+        carried = self.log_alpha
         # the log domain throughout: one sequence, and no later pass to certify it
-        cal, self.log_alpha, log_c = eng.log_step(inputs, t_local, 1, self.log_alpha, full)
+        cal, self.log_alpha, log_c = eng.log_step(inputs, t_local, 1, carried, full)
         eng._check(log_c, t_local, batch)
         self.log_likelihood += float(log_c[0])
-        out = {
-            v: np.exp(
-                marginal_of_log(self.log_alpha, eng.interface, v)
-                if v in eng.interface
-                else cal.belief((v,))
-            )[0]
-            for v in beliefs
-        }
         self.t += 1
-        return out
+        if self.lag == 0:
+            return {
+                v: np.exp(
+                    marginal_of_log(self.log_alpha, eng.interface, v)
+                    if v in eng.interface
+                    else cal.belief((v,))
+                )[0]
+                for v in beliefs
+            }
+        self._window.append((inputs, t_local, carried))
+        self._last_cal = cal
+        if self.t <= self.lag:
+            return None
+        return self._backward(0, 1)[0]
+
+    def flush(self) -> list[dict[str, np.ndarray]]:
+        """The beliefs {node: (card,)} of the frames ``step`` has not returned yet
+        (frames max(0, t - lag) .. t - 1 after t frames), oldest first, each smoothed
+        on every frame seen: the smoothed beliefs of the stream's last ``lag`` frames.
+        Empty with ``lag=0``.  The stream may go on afterwards."""
+        if not self._window:
+            return []
+        first = max(0, len(self._window) - self.lag)
+        return self._backward(first, len(self._window) - first)
+
+    def _backward(self, first: int, count: int) -> list[dict[str, np.ndarray]]:
+        """Smoothed beliefs of the window's frames first .. first + count - 1, by a
+        backward pass from the newest frame down to ``first``."""
+        eng = self.engine
+        out = []
+        log_beta = None
+        for j in range(len(self._window) - 1, first - 1, -1):
+            inputs, t_local, carried = self._window[j]
+            sl = eng.slice0 if t_local == 0 else eng.slice1
+            if log_beta is None:  # the newest frame: beta = 1, its forward calibration
+                cal = self._last_cal
+            else:
+                sl, factors = eng.factors(inputs, t_local, 1, carried, log_beta, log=True)
+                cal = sl.tree.calibrate_log(factors, 1, full=True)
+            if j < first + count:
+                out.append({v: np.exp(cal.belief((v,)))[0] for v in self.dbn.hidden_nodes})
+            if j > first:
+                log_beta = cal.belief(sl.I_prev, exclude=(sl.alpha_index,))
+        return out[::-1]

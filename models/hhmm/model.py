@@ -433,9 +433,11 @@ class HHMM:
 
         return sample_dataset(self, reps, length, seed, missing, progress, source=self.source)
 
-    def online(self) -> OnlineHHMM:
-        """A streaming recogniser: ``step(frame) -> {level: (card,)}`` filtered beliefs."""
-        return OnlineHHMM(self)
+    def online(self, lag: int = 0) -> OnlineHHMM:
+        """A streaming recogniser: ``step(frame) -> {level: (card,)}`` filtered beliefs;
+        with ``lag=L`` frames the fixed-lag smoothed beliefs about frame t - L (None for
+        the first L frames; ``flush()`` gives the last L; see :class:`dbn.OnlineFilter`)."""
+        return OnlineHHMM(self, lag)
 
     # ------------------------------------------------------------------ data
     def to_spec(self) -> dict[str, Any]:
@@ -665,22 +667,38 @@ class HHMM:
 
 
 class OnlineHHMM:
-    """Frame-by-frame recognition: causal features, then the engine's online filter."""
+    """Frame-by-frame recognition: causal features, then the engine's online filter
+    (fixed-lag smoother with ``lag`` > 0 frames: :class:`dbn.OnlineFilter`)."""
 
-    def __init__(self, model: HHMM):
+    def __init__(self, model: HHMM, lag: int = 0):
         self.model = model
         self._features = model.features.online()
-        self._filter = model.dbn.online()
+        self._filter = model.dbn.online(lag)
+        self.lag = self._filter.lag
 
-    def step(self, frame: Mapping[str, Any]) -> dict[str, np.ndarray]:
-        """Filtered beliefs ``{level or flag: (card,)}`` after one frame of data."""
+    @property
+    def window(self) -> int:
+        """Frames held by the fixed-lag window (at most lag + 1)."""
+        return self._filter.window
+
+    def flush(self) -> list[dict[str, np.ndarray]]:
+        """Beliefs ``{level or flag: (card,)}`` of the frames :meth:`step` has not
+        returned yet (the last ``lag``), oldest first, smoothed on every frame seen."""
+        return [self._named(b) for b in self._filter.flush()]
+
+    def _named(self, beliefs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {k: np.asarray(beliefs[k]) for k in self.model._hidden_names() if k in beliefs}
+
+    def step(self, frame: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
+        """Beliefs ``{level or flag: (card,)}`` after one frame of data: filtered, or
+        with ``lag`` > 0 about the frame ``lag`` frames back (None before it exists)."""
         ev: dict[str, Any] = {}
         for name in self.model.levels + self.model.finish_flags:
             if name in frame and frame[name] is not None:
                 ev[name] = int(discrete_indices([frame[name]], self.model.states(name), name)[0])
         ev.update(self._features.step(frame))
         beliefs = self._filter.step(ev)
-        return {k: np.asarray(beliefs[k]) for k in self.model._hidden_names() if k in beliefs}
+        return None if beliefs is None else self._named(beliefs)
 
 
 def _rows(matrix: np.ndarray, labels: list[str]) -> list[list[float]] | dict[str, dict]:
