@@ -912,3 +912,44 @@ def test_the_em_summary_names_nodes_from_the_warnings_attribute(caplog):
             warnings.warn(dbn.cpds.DegenerateEMWarning("a 'quoted' text", node="obj"), stacklevel=1)
     line = next(r.getMessage() for r in caplog.records if "regularised" in r.getMessage())
     assert "2 times" in line and "(hand, obj)" in line
+
+
+def test_stream_with_a_lag_prints_smoothed_beliefs_of_every_frame_once(demo):
+    """--lag 0.2: every frame's line once, with its index, the belief about it given
+    0.2 s more (the last ones given the whole file); checked against offline smoothing
+    of the prefix."""
+    from models.cli.common import _load_model
+    from tracking.io import read_metadata
+    from tracking.stream import replay
+
+    out, _ = demo
+    path = out / "data" / "pour_02.csv"
+    res = run("stream", "--model", out / "model.npz", path, "--no-wait", "--lag", "0.2")
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.strip().splitlines()
+    fps = read_metadata(path.parent)["fps"]
+    lag = round(0.2 * fps)
+    model = _load_model(out / "model.npz")
+    frames = [f for _, f in replay(path, realtime=False)]
+    for f in frames:
+        for lv in model.levels:
+            f.pop(lv, None)
+    T = len(frames)
+    assert lines[0].split()[:2] == ["frame", "time"]
+    rows = [line.split() for line in lines[1:-1]]
+    assert [int(r[0]) for r in rows] == list(range(T))
+    assert f"lag 0.2 s ({lag} frames) primitive accuracy" in lines[-1]
+    top = model.levels[0]
+    for j in (0, T // 2, T - 2, T - 1):
+        t = min(j + lag, T - 1)
+        prefix = {k: [f[k] for f in frames[: t + 1]] for k in frames[0]}
+        p = model.predict_proba(prefix)[top][j]
+        best = int(p.argmax())
+        assert rows[j][2] == model.states(top)[best]
+        assert abs(float(rows[j][3]) - p[best]) <= 0.006
+
+
+def test_stream_rejects_a_negative_lag(demo):
+    out, _ = demo
+    res = run("stream", "--model", out / "model.npz", out / "data" / "pour_02.csv", "--lag", "-1")
+    assert res.returncode == 2 and "Traceback" not in res.stderr and "--lag" in res.stderr

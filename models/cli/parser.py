@@ -22,7 +22,7 @@ from .draw import _cmd_draw
 from .evaluate import _cmd_evaluate
 from .infer import _cmd_infer
 from .simulate import _cmd_simulate
-from .stream import _cmd_stream
+from .stream import _cmd_stream, _lag_seconds
 from .track import _cmd_track
 from .train import _cmd_train
 
@@ -194,6 +194,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-wait", action="store_true", help="do not wait for the file's fps")
     p.add_argument("--speed", type=_speed, default=1.0, help="playback speed (1; 0.01 to 1000)")
     p.add_argument("--every", type=_positive_int, default=1, help="print every N-th frame")
+    p.add_argument(
+        "--lag",
+        type=_lag_seconds,
+        default=0.0,
+        metavar="SECONDS",
+        help="fixed-lag beliefs about the frame SECONDS back, with its index (0: filtered)",
+    )
     p.set_defaults(run=_cmd_stream)
 
     p = command("draw", "draw a spec's DBN as two time slices (the paper's Fig. 2)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import numpy as np
 import dbn
 
 from ..activity.recognizer import Recognizer
-from .common import EXIT_OK, BadInput, _load_model
+from .common import EXIT_OK, BadInput, _load_model, _number
 
 
 def _cmd_stream(args) -> int:
@@ -23,17 +24,36 @@ def _cmd_stream(args) -> int:
     levels = model.levels
     states = {lv: model.states(lv) for lv in levels}
     scored = {lv: set(rec.labels(lv)) for lv in levels}  # independent states do not count
-    online = model.online()
     fps = read_metadata(Path(args.file).parent)["fps"]  # what replay paces by
+    # --lag in seconds, as frames of this file: beliefs about frame i - lag after frame i
+    lag = int(round(args.lag * fps))
+    online = model.online(lag=lag)
     frames = replay(args.file, realtime=not args.no_wait, speed=args.speed)
     right = {lv: [0, 0] for lv in levels}
     spent, n = 0.0, 0
     width = {lv: _width(states[lv]) for lv in levels}
-    print(f"{'time':>8}  " + " ".join(f"{lv:<{width[lv][1]}}" for lv in levels) + " truth")
+    # the truths of the frames whose beliefs are still to come (at most lag + 1)
+    pending: deque = deque()
+    head = f"{'frame':>6} " if lag else ""
+    print(head + f"{'time':>8}  " + " ".join(f"{lv:<{width[lv][1]}}" for lv in levels) + " truth")
+
+    def show(beliefs) -> None:
+        j, truth = pending.popleft()
+        for lv in levels:
+            if truth[lv] in scored[lv]:
+                guess = states[lv][int(beliefs[lv].argmax())]
+                right[lv][0] += truth[lv] == guess
+                right[lv][1] += 1
+        if j % args.every == 0:
+            shown = "/".join(str(truth[lv]) for lv in levels) if any(truth.values()) else ""
+            beliefs_shown = " ".join(_belief(beliefs[lv], states[lv], *width[lv]) for lv in levels)
+            index = f"{j:>6} " if lag else ""
+            print(f"{index}{j / fps:>7.2f}s  {beliefs_shown} {shown}", flush=True)
+
     for i, frame in frames:
         # the label columns named after the levels are the truth, not evidence
         labels = {lv: [frame.pop(lv, None)] for lv in levels}
-        truth = {lv: t[0] for lv, t in rec.truth(labels).items()}
+        pending.append((i, {lv: t[0] for lv, t in rec.truth(labels).items()}))
         t0 = time.perf_counter()
         try:
             beliefs = online.step(frame)
@@ -41,22 +61,27 @@ def _cmd_stream(args) -> int:
             raise BadInput(f"{args.file}: frame {i} (line {i + 2}): {exc}") from None
         spent += time.perf_counter() - t0
         n += 1
-        for lv in levels:
-            if truth[lv] in scored[lv]:
-                guess = states[lv][int(beliefs[lv].argmax())]
-                right[lv][0] += truth[lv] == guess
-                right[lv][1] += 1
-        if i % args.every == 0:
-            shown = "/".join(str(truth[lv]) for lv in levels) if any(truth.values()) else ""
-            beliefs_shown = " ".join(_belief(beliefs[lv], states[lv], *width[lv]) for lv in levels)
-            print(f"{i / fps:>7.2f}s  {beliefs_shown} {shown}", flush=True)
+        if beliefs is not None:  # None: the first lag frames, nothing lag frames back yet
+            show(beliefs)
+    t0 = time.perf_counter()
+    rest = online.flush()  # the last lag frames, smoothed on the whole file
+    spent += time.perf_counter() - t0
+    for beliefs in rest:
+        show(beliefs)
     summary = f"streamed {n} frames; recognition {n / spent:.0f} frames/s" if spent else ""
+    what = f"lag {args.lag:g} s ({lag} frames)" if lag else "online"
     for lv in levels:
         ok, total = right[lv]
         if total:
-            summary += f"; online {lv} accuracy {100 * ok / total:.1f} %"
+            summary += f"; {what} {lv} accuracy {100 * ok / total:.1f} %"
     print(summary)
     return EXIT_OK
+
+
+#: hhmm stream --lag: seconds of fixed lag (0: filtered beliefs)
+_lag_seconds = _number(
+    float, lambda v: bool(np.isfinite(v) and 0 <= v <= 3600), "a lag between 0 and 3600 seconds"
+)
 
 
 def _width(states: Sequence[str]) -> tuple[int, int]:
