@@ -17,8 +17,7 @@ import numpy as np
 import pytest
 import yaml
 from dbn_helpers import random_dbn
-from scipy.special import logsumexp
-from scipy.stats import norm
+from test_underflow import _chain_spec, _reference, log_forward_backward
 
 import dbn
 from models.hhmm.model import from_spec
@@ -152,20 +151,6 @@ def test_fixed_lag_equals_smoothing_of_the_prefix_for_an_hhmm(gaussian, lag):
     assert n == T
 
 
-def _log_smooth(log_start, log_trans, log_emit):
-    """Log-space forward-backward of a flat HMM (written here): posteriors (T, S)."""
-    T, S = log_emit.shape
-    la = np.empty((T, S))
-    lb = np.zeros((T, S))
-    la[0] = log_start + log_emit[0]
-    for t in range(1, T):
-        la[t] = logsumexp(la[t - 1][:, None] + log_trans, axis=0) + log_emit[t]
-    for t in range(T - 2, -1, -1):
-        lb[t] = logsumexp(log_trans + (log_emit[t + 1] + lb[t + 1])[None], axis=1)
-    g = la + lb
-    return np.exp(g - logsumexp(g, axis=1, keepdims=True))
-
-
 def test_fixed_lag_is_exact_when_the_window_revives_a_flushed_hypothesis():
     """Sticky 2-state chain, Gaussians at 0 and 10 (50 nats per frame): after 40 frames
     at 0 the other state is ~e^-2000 behind; frames at 10 bring it back, after three
@@ -173,28 +158,9 @@ def test_fixed_lag_is_exact_when_the_window_revives_a_flushed_hypothesis():
     there are neither 0 nor 1, which a window scaled at the filter's alphas would have
     flushed; against a log-space reference of every prefix."""
     p = 1e-3
-    spec = {
-        "kind": "dbn",
-        "nodes": {
-            "Q": {
-                "type": "discrete",
-                "states": ["a", "b"],
-                "previous": ["Q"],
-                "initial": {"table": [0.5, 0.5]},
-                "cpd": {"table": [[1 - p, p], [p, 1 - p]]},
-            },
-            "Y": {
-                "type": "gaussian",
-                "dim": 1,
-                "parents": ["Q"],
-                "cpd": {"mean": [[0.0], [10.0]], "cov": [[[1.0]], [[1.0]]]},
-            },
-        },
-    }
+    spec = _chain_spec([[1 - p, p], [p, 1 - p]], [0.0, 10.0])
     model = dbn.load(spec)
     y = np.r_[np.zeros(40), np.full(3, 5.0), np.full(10, 10.0)]
-    log_emit = norm.logpdf(y[:, None], loc=[0.0, 10.0], scale=1.0)
-    log_trans = np.log([[1 - p, p], [p, 1 - p]])
     lag = 6
     stream = model.online(lag=lag)
     middle = []
@@ -202,7 +168,7 @@ def test_fixed_lag_is_exact_when_the_window_revives_a_flushed_hypothesis():
         out = stream.step({"Y": [v]})
         if out is None:
             continue
-        ref = _log_smooth(np.log([0.5, 0.5]), log_trans, log_emit[: t + 1])[t - lag]
+        ref = log_forward_backward(*_reference(spec, y[: t + 1]))[1][t - lag]
         np.testing.assert_allclose(out["Q"], ref, atol=ATOL)
         middle.append(0.01 < ref[0] < 0.99)
     assert any(middle)  # the case is one where the lag changes the answer
