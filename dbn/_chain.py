@@ -336,6 +336,11 @@ class Chain:
         for node in self.deferred:  # slice t-1's nodes: every label a previous one
             pa = dbn.family_parents(node, 1)
             ops += [table(tables1, sl1, node), [*(prev[p] for p in pa), prev[node]]]
+        # an interface node no deferred node depends on: D is constant along it
+        used = {i for sub in ops[1::2] for i in sub}
+        for v in prev_nodes:
+            if prev[v] not in used:
+                ops += [np.ones(dbn.variables[v].card), [prev[v]]]
         D = np.einsum(*ops, [prev[v] for v in prev_nodes], optimize=True)
         return K0, Kx, D.reshape(self.full_I, self.n_X)
 

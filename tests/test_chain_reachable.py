@@ -198,3 +198,20 @@ def test_support_change_rebuilds_the_reachable_set():
     b.cpds["Q2"] = TabularCPD("Q2", table, cpd.parents, cpd.parent_cards)
     for ra, rb in zip(a.predict_proba(seqs), b.predict_proba(seqs), strict=True):
         _assert_same(ra, rb)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_2tbns_build_and_equal_trees_on_the_chain(seed):
+    """Random 2TBNs with three hidden nodes (random_dbn(seed 0, n_hidden=3) has a
+    deferred node that no other deferred node depends on: building its chain raised an
+    einsum error) give the trees' posteriors and log P on the chain."""
+    from dbn_helpers import random_dbn
+
+    chain = random_dbn(np.random.default_rng(seed), n_hidden=3)
+    tree = random_dbn(np.random.default_rng(seed), n_hidden=3)
+    chain.inference_path, tree.inference_path = "chain", "tree"
+    seqs = chain.sample(3, [7, 4, 1], seed=seed)
+    seqs = [{k: v for k, v in s.items() if k not in chain.hidden_nodes} for s in seqs]
+    for ra, rb in zip(chain.predict_proba(seqs), tree.predict_proba(seqs), strict=True):
+        _assert_same(ra, rb)
+    np.testing.assert_allclose(chain.log_probability(seqs), tree.log_probability(seqs), atol=1e-10)
