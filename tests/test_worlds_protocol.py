@@ -162,3 +162,16 @@ def test_tiny_run_figures_match_its_per_frame_predictions():
     # the baselines ran on the same split and give figures in [0, 1]
     assert 0 <= r["gmm"]["primitive"] <= 1 and 0 <= r["hmm"]["task"] <= 1
     assert np.isnan(r["gmm"]["task"]) and np.isnan(r["hmm"]["primitive"])
+
+
+def test_an_unexpected_error_in_one_world_keeps_the_others(monkeypatch, capsys):
+    def bug(world, *a):
+        if world == 1:
+            raise KeyError("oops")
+        return _stub(world, *a)
+
+    monkeypatch.setattr(wp, "evaluate_world", bug)
+    assert wp.main(["--dev", "1-2"]) == 0
+    out = capsys.readouterr().out
+    assert "FAILED: internal error, KeyError: 'oops'" in out
+    assert "over 1 of 2 worlds (failed to train: 1)" in out

@@ -355,7 +355,23 @@ def _progress(msg: str) -> None:
 def _run(args: tuple) -> dict[str, Any]:
     world, spec, reps, max_iter, seed = args
     _progress(f"world {world}: simulating and training (pid {os.getpid()})")
-    r = evaluate_world(world, spec, reps, max_iter, seed)
+    start = time.perf_counter()
+    try:
+        r = evaluate_world(world, spec, reps, max_iter, seed)
+    except Exception as exc:  # a bug, not bad data: still name it, keep the other worlds
+        from tracking.worlds import draw_world
+
+        params = draw_world(world).to_dict()
+        r = {
+            "world": int(world),
+            "params_id": world_digest(params),
+            "params": params,
+            "fps": params["fps"],
+            "train": [],
+            "test": [],
+            "error": f"internal error, {type(exc).__name__}: {exc}",
+            "seconds": {"total": time.perf_counter() - start},
+        }
     if "error" in r:
         _progress(f"world {world}: FAILED after {r['seconds']['total']:.1f} s: {r['error']}")
     else:
