@@ -175,3 +175,23 @@ def test_an_unexpected_error_in_one_world_keeps_the_others(monkeypatch, capsys):
     out = capsys.readouterr().out
     assert "FAILED: internal error, KeyError: 'oops'" in out
     assert "over 1 of 2 worlds (failed to train: 1)" in out
+
+
+def test_in_memory_world_is_the_dataset_simulate_writes(tmp_path):
+    """simulate_world gives the sequences `hhmm simulate --world W` writes (read back
+    from NPZ, so without CSV rounding), with the world's fps."""
+    from tracking.io import read_dataset
+    from tracking.worlds import simulate_world_dataset
+
+    seqs, params = wp.simulate_world(TINY_WORLD, reps=2)
+    simulate_world_dataset(tmp_path, TINY_WORLD, reps=2, format="npz")
+    written = {s.name: s for s in read_dataset(tmp_path)}
+    assert sorted(written) == sorted(s["name"] for s in seqs)
+    assert params == draw_world(TINY_WORLD).to_dict()
+    for s in seqs:
+        w = written[s["name"]]
+        assert s["fps"] == w.fps == params["fps"]
+        for col, values in w.features.items():
+            np.testing.assert_array_equal(s[col], values, err_msg=f"{s['name']} {col}")
+        for col, values in w.labels.items():
+            assert s[col] == list(values), (s["name"], col)
