@@ -512,18 +512,27 @@ class Gaussians:
     def _log_pdf_diag(self, x: np.ndarray, observed: np.ndarray) -> np.ndarray:
         # sum_d o_nd [(x_nd - mu_kd)^2 / v_kd + log(2 pi v_kd)], expanded into three
         # masked matrix products; centring first keeps the expansion's cancellation small.
+        centre, inv_t, mu_inv_t, const_t = self._diag_terms()
+        o = observed.astype(float)
+        x0 = np.where(observed, x - centre, 0.0)
+        quad = (x0 * x0) @ inv_t - 2.0 * (x0 @ mu_inv_t) + o @ const_t
+        return -0.5 * quad
+
+    def _diag_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The parameter-only terms of :meth:`_log_pdf_diag`: the centre (D,) and the
+        (D, K) matrices 1/v, mu/v and mu^2/v + log(2 pi v), mu centred.  Cached (the
+        parameters are immutable): an online step evaluates one row at a time, where
+        recomputing them was most of the cost."""
+        hit = self._cache.get("diag")
+        if hit is not None:
+            return hit
         centre = self.means.mean(axis=0)
         var = self.variances()
         mu = self.means - centre
-        o = observed.astype(float)
-        x0 = np.where(observed, x - centre, 0.0)
         inv = 1.0 / var
-        quad = (
-            (x0 * x0) @ inv.T
-            - 2.0 * (x0 @ (mu * inv).T)
-            + o @ (mu * mu * inv + np.log(var) + LOG_2PI).T
-        )
-        return -0.5 * quad
+        out = (centre, inv.T, (mu * inv).T, (mu * mu * inv + np.log(var) + LOG_2PI).T)
+        self._cache.put("diag", out, sum(a.nbytes for a in out))
+        return out
 
     def _log_pdf_full(self, x: np.ndarray, observed: np.ndarray) -> np.ndarray:
         N, K = len(x), self.n
