@@ -24,6 +24,7 @@ in chunks and summing equals summarising at once.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
@@ -143,7 +144,8 @@ class CPD(ABC):
 
     @property
     def n_parent_configs(self) -> int:
-        return int(np.prod(self.parent_cards, dtype=np.int64)) if self.parent_cards else 1
+        # math.prod: the same integer as numpy's, without its overhead (called per frame)
+        return math.prod(self.parent_cards)
 
     def parent_config(self, parent_values: np.ndarray) -> np.ndarray:
         """Flat parent configuration indices from an (N, n_parents) int array."""

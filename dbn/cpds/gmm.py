@@ -153,8 +153,13 @@ class GMMCPD(gm.GaussianFamilyCPD):
         return joint, total
 
     def _compute_log_joint(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        with np.errstate(divide="ignore"):
-            log_w = np.log(self.weights)
+        # log w once per weights object (it is immutable; the online step asks per row)
+        cached = self.__dict__.get("_log_w")
+        if cached is None or cached[0] is not self.weights:
+            with np.errstate(divide="ignore"):
+                cached = (self.weights, np.log(self.weights))
+            self.__dict__["_log_w"] = cached
+        log_w = cached[1]
         joint = self._g.log_pdf(x).reshape((len(x),) + self._prefix) + log_w
         # log-sum-exp over the (few) components as slab operations: numpy's reductions
         # over a short last axis are several times slower
