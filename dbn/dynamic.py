@@ -585,6 +585,8 @@ class OnlineFilter:
         self.log_alpha = None
         self.log_likelihood = 0.0
         self._tables = self.engine.tables()
+        #: the tables' logs, taken once for the stream (StepInputs would per frame)
+        self._log_tables = StepInputs(*self._tables, None, {}).log_tables()
         #: the last lag + 1 frames (oldest first): (inputs, t_local, log alpha carried
         #: into the frame (1, *I_shape) or None at the stream's first frame)
         self._window: deque = deque(maxlen=self.lag + 1)
@@ -616,7 +618,12 @@ class OnlineFilter:
         # a frame after the first is encoded as slice 1 of a two-frame batch, so that the
         # transition CPDs evaluate it
         batch = encode_batch(self.dbn, [seq])
-        inputs = StepInputs(*self._tables, eng.likelihoods(batch), eng.evidence(batch))
+        inputs = StepInputs(
+            *self._tables,
+            eng.likelihoods(batch),
+            eng.evidence(batch),
+            _log_tables=self._log_tables,
+        )
         beliefs = self.dbn.hidden_nodes
         # the backward pass needs the newest tree's message towards its alpha factor
         full = self.lag > 0 or any(v not in eng.interface for v in beliefs)
