@@ -56,3 +56,38 @@ def test_memo_is_not_read_after_maximize():
     assert not np.allclose(after, before)
     after[0, 0] = 1.0  # the caller's own copy
     assert new.log_likelihood(x)[0, 0] != 1.0
+
+
+def _direct_diag_gmm(x, weights, mean, var):
+    """log sum_m w_pm N(x; mu_pm, diag v_pm) by the textbook formula, (N, P)."""
+    d = x[:, None, None, :] - mean[None]  # (N, P, M, D)
+    log_n = -0.5 * (np.sum(d * d / var + np.log(2 * np.pi * var), axis=-1))
+    joint = log_n + np.log(weights)[None]
+    peak = joint.max(axis=-1)
+    return peak + np.log(np.exp(joint - peak[..., None]).sum(axis=-1))
+
+
+def test_cached_diagonal_terms_follow_the_parameters():
+    # the online step evaluates one row at a time with the density's parameter-only
+    # terms and log weights cached: each row, and a CPD with new parameters, must
+    # still give the textbook value
+    rng = np.random.default_rng(3)
+    P, M, D = 2, 3, 4
+    w = rng.dirichlet(np.ones(M), size=P)
+    mean, var = rng.normal(size=(P, M, D)), rng.uniform(0.2, 2.0, size=(P, M, D))
+    cpd = GMMCPD("O", w, mean, var, parents=("Q",), parent_cards=(P,), covariance="diag")
+    for row in rng.normal(size=(5, 1, D)):
+        ref = _direct_diag_gmm(row, w, mean, var)
+        np.testing.assert_allclose(cpd.log_likelihood(row), ref, rtol=1e-12)
+    w2, mean2, var2 = rng.dirichlet(np.ones(M), size=P), mean + 1.0, var * 2.0
+    new = GMMCPD("O", w2, mean2, var2, parents=("Q",), parent_cards=(P,), covariance="diag")
+    x = rng.normal(size=(3, D))
+    np.testing.assert_allclose(
+        new.log_likelihood(x), _direct_diag_gmm(x, w2, mean2, var2), rtol=1e-12
+    )
+    np.testing.assert_allclose(cpd.log_likelihood(x), _direct_diag_gmm(x, w, mean, var), rtol=1e-12)
+    # a copy with new weights (how maximize builds its CPD) does not reuse the old logs
+    copy = cpd._replace(weights=w2)
+    np.testing.assert_allclose(
+        copy.log_likelihood(x), _direct_diag_gmm(x, w2, mean, var), rtol=1e-12
+    )
