@@ -170,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(run=_cmd_train)
 
-    p = command("infer", "per-frame task and primitive with posteriors, as CSV")
+    p = command("infer", "per-frame states of every level with posteriors, as CSV")
     p.add_argument("--model", required=True, help="model file from hhmm train")
     p.add_argument("--data", required=True, help="dataset folder or sequence file")
     p.add_argument("--out", required=True, help="output folder (one CSV per sequence)")
@@ -179,7 +179,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(run=_cmd_infer)
 
-    p = command("evaluate", "Tables IV/V on labelled sequences, and a report folder")
+    p = command(
+        "evaluate",
+        "Tables IV/V (every level of the spec) on labelled sequences, and a report folder",
+    )
     p.add_argument("--model", required=True, help="model file from hhmm train")
     p.add_argument("--data", required=True, help="labelled dataset folder or sequence file")
     p.add_argument("--report", required=True, help="report folder to write")
