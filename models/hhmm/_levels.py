@@ -35,6 +35,8 @@ _LEVEL_KEYS = {
     "prior",
     "description",
     "independent",
+    "min_duration",
+    "min_frames",
 }
 _MODEL_KEYS = {"children", "start", "initial", "restart", "transitions", "end", "grammar"}
 
@@ -74,6 +76,15 @@ class Level:
         Per parent state k, the mean durations (frames, over the level's states) of a
         ``grammar: from_labels`` sub-model, whose structure ``fit`` takes from the
         labelled sequences (open until then); None for an ordinary sub-model.
+    min_duration : float or None
+        Bottom level only: the shortest a segment of one of its states lasts, in
+        seconds (``min_duration:``); ``fit`` turns it into ``min_frames`` from the
+        training data's frame rate, never longer than a state's shortest labelled
+        segment.
+    min_frames : ndarray of int, shape (N,), or None
+        Bottom level only: each state's minimum segment length in frames (a duration
+        counter in the compiled DBN, :mod:`models.hhmm.compile`); None or all 1: the
+        geometric durations of a plain HHMM.
     """
 
     name: str
@@ -93,10 +104,18 @@ class Level:
     description: str | None = None
     independent: tuple[str, ...] = ()
     from_labels: list[np.ndarray | None] = field(default_factory=list)
+    min_duration: float | None = None
+    min_frames: np.ndarray | None = None
 
     @property
     def card(self) -> int:
         return len(self.states)
+
+    @property
+    def counts_duration(self) -> bool:
+        """Whether the compiled DBN carries a duration counter for this level (some
+        state must last more than one frame)."""
+        return self.min_frames is not None and int(self.min_frames.max()) > 1
 
     @property
     def n_parents(self) -> int:
@@ -401,6 +420,7 @@ def _parse_level(
     if not used.all():
         unused = states[int(np.flatnonzero(~used)[0])]
         ctx.fail(f"{path}.states", f"state {unused!r} is a child of no parent state")
+    min_duration, min_frames = _min_duration(ctx, lv, path, states, is_bottom)
     trans, zero_trans = out.trans, out.zero_trans
     if restart_after:  # every finished child draws the top state anew from 'restart'
         trans = np.repeat(out.restart[:, None, :], len(states), axis=1)
@@ -423,4 +443,33 @@ def _parse_level(
         description=lv.get("description"),
         independent=independent,
         from_labels=from_labels,
+        min_duration=min_duration,
+        min_frames=min_frames,
     )
+
+
+def _min_duration(
+    ctx: _Ctx, lv: Mapping, path: str, states: tuple[str, ...], is_bottom: bool
+) -> tuple[float | None, np.ndarray | None]:
+    """``min_duration`` (seconds) and ``min_frames`` (an integer for every state, or
+    ``{state: frames}``, the others 1) of a level: bottom level only."""
+    for key in ("min_duration", "min_frames"):
+        if key in lv and not is_bottom:
+            ctx.fail(f"{path}.{key}", "only the bottom level takes a minimum duration")
+    seconds = None
+    if lv.get("min_duration") is not None:
+        seconds = ctx.number(lv["min_duration"], f"{path}.min_duration", positive=True)
+    raw = lv.get("min_frames")
+    if raw is None:
+        return seconds, None
+    frames = np.ones(len(states), dtype=np.int64)
+    items = raw.items() if isinstance(raw, Mapping) else [(s, raw) for s in states]
+    index = _positions(states)
+    for key, value in items:
+        where = f"{path}.min_frames" + (f".{key}" if isinstance(raw, Mapping) else "")
+        if str(key) not in index:
+            ctx.fail(where, f"unknown state (expected one of {list(states)})")
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            ctx.fail(where, f"expected a whole number of frames >= 1, got {value!r}")
+        frames[index[str(key)]] = int(value)
+    return seconds, frames

@@ -17,6 +17,13 @@ bottom; d = l + 1 in the papers):
 ``F_l``  same-slice parents ``[Q_0 .. Q_l, F_{l+1}]``: ``F_{l+1} = false`` gives
          false (fixed rows); otherwise P(F_l = true) = A^d_k(i, end) (eq. 4 of the paper).
 
+``D_l``  (a bottom level with ``min_frames``, DESIGN.md's explicit-duration extension)
+         previous-slice parents ``[D_l, F_l, Q_l]``, same-slice ``[Q_l]``: 0 when a
+         segment begins (F_l(t-1) true or Q_l(t) != Q_l(t-1)), else
+         min(D_l(t-1) + 1, n_i - 1) for Q_l(t) = i; fixed rows.  ``Q_l`` then has
+         D_l(t-1) as its last previous-slice parent and ``F_l`` has D_l(t) as its last
+         parent (:mod:`models.hhmm.layout`).
+
 Slice 0 uses separate ``initial`` CPDs for the Q nodes (pi^d_k at t = 1), learned
 apart from the restart rows, as BNT does.  Structural zeros are fixed entries when the
 level's ``zeros`` is ``fixed``.  Table rows follow the engine's convention: row-major
@@ -29,8 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from .layout import Row, f_layout, f_parents, q_layout, q_parents
-from .spec import FLAG_STATES, HHMMStructure, finish_node
+from .layout import Row, d_parents, duration_cards, f_layout, f_parents, q_layout, q_parents
+from .spec import FLAG_STATES, HHMMStructure, duration_node, finish_node
 
 __all__ = ["compile_dbn", "q_parents", "f_parents", "read_parameters"]
 
@@ -108,6 +115,20 @@ def _f_cpd(s: HHMMStructure, l: int) -> dict[str, Any]:
     return rows.cpd(lv.prior)
 
 
+def _d_cpds(s: HHMMStructure, l: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The duration counter's (t >= 1, slice-0) cpd mappings: fixed one-hot rows over
+    ``[D(t-1), F(t-1), Q(t-1), Q(t)]`` (row-major, Q(t) fastest) and ``[Q(0)]``."""
+    n = np.asarray(s.levels[l].min_frames)
+    card, N = duration_cards(s, l), s.levels[l].card
+    d, f, prev, now = np.indices((card, 2, N, N)).reshape(4, -1)
+    value = np.where((f == 1) | (prev != now), 0, np.minimum(d + 1, n[now] - 1))
+    table = np.eye(card)[value]
+    return (
+        {"table": table.tolist(), "fixed": [True] * len(table)},
+        {"table": np.eye(card)[np.zeros(N, dtype=np.int64)].tolist(), "fixed": [True] * N},
+    )
+
+
 def compile_dbn(s: HHMMStructure) -> dict[str, Any]:
     """The ``kind: dbn`` spec of the HHMM (DESIGN.md's minimum spec format).
 
@@ -115,7 +136,8 @@ def compile_dbn(s: HHMMStructure) -> dict[str, Any]:
     -------
     dict
         ``{"kind": "dbn", "nodes": {...}}`` with nodes, in topological order, the Q
-        nodes (named by their levels), the finish flags ``F_<level>`` (states
+        nodes (named by their levels), the duration counters ``D_<level>`` of levels
+        with minimum durations, the finish flags ``F_<level>`` (states
         ``[false, true]``) and the observation nodes.
     """
     nodes: dict[str, Any] = {}
@@ -129,6 +151,18 @@ def compile_dbn(s: HHMMStructure) -> dict[str, Any]:
             "initial": _q_initial(s, l),
             "cpd": _q_cpd(s, l),
         }
+    for l, lv in enumerate(s.levels):
+        if lv.counts_duration:
+            prev, same = d_parents(s, l)
+            table, initial = _d_cpds(s, l)
+            nodes[duration_node(lv.name)] = {
+                "type": "discrete",
+                "states": [f"d{j}" for j in range(duration_cards(s, l))],
+                "parents": same,
+                "previous": prev,
+                "initial": initial,
+                "cpd": table,
+            }
     for l in reversed(range(s.depth)):
         if l == 0 and not s.top_finish:
             continue

@@ -20,6 +20,15 @@ fastest.  The parents and the row kinds are those of DESIGN.md, "Semantics":
     Rows are ``running`` (F_{l+1} = false: the level below runs, F_l = false),
     ``unreachable`` and ``end`` (P(F_l = true) = A^d_k(i, end)).
 
+A bottom level with minimum durations (``min_frames`` n_i > 1) has a duration counter
+``D_l`` (the frames its current segment has lasted, minus one, capped at n_i - 1):
+``D_l(t-1)`` is the last previous-slice parent of ``Q_l`` and ``D_l(t)`` the last
+parent of ``F_l``.  While ``D < n_i - 1`` state i can neither move on (its transition
+rows are ``copy`` rows) nor end (its F rows are ``running``): an explicit minimum
+segment length, with the geometric tail of the self loop above it (the expanded-state
+duration model of hidden semi-Markov models, Yu 2010 sec. 3.1, with the n_i phases of
+a state sharing its emissions).
+
 Only the immediate parent k = Q_{l-1} matters to a row's content; rows that differ
 in the ancestors above it are tied (they share parameters), and the functions
 mapping (k, i) to a row give the first such row, all others above it at 0.
@@ -33,9 +42,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .spec import HHMMStructure, finish_node
+from .spec import HHMMStructure, duration_node, finish_node
 
-__all__ = ["Row", "QTableLayout", "FTableLayout", "q_layout", "f_layout", "q_parents", "f_parents"]
+__all__ = [
+    "Row",
+    "QTableLayout",
+    "FTableLayout",
+    "q_layout",
+    "f_layout",
+    "q_parents",
+    "f_parents",
+    "d_parents",
+    "duration_cards",
+]
 
 
 class Row(enum.Enum):
@@ -72,6 +91,16 @@ def _members(children: tuple[np.ndarray, ...], card: int) -> np.ndarray:
     return out
 
 
+def _young(
+    cfg: np.ndarray, axis: int | None, min_frames: np.ndarray | None, i: np.ndarray
+) -> np.ndarray:
+    """(n_rows,) bool: the row's duration counter says state i has lasted fewer than
+    its minimum (D < n_i - 1); all False without a counter."""
+    if axis is None:
+        return np.zeros(len(cfg), dtype=bool)
+    return cfg[:, axis] < min_frames[i] - 1
+
+
 @dataclass(frozen=True)
 class QTableLayout:
     """Rows of the compiled tables of Q_l: slices t >= 1 and slice 0.
@@ -97,6 +126,10 @@ class QTableLayout:
         restart rows).
     children : tuple of ndarray
         Per parent state k, the indices of its children at this level.
+    duration_axis : int or None
+        Position of D_l(t-1) in ``previous`` (a level with minimum durations).
+    min_frames : ndarray of int (card,) or None
+        n_i, with ``duration_axis``.
     """
 
     level: int
@@ -110,6 +143,8 @@ class QTableLayout:
     parent_axis: int | None
     restart_after_child: bool
     children: tuple[np.ndarray, ...]
+    duration_axis: int | None = None
+    min_frames: np.ndarray | None = None
 
     @property
     def parents(self) -> tuple[str, ...]:
@@ -129,9 +164,10 @@ class QTableLayout:
         own = cfg[:, self.own_axis] if self.own_axis is not None else np.zeros_like(i)
         k = cfg[:, self.parent_axis] if self.parent_axis is not None else np.zeros_like(i)
         member = _members(self.children, self.card)[k, i]
+        young = _young(cfg, self.duration_axis, self.min_frames, i)
         for r in range(len(cfg)):
-            if below[r] == 0:  # the level below is still running: copy
-                kind = Row.COPY
+            if below[r] == 0 or (young[r] and own[r] == 0):
+                kind = Row.COPY  # the level below still runs, or state i is too young
             elif own[r] == 1 or self.restart_after_child:  # the parent (re)starts it
                 kind = Row.RESTART
             elif not member[r]:  # Q_l(t-1) = i is no child of k
@@ -153,6 +189,8 @@ class QTableLayout:
             at[self.own_axis] = own
         if self.parent_axis is not None:
             at[self.parent_axis] = k
+        if self.duration_axis is not None:
+            at[self.duration_axis] = int(self.min_frames[i]) - 1  # old enough to move
         return at
 
     def transition_row(self, k: int, i: int) -> int:
@@ -191,6 +229,9 @@ class FTableLayout:
     state_axis, parent_axis, below_axis : int or None
         Positions of Q_l, Q_{l-1} (None at the top) and F_{l+1} (None at the bottom).
     children : tuple of ndarray
+    duration_axis : int or None
+        Position of D_l(t) (a level with minimum durations).
+    min_frames : ndarray of int or None
     """
 
     level: int
@@ -201,6 +242,8 @@ class FTableLayout:
     parent_axis: int | None
     below_axis: int | None
     children: tuple[np.ndarray, ...]
+    duration_axis: int | None = None
+    min_frames: np.ndarray | None = None
 
     def rows(self) -> Iterator[tuple[Row, int, int]]:
         """``(kind, k, i)`` for every row in row order (i the level's state at t)."""
@@ -209,8 +252,9 @@ class FTableLayout:
         below = cfg[:, self.below_axis] if self.below_axis is not None else np.ones_like(i)
         k = cfg[:, self.parent_axis] if self.parent_axis is not None else np.zeros_like(i)
         member = _members(self.children, self.cards[self.state_axis])[k, i]
+        young = _young(cfg, self.duration_axis, self.min_frames, i)
         for r in range(len(cfg)):
-            if below[r] == 0:  # a level can only finish when the level below finished
+            if below[r] == 0 or young[r]:  # the level below runs, or i is too young
                 kind = Row.RUNNING
             elif not member[r]:
                 kind = Row.UNREACHABLE
@@ -225,6 +269,8 @@ class FTableLayout:
             at[self.parent_axis] = k
         if self.below_axis is not None:
             at[self.below_axis] = 1
+        if self.duration_axis is not None:
+            at[self.duration_axis] = int(self.min_frames[i]) - 1
         return _row(self.cards, at)
 
 
@@ -236,6 +282,8 @@ def q_parents(s: HHMMStructure, l: int) -> tuple[list[str], list[str]]:
         prev.append(finish_node(names[l + 1]))
     if l > 0 or s.top_finish:
         prev.append(finish_node(names[l]))
+    if s.levels[l].counts_duration:
+        prev.append(duration_node(names[l]))
     return prev, names[:l]
 
 
@@ -245,12 +293,29 @@ def f_parents(s: HHMMStructure, l: int) -> list[str]:
     out = names[: l + 1]
     if l < s.depth - 1:
         out.append(finish_node(names[l + 1]))
+    if s.levels[l].counts_duration:
+        out.append(duration_node(names[l]))
     return out
 
 
+def d_parents(s: HHMMStructure, l: int) -> tuple[list[str], list[str]]:
+    """(previous-slice, same-slice) parents of the duration counter D_l: its own last
+    value, whether the level finished and its state at t - 1, and its state at t."""
+    name = s.levels[l].name
+    return [duration_node(name), finish_node(name), name], [name]
+
+
+def duration_cards(s: HHMMStructure, l: int) -> int:
+    """Number of values of D_l: the largest minimum duration of the level's states."""
+    return int(s.levels[l].min_frames.max())
+
+
 def _cards(s: HHMMStructure, names: list[str]) -> tuple[int, ...]:
-    level_card = {lv.name: lv.card for lv in s.levels}
-    return tuple(level_card.get(n, 2) for n in names)  # finish flags have 2 states
+    card = {lv.name: lv.card for lv in s.levels}
+    card |= {
+        duration_node(lv.name): int(lv.min_frames.max()) for lv in s.levels if lv.counts_duration
+    }
+    return tuple(card.get(n, 2) for n in names)  # finish flags have 2 states
 
 
 def q_layout(s: HHMMStructure, l: int) -> QTableLayout:
@@ -271,6 +336,7 @@ def q_layout(s: HHMMStructure, l: int) -> QTableLayout:
         parent_axis=len(prev) + l - 1 if l > 0 else None,
         restart_after_child=l == 0 and lv.restart_after_child,
         children=tuple(np.asarray(c) for c in lv.children),
+        **_duration(lv, list(prev)),
     )
 
 
@@ -287,4 +353,15 @@ def f_layout(s: HHMMStructure, l: int) -> FTableLayout:
         parent_axis=l - 1 if l > 0 else None,
         below_axis=l + 1 if l < s.depth - 1 else None,
         children=tuple(np.asarray(c) for c in lv.children),
+        **_duration(lv, parents),
     )
+
+
+def _duration(lv, parents: list[str]) -> dict:
+    """The layout's ``duration_axis`` and ``min_frames`` (empty without a counter)."""
+    if not lv.counts_duration:
+        return {}
+    return {
+        "duration_axis": parents.index(duration_node(lv.name)),
+        "min_frames": np.asarray(lv.min_frames),
+    }

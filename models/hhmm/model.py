@@ -34,9 +34,9 @@ import dbn.cpds
 
 from . import moves
 from .compile import compile_dbn, f_parents, q_parents, read_parameters
-from .features import FeaturePipeline, discrete_indices
+from .features import DEFAULT_FPS, FeaturePipeline, discrete_indices
 from .flat import FlatHMM, HiddenNode, build_flat_hmm
-from .spec import FLAG_STATES, HHMMStructure, finish_node, parse_spec
+from .spec import FLAG_STATES, HHMMStructure, duration_node, finish_node, parse_spec
 
 __all__ = ["HHMM", "FlatHMM", "from_spec", "load_spec"]
 
@@ -487,6 +487,7 @@ class HHMM:
         if names is None:
             names = [s.get("name") if isinstance(s, Mapping) else None for s in seqs]
         self._fit_structure(batch if labels is None else list(labels), names, strict_grammar)
+        self._fit_min_frames(seqs, batch if labels is None else list(labels))
         self.dbn.fit(
             batch,
             max_iter=max_iter,
@@ -541,6 +542,39 @@ class HHMM:
             warnings.warn(line, moves.GrammarWidenedWarning, stacklevel=3)
         if widened is not s:
             self.structure = widened  # recompiled from it (the learned values kept)
+
+    def _fit_min_frames(self, seqs, labels: Sequence[Mapping[str, Any]]) -> None:
+        """Turn the bottom level's ``min_duration`` (seconds) into ``min_frames``: the
+        seconds times the training data's frame rate (each sequence's ``fps``, else the
+        data format's 30; the lowest if they differ), rounded, and for every state never
+        more than its shortest labelled segment (one that ends in another label), so
+        that the labels stay possible.  Once set (a refit, a loaded model), kept."""
+        s = self.structure
+        lv = s.levels[-1]
+        if lv.min_duration is None or lv.min_frames is not None:
+            return
+        rates = [float(q["fps"]) for q in seqs if isinstance(q, Mapping) and q.get("fps")]
+        fps = min(rates) if rates else DEFAULT_FPS
+        frames = np.full(lv.card, max(1, int(round(lv.min_duration * fps))), dtype=np.int64)
+        rows = moves.labels_of(self.levels, self.states, labels)
+        for row in rows:
+            z = row[-1]
+            if z is None or len(z) < 2:
+                continue
+            z = np.asarray(z)
+            cut = np.flatnonzero(z[1:] != z[:-1]) + 1  # first frame of each new run
+            starts = np.concatenate([[0], cut])
+            lengths = np.diff(np.concatenate([starts, [len(z)]]))
+            # a run counts if it is labelled, ends in another label (not the sequence's
+            # end, not an unlabelled frame) and does not follow an unlabelled frame
+            state = z[starts]
+            ended = np.concatenate([z[cut] >= 0, [False]])
+            after_label = np.concatenate([[True], z[cut - 1] >= 0])
+            ok = (state >= 0) & ended & after_label
+            np.minimum.at(frames, state[ok], lengths[ok])
+        s = copy.deepcopy(s)
+        s.levels[-1].min_frames = frames
+        self.structure = s  # recompiled with the counter
 
     def sample(self, n: int, length: int, seed: int | None = None) -> list[dict[str, np.ndarray]]:
         """Draw ``n`` sequences of ``length`` frames from the generative model.
@@ -643,6 +677,10 @@ class HHMM:
                 entry["prior"] = lv.prior
             if lv.independent:
                 entry["independent"] = list(lv.independent)
+            if lv.min_duration is not None:
+                entry["min_duration"] = lv.min_duration
+            if lv.min_frames is not None:
+                entry["min_frames"] = dict(zip(lv.states, lv.min_frames.tolist(), strict=True))
             models = {}
             for k in range(lv.n_parents):
                 idx = lv.children[k]
@@ -839,6 +877,20 @@ class HHMM:
                     np.asarray(init[lv.name].table),
                 )
             )
+        for lv in s.levels:  # duration counters: part of the joint state
+            if lv.counts_duration:
+                name = duration_node(lv.name)
+                node = compile_dbn(s)["nodes"][name]
+                hidden.append(
+                    HiddenNode(
+                        name,
+                        tuple(node["states"]),
+                        tuple(node["previous"]),
+                        tuple(node["parents"]),
+                        np.asarray(cpds[name].table),
+                        np.asarray(init[name].table),
+                    )
+                )
         for l in reversed(range(s.depth)):
             if l == 0 and not s.top_finish:
                 continue

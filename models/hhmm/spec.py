@@ -47,6 +47,7 @@ __all__ = [
     "parse_spec",
     "FLAG_STATES",
     "finish_node",
+    "duration_node",
 ]
 
 #: the two states of a finish flag F^d_t; index 1 = true ("the level finished at t")
@@ -56,6 +57,13 @@ FLAG_STATES = ("false", "true")
 def finish_node(level: str) -> str:
     """Name of the finish flag node F^d of ``level`` in the compiled DBN."""
     return f"F_{level}"
+
+
+def duration_node(level: str) -> str:
+    """Name of the duration counter D of ``level`` in the compiled DBN (a level with
+    ``min_frames``): frames its current segment has lasted, minus one, capped at the
+    state's minimum minus one."""
+    return f"D_{level}"
 
 
 # The top-level keys parse_spec reads, and those it keeps unread in ``extra`` for
@@ -143,24 +151,29 @@ def parse_spec(spec: Mapping[str, Any], source: str | None = None) -> HHMMStruct
             _parse_level(ctx, raw, f"levels[{i}]", parent, i == len(raw_levels) - 1, finish)
         )
     names = [lv.name for lv in levels]
-    flags = {finish_node(n): n for n in names}
+    flags = {finish_node(n): n for n in names} | {duration_node(n): n for n in names}
     for i, n in enumerate(names):
         if names.index(n) != i:
             ctx.fail(f"levels[{i}].name", f"level name {n!r} is used twice")
         if n in flags:
             ctx.fail(
                 f"levels[{i}].name",
-                f"{n!r} is the name of level {flags[n]!r}'s finish flag in the compiled DBN",
+                f"{n!r} is the name of level {flags[n]!r}'s "
+                f"{'finish flag' if n == finish_node(flags[n]) else 'duration counter'} "
+                "in the compiled DBN",
             )
     obs_raw = ctx.mapping(spec.get("observations", {}), "observations")
     if not obs_raw:
         ctx.fail("observations", "an HHMM needs at least one observation node")
     observations = []
-    taken = set(names) | {finish_node(n) for n in names}
+    taken = set(names) | set(flags)
     for key, raw in obs_raw.items():
         key = str(key)
         if key in taken:
-            ctx.fail(f"observations.{key}", "name already used by a level or a finish flag")
+            ctx.fail(
+                f"observations.{key}",
+                "name already used by a level, a finish flag or a duration counter",
+            )
         observations.append(_parse_observation(ctx, key, raw, f"observations.{key}", levels))
     extra = {k: v for k, v in spec.items() if k in PASS_THROUGH}
     return HHMMStructure(
