@@ -362,3 +362,41 @@ def test_speed_rate_is_the_speed_difference_and_tells_starting_from_ending():
         got[:, 1], _central_by_definition(speed[:, None], 2)[:, 0], atol=1e-15
     )
     assert (got[3:18, 1] > 0).all() and (got[23:-3, 1] < 0).all()
+
+
+def test_running_extremes_by_definition_and_online():
+    """``least`` / ``most``: the running min / max since the start, missing frames
+    skipped (NaN until the first valid one); online equal to offline, here with a
+    central difference beside them, so that the window drops frames and the stream
+    returns each frame after its delay."""
+    rng = np.random.default_rng(11)
+    T = 40
+    a = rng.normal(size=T)
+    b = rng.normal(size=T)
+    a[:3] = np.nan
+    a[17:21] = np.nan
+    b[25] = np.nan
+    seq = {"a": a, "b": b, "fps": 30.0}
+    f = ObservationFeatures(
+        "m", ["a", "b"], derive=["least", "most", "velocity"], lag=4, difference="central"
+    )
+    pipe = FeaturePipeline([f]).fit([seq])
+    got = pipe.transform(seq)["m"]
+    want_least = np.array(
+        [
+            [np.nanmin(x[: t + 1]) if np.isfinite(x[: t + 1]).any() else np.nan for x in (a, b)]
+            for t in range(T)
+        ]
+    )
+    want_most = np.array(
+        [
+            [np.nanmax(x[: t + 1]) if np.isfinite(x[: t + 1]).any() else np.nan for x in (a, b)]
+            for t in range(T)
+        ]
+    )
+    np.testing.assert_array_equal(got[:, :2], want_least)
+    np.testing.assert_array_equal(got[:, 2:4], want_most)
+    online = pipe.online(30.0)
+    rows = [online.step({k: seq[k][t] for k in ("a", "b")}) for t in range(T)]
+    rows = rows[online.delay :] + online.flush()
+    np.testing.assert_array_equal(np.array([r["m"] for r in rows]), got)

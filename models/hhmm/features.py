@@ -24,7 +24,9 @@ What an HHMM spec's observation node may ask of its columns (docs/hhmm_spec.md):
   put back, tilt / untilt) differ only in the sign of their velocity.  The velocity is
   the backward difference ``(x_t - x_{t-L}) / L`` per frame, ``speed`` its norm (1
   dim); both are NaN where either end is missing or t < L (propagated, never
-  invented), and causal, for the same reason as above.
+  invented), and causal, for the same reason as above.  ``least`` and ``most`` are the
+  running minimum and maximum since the sequence began (a memory: has the object been
+  turned over?), causal too.
 * ``relative_to: [columns]``: subtract other columns first (the hand relative to the
   object: the paper's features describe the *interaction* of hand and object).
 * ``standardize: true``: per-dimension centring and scaling fitted on the training
@@ -87,7 +89,7 @@ DEFAULT_FPS = 30.0
 #: where a velocity's difference sits (``difference``)
 DIFFERENCES = ("backward", "central")
 #: the outputs ``derive`` may list (``both`` is raw then velocity)
-DERIVED = ("raw", "velocity", "speed", "speed_rate")
+DERIVED = ("raw", "velocity", "speed", "speed_rate", "least", "most")
 _DERIVE_ALIASES = {"raw": ("raw",), "velocity": ("velocity",), "both": ("raw", "velocity")}
 
 
@@ -455,7 +457,9 @@ class ObservationFeatures:
             return x
         return TRANSFORMS[self.transform_name][0](x)
 
-    def _outputs(self, base: np.ndarray, fps: Any = None) -> np.ndarray:
+    def _outputs(
+        self, base: np.ndarray, fps: Any = None, before: Mapping[str, np.ndarray] | None = None
+    ) -> np.ndarray:
         """The ``derive`` outputs of a block of consecutive frames' per-frame values.
 
         Parameters
@@ -464,6 +468,10 @@ class ObservationFeatures:
             Values after ``transform`` (the whole sequence, or the online window).
         fps : float, optional
             The frame rate (``lag_seconds``).
+        before : mapping, optional
+            ``{"least": (base_dim,), "most": (base_dim,)}``: the running extremes of the
+            frames before the block (the online window's dropped frames; NaN or absent:
+            none).
 
         Returns
         -------
@@ -473,9 +481,20 @@ class ObservationFeatures:
             ``speed_rate`` the speed's own difference over the same lag, the rate at
             which the motion speeds up (> 0 as a move starts) or slows down (< 0 as it
             ends), whatever its direction: what tells the last frames of one move from
-            the first of the next, both near rest.
+            the first of the next, both near rest; ``least`` and ``most`` the running
+            minimum and maximum of each value since the sequence began (missing frames
+            skipped; NaN until the first valid one): a memory of what already happened,
+            such as whether the object has been turned over, which tells the frames
+            after a distinctive move apart from the same frames of another task.
         """
         parts = {"raw": base}
+        for key, running in (("least", np.fmin), ("most", np.fmax)):
+            if key in self.outputs:
+                start = (before or {}).get(key)
+                block = base if start is None else np.vstack([start[None], base])
+                with np.errstate(invalid="ignore"):
+                    acc = running.accumulate(block, axis=0)
+                parts[key] = acc if start is None else acc[1:]
         if {"velocity", "speed", "speed_rate"} & set(self.outputs):
             lag, per = self.frames_of_lag(fps)
             a = self.ahead(lag)
@@ -754,6 +773,8 @@ class OnlineFeatures:
         self._last_q: dict[str, np.ndarray | None] = {n: None for n in pipeline.features}
         self._flip: dict[str, float] = {n: 1.0 for n in pipeline.features}
         self._origin: dict[str, np.ndarray | None] = {n: None for n in pipeline.features}
+        # the running extremes (derive: least / most) of the frames the window dropped
+        self._before: dict[str, dict[str, np.ndarray]] = {n: {} for n in pipeline.features}
         # per frame not yet returned: the evidence that needs no look-ahead (given
         # nodes, discrete nodes) and which nodes had their columns in the frame
         self._pending: list[tuple[dict[str, Any], set[str]]] = []
@@ -814,7 +835,11 @@ class OnlineFeatures:
         hist = self._history[name]
         hist.append(base)
         if len(hist) > self._reach[name] + self.delay + 1:
-            hist.pop(0)
+            gone = hist.pop(0)
+            before = self._before[name]
+            for key, running in (("least", np.fmin), ("most", np.fmax)):
+                if key in self.pipeline.features[name].outputs:
+                    before[key] = running(before[key], gone) if key in before else gone
 
     def _emit(self, u: int, last: int) -> dict[str, Any]:
         """The evidence of frame u, the newest frame seen being ``last``.
@@ -828,7 +853,7 @@ class OnlineFeatures:
             f = self.pipeline.features[name]
             hist = self._history[name]
             i = len(hist) - 1 - (last - u)  # frame u's place in the window
-            feat = f._outputs(np.asarray(hist), self.fps)[i]
+            feat = f._outputs(np.asarray(hist), self.fps, self._before[name])[i]
             if f.standardize:
                 feat = (feat - f.mean) / f.scale
             if u % f.every != 0:
