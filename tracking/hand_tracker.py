@@ -52,7 +52,15 @@ import numpy as np
 from ._geom import matrix_to_quat, quat_multiply
 from .calibration import TableFrame
 from .camera import Intrinsics, backproject
-from .hand_model import N_FOREARM, N_PARAMS, UPPER, HandGeometry, clamp_params, rest_pose
+from .hand_model import (
+    N_FOREARM,
+    N_PARAMS,
+    UPPER,
+    WRIST,
+    HandGeometry,
+    clamp_params,
+    rest_pose,
+)
 
 __all__ = [
     "HandObservation",
@@ -62,6 +70,7 @@ __all__ = [
     "render_tiles",
     "tile_objective",
     "initial_guesses",
+    "allowed_region",
     "SIZE_FACTORS",
 ]
 
@@ -87,6 +96,10 @@ class HandObservation:
         Pixels of things that may hide the hand (the object).
     intr : Intrinsics
     table : TableFrame
+    allowed : ndarray of bool, shape (H, W), optional
+        Where the hand may be seen: the hand's pixels, the occluder and skin-coloured
+        pixels without a depth reading (:func:`allowed_region`); default ``skin |
+        occluder | no depth``.
     """
 
     points: np.ndarray
@@ -95,6 +108,7 @@ class HandObservation:
     occluder: np.ndarray
     intr: Intrinsics
     table: TableFrame
+    allowed: np.ndarray | None = None
 
 
 def observe_hand(
@@ -105,6 +119,7 @@ def observe_hand(
     table: TableFrame,
     max_points: int = 500,
     rng: np.random.Generator | None = None,
+    allowed: np.ndarray | None = None,
 ) -> HandObservation:
     """Bundle a frame's hand evidence; back-projects and subsamples the skin pixels.
 
@@ -116,6 +131,8 @@ def observe_hand(
     table : TableFrame
     max_points : int
     rng : numpy Generator, optional
+    allowed : ndarray of bool, shape (H, W), optional
+        :attr:`HandObservation.allowed`.
 
     Returns
     -------
@@ -125,7 +142,31 @@ def observe_hand(
     if len(pts) > max_points:
         rng = rng if rng is not None else np.random.default_rng(0)
         pts = pts[rng.choice(len(pts), max_points, replace=False)]
-    return HandObservation(table.to_table(pts), depth, skin, occluder, intr, table)
+    return HandObservation(table.to_table(pts), depth, skin, occluder, intr, table, allowed)
+
+
+def allowed_region(
+    skin: np.ndarray, skin_colour: np.ndarray, occluder: np.ndarray, depth: np.ndarray
+) -> np.ndarray:
+    """Pixels where a hand sphere may be seen (H, W) bool.
+
+    The hand blob, the occluder, and skin-coloured pixels without a depth reading (the
+    sensor's dropouts on the hand), grown by one pixel (outline pixels blend the hand
+    with what is behind it).  Not every pixel without depth: the projector's shadow
+    beside the hand has none, and a model sphere there would go unpenalised.
+
+    Parameters
+    ----------
+    skin : ndarray of bool, shape (H, W)
+        The hand's blob (skin colour with depth above the table).
+    skin_colour : ndarray of bool, shape (H, W)
+        Skin colour alone, before any depth gating.
+    occluder : ndarray of bool, shape (H, W)
+    depth : ndarray, shape (H, W)
+        Metres, 0 = no reading.
+    """
+    region = skin | occluder | (skin_colour & (depth <= 0))
+    return cv2.dilate(region.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
 
 
 @dataclass(frozen=True)
@@ -453,6 +494,13 @@ class HandTracker:
         self.angle_prior = 3e-4  # per rad^2, against ~1e-3 per point per rad^2 of data
         self.huber = 0.006
         self.far = 0.03  # metres: the data term's truncation
+        # share of a hand sphere's radius its centre keeps inside the allowed region
+        self.rim = 0.6
+        # every slide_every tracked frames, try the fit moved by slide (metres) along
+        # the arm (:meth:`_slide`)
+        self.slide_every = 5
+        self.slide = 0.02
+        self.slide_flex = 0.3
 
     def reset(self, params: np.ndarray | None = None) -> None:
         """Forget the track; with ``params`` (27,) start from that known pose."""
@@ -523,11 +571,17 @@ class HandTracker:
 
     # ------------------------------------------------------------ LM pieces
     def _allowed(self, obs: HandObservation):
-        """Distance (pixels) to the region where the hand may be seen, and its gradient."""
-        allowed = obs.skin | obs.occluder | (obs.depth <= 0)
-        dist = cv2.distanceTransform((~allowed).astype(np.uint8), cv2.DIST_L2, 3)
-        gy, gx = np.gradient(dist)
-        return dist, gx, gy
+        """Signed distance (pixels; positive outside) to the region where the hand may
+        be seen (:attr:`HandObservation.allowed`), and its gradient (gx, gy)."""
+        allowed = obs.allowed
+        if allowed is None:
+            allowed = obs.skin | obs.occluder | (obs.depth <= 0)
+        a = allowed.astype(np.uint8)
+        outside = cv2.distanceTransform(1 - a, cv2.DIST_L2, 3)
+        inside = cv2.distanceTransform(a, cv2.DIST_L2, 3)
+        sdf = outside - inside
+        gy, gx = np.gradient(sdf)
+        return sdf, gx, gy
 
     def _residuals(self, params, obs, sil, with_jacobian: bool):
         """Stacked weighted residuals (and Jacobian, (M, 26)) of the LM cost."""
@@ -553,11 +607,16 @@ class HandTracker:
         w_d = np.where(far, 0.0, np.minimum(1.0, self.huber / np.abs(r_d + 1e-12)))
         sw = np.sqrt(w_d)
         res = [np.where(far, np.sqrt(self.huber * self.far), sw * r_d)]
-        # silhouette: sphere centres outside the allowed region, in metres (not the
-        # forearm's: past the skin it is in a sleeve, which is not allowed)
-        dist_img, gx, gy = sil
+        # silhouette: a hand sphere's disc must lie inside the allowed region, its
+        # centre at least ``rim`` of its projected radius from the region's edge (not
+        # only the centre: a palm on the wrist keeps its centres on the skin but its
+        # discs hang over the sides of the narrower wrist); metres at the sphere.
+        # Not the forearm's: past the skin it is in a sleeve, which is not allowed
+        sdf, gx, gy = sil
+        rad = radii
         if geometry.forearm:
             c, Jc = c[:-N_FOREARM], (Jc[:-N_FOREARM] if with_jacobian else None)
+            rad = radii[:-N_FOREARM]
         R = obs.table.pose.R
         cam = c @ R.T + obs.table.pose.t
         intr = obs.intr
@@ -567,24 +626,60 @@ class HandTracker:
         vi = np.clip(np.rint(v).astype(int), 0, intr.height - 1)
         scale = cam[:, 2] / intr.fx  # metres per pixel at the sphere
         ws = self.silhouette_weight * np.sqrt(len(pts) / len(c))
-        r_s = ws * dist_img[vi, ui] * scale
+        # sdf in metres at the sphere, plus rim * radius: > 0 when the disc leaves
+        excess = sdf[vi, ui] * scale + self.rim * rad
+        active = excess > 0
+        r_s = ws * np.where(active, excess, 0.0)
         res.append(r_s)
         r = np.concatenate(res)
         if not with_jacobian:
             return r, None
         unit = diff[rows, k] / np.maximum(dist[rows, k], 1e-9)[:, None]
         J_d = -np.einsum("ni,nid->nd", unit, Jc_all[k]) * sw[:, None]
-        # d(u, v)/d(camera point), times metres-per-pixel: f/z * z/f = 1
+        # d(u, v)/d(camera point), times metres-per-pixel: f/z * z/f = 1 (the change
+        # of the metres-per-pixel factor itself is second order: left out)
         du = np.stack([np.ones_like(u), np.zeros_like(u), -cam[:, 0] / cam[:, 2]], 1)
         dv = np.stack([np.zeros_like(v), np.ones_like(v), -cam[:, 1] / cam[:, 2]], 1)
         g = gx[vi, ui][:, None] * du + gy[vi, ui][:, None] * dv  # (S, 3) camera frame
         g_table = g @ R
-        active = (dist_img[vi, ui] > 0)[:, None]
-        J_s = ws * np.einsum("si,sid->sd", g_table, Jc) * active
+        J_s = ws * np.einsum("si,sid->sd", g_table, Jc) * active[:, None]
         return r, np.vstack([J_d, J_s])
+
+    def _fit_forearm(self, params: np.ndarray, obs: HandObservation) -> None:
+        """Point the model's forearm along the observed forearm (the wrist bends).
+
+        The skin points behind the palm (palm-frame x below the wrist's minus 1.5 cm,
+        scale removed) are the forearm's; their principal axis, oriented away from
+        the hand, becomes :attr:`HandGeometry.forearm_direction` when they span at
+        least 3 cm and it lies within 60 degrees of the palm's -x (else the last
+        direction stays).  A straight model forearm on a bent wrist leaves the
+        forearm's skin 1-2 cm off (tune3: 18 mm RMS over half the hand's points),
+        and the fit then buys it back by sliding the palm up the arm and growing the
+        model (size 1.10 for a hand of 1.00).
+        """
+        if not self.geometry.forearm or len(obs.points) < self.min_points:
+            return
+        from ._geom import quat_to_matrix
+
+        R = quat_to_matrix(params[3:7])
+        local = (obs.points - params[:3]) @ R / self.geometry.scale
+        if self.geometry.side == "left":
+            local[:, 1] *= -1
+        rel = local - WRIST
+        arm = rel[(rel[:, 0] < -0.015) & (np.linalg.norm(rel, axis=1) < 0.3)]
+        if len(arm) < 15:
+            return
+        centred = arm - arm.mean(axis=0)
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        d = vt[0] if vt[0][0] < 0 else -vt[0]
+        span = np.ptp(centred @ d)
+        if span < 0.03 or -d[0] < np.cos(np.radians(60)):
+            return
+        self.geometry = replace(self.geometry, forearm_direction=tuple(float(x) for x in d))
 
     def _lm(self, params: np.ndarray, obs: HandObservation, iterations: int, sil=None):
         sil = self._allowed(obs) if sil is None else sil
+        self._fit_forearm(params, obs)
         prior_centre = params.copy()
         n = len(obs.points)
         prior = np.zeros(_N_DOF)
@@ -722,6 +817,8 @@ class HandTracker:
             if self.method in ("pso", "lm+pso"):
                 params, _ = self._pso(params, obs)
             self._since_detection += 1
+            if self.slide_every and self._since_detection % self.slide_every == 0:
+                params, cost = self._slide(params, cost, obs, sil)
             if self.redetect_every and self._since_detection >= self.redetect_every:
                 self._since_detection = 0
                 alt, alt_cost = self._detect(obs, None, sil, fingers=params, iterations=1)
@@ -739,6 +836,32 @@ class HandTracker:
         self._prev = None if redetected else self.params
         self.params = params
         return HandEstimate(params.copy(), False, float(cost), n, explained, outside, redetected)
+
+    def _slide(self, params, cost, obs, sil):
+        """The fit (params, cost) moved along the arm if that explains the frame better.
+
+        The sphere model's cost is shallow along the palm's x axis: when the fingers
+        close, straight fingers over the curled ones and the palm on the wrist explain
+        the skin almost as well as the true pose (tune3: 11.8 vs 10.7 mm^2 at frame
+        20), and a track that takes the first slides on.  The fit is also refined from
+        the pose moved ``slide`` forwards and backwards along the palm's x, with the
+        fingers flexed by ``slide_flex`` more (forwards) or less (backwards), by the
+        same LM iterations; the lowest cost wins.
+        """
+        from ._geom import quat_to_matrix
+
+        x = quat_to_matrix(params[3:7])[:, 0] * self.slide * self.geometry.scale
+        best = (params, cost)
+        for sign in (1.0, -1.0):
+            cand = params.copy()
+            cand[:3] += sign * x
+            for f in range(5):
+                cand[7 + 4 * f] += sign * self.slide_flex
+                cand[9 + 4 * f] += sign * self.slide_flex
+            p, c = self._lm(clamp_params(cand), obs, self.iterations, sil)
+            if c < best[1]:
+                best = (p, c)
+        return best
 
     def _detect(self, obs, arm_direction, sil, fingers=None, iterations: int = 3):
         """The best LM fit (params, cost) from :func:`initial_guesses`.

@@ -41,7 +41,7 @@ from ._geom import quat_to_matrix, sign_continuous
 from .calibration import CalibrationError, TableFrame, calibrate_from_frames
 from .camera import CameraPose, Intrinsics, backproject
 from .hand_model import HandGeometry, finger_slice
-from .hand_tracker import HandTracker, observe_hand
+from .hand_tracker import HandTracker, allowed_region, observe_hand
 from .objects import ObjectTracker, SurfaceModel, mesh_model, surface_model
 from .recording import Recording, RecordingError, load_frame, read_recording
 from .scene import (
@@ -350,16 +350,19 @@ class FrameTracker:
         #: CPU seconds spent so far on the object (segmentation + ICP) and on the hand
         self.cpu = {"object": 0.0, "hand": 0.0}
 
-    def _skin(self, rgb: np.ndarray, gate: np.ndarray) -> np.ndarray:
+    def _skin(self, rgb: np.ndarray, gate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The hand's pixels: the fitted skin model's largest blob above the table, or
-        the fixed box's until a frame shows enough of the hand to fit the model."""
+        the fixed box's until a frame shows enough of the hand to fit the model; and
+        the skin-coloured pixels before the depth gate (H, W) bool."""
         if self.skin_model is None:
-            blob = largest_blobs(open_close(skin_mask(rgb), 0, 1) & gate, 1, 30)
+            colour = open_close(skin_mask(rgb), 0, 1)
+            blob = largest_blobs(colour & gate, 1, 30)
             if self.adapt_skin:
                 self.skin_model = SkinModel.fit(rgb, blob)
             if self.skin_model is None:
-                return blob
-        return largest_blobs(open_close(self.skin_model.mask(rgb), 0, 1) & gate, 1, 30)
+                return blob, colour
+        colour = open_close(self.skin_model.mask(rgb), 0, 1)
+        return largest_blobs(colour & gate, 1, 30), colour
 
     def step(self, rgb: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Track one frame: RGB (H, W, 3) uint8 and depth (H, W) metres.
@@ -380,9 +383,10 @@ class FrameTracker:
         self.cpu["object"] += t1 - t0
         hand = np.full(27, np.nan)
         if self.track_hand:
-            skin = self._skin(rgb, gate)
+            skin, colour = self._skin(rgb, gate)
             occluder = cv2.dilate(blue.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-            obs = observe_hand(depth, skin, occluder, intr, table, rng=self.rng)
+            allowed = allowed_region(skin, colour, occluder, depth)
+            obs = observe_hand(depth, skin, occluder, intr, table, rng=self.rng, allowed=allowed)
             arm = None
             if self.hands.params is None:
                 arm = _arm_direction(depth, gate & ~blue, skin, intr, table)

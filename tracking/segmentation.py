@@ -85,6 +85,9 @@ def skin_mask(rgb: np.ndarray, thresholds: ColorThresholds = DEFAULT) -> np.ndar
 #: chi-square quantile with 2 degrees of freedom at 0.999: the squared Mahalanobis
 #: distance within which a pixel's chroma counts as the fitted skin colour
 _CHI2_2_999 = 13.82
+#: spread (standard deviation) of a grey's chromaticity about the neutral (1/3, 1/3)
+#: under a lamp's tint (a few per cent in r and b) and the camera's white balance
+_GREY_SPREAD = 0.02
 
 
 @dataclass(frozen=True)
@@ -169,7 +172,8 @@ class SkinModel:
 
         Each bin is tested at its centre with the covariance widened by the
         chromaticity noise at that brightness (pixel noise of ~2 levels plus the
-        binning, over R + G + B): dark skin is noisier than bright skin.
+        binning, over R + G + B): dark skin is noisier than bright skin.  A bin
+        nearer (by Mahalanobis distance) to a grey than to the skin is not skin.
         """
         c = np.arange(64) * 4 + 1.5
         rgb = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1).reshape(-1, 3)
@@ -178,7 +182,14 @@ class SkinModel:
         noise = 2 * (2.0**2 + 4.0**2 / 12) / total**2
         cov = self.covariance + noise[:, None, None] * np.eye(2)
         d2 = np.einsum("ni,nij,nj->n", d, np.linalg.inv(cov), d)
-        return (d2 <= self.threshold) & (total >= self.min_sum)
+        # the alternative: a grey (a sleeve, the table, a shadow), the neutral
+        # chromaticity under a light tinted by a few per cent; in the dark the noise
+        # widens the skin's acceptance until it takes a dark grey sleeve (tune3), so
+        # a colour nearer grey than skin (by the same noise) is not skin
+        g = rgb[:, :2] / total[:, None] - 1.0 / 3.0
+        grey = (_GREY_SPREAD**2 + noise)[:, None, None] * np.eye(2)
+        g2 = np.einsum("ni,nij,nj->n", g, np.linalg.inv(grey), g)
+        return (d2 <= self.threshold) & (d2 < g2) & (total >= self.min_sum)
 
     def mask(self, rgb: np.ndarray) -> np.ndarray:
         """Pixels of this skin colour (a table look-up: ~2 ms at 640 x 480).
