@@ -412,9 +412,16 @@ def main() -> None:
     ap.add_argument(
         "--frames", type=int, default=None, help="frames per render setting (default: all)"
     )
+    ap.add_argument(
+        "--group",
+        choices=("tuning", "report", "both"),
+        default="both",
+        help="which render settings the table covers (both)",
+    )
     args = ap.parse_args()
+    groups = ("tuning", "report") if args.group == "both" else (args.group,)
     if args.settings_only:
-        bench_settings(args.frames or (60 if args.quick else None))
+        bench_settings(args.frames or (60 if args.quick else None), groups)
         return
     bench_chessboard()
     bench_small_boards()
@@ -427,7 +434,7 @@ def main() -> None:
     bench_hand(16 if args.quick else 40)
     if not args.no_tasks:
         bench_tasks(args.task_width, 60 if args.quick else None)
-    bench_settings(args.frames or (60 if args.quick else None))
+    bench_settings(args.frames or (60 if args.quick else None), groups)
 
 
 if __name__ == "__main__":

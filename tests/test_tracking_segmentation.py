@@ -94,3 +94,19 @@ def test_pipeline_tracks_a_warmly_lit_hand():
         errors[adapt] = np.nanmedian(np.linalg.norm(est[:, :3] - traj.hand[:, :3], axis=1))
     assert errors[True] <= 0.008
     assert errors[True] < errors[False]
+
+
+def test_model_rejects_a_dark_sleeve_beside_dark_skin():
+    """tune3's first frame: dark skin and a dark grey sleeve.  In the dark the colour
+    noise widens the skin's acceptance, which took most of the sleeve before colours
+    nearer a grey than the skin were refused (the fit then slid the palm up the arm)."""
+    from tracking.testbed import SETTINGS, render_setting, setting_trajectory
+
+    s = SETTINGS["tune3"]
+    f = next(iter(render_setting(s, setting_trajectory(s, 1))))
+    table = TableFrame(s.camera)
+    gate = depth_gate(f.depth * 0.001, s.intrinsics, table)
+    blob = largest_blobs(open_close(skin_mask(f.color), 0, 1) & gate, 1, 30)
+    m = SkinModel.fit(f.color, blob).mask(f.color)
+    assert m[f.labels == LABEL_SLEEVE].mean() < 0.02
+    assert m[(f.labels == LABEL_HAND) & (f.depth > 0)].mean() > 0.9

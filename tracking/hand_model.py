@@ -103,11 +103,9 @@ _PALM_SPHERES = np.array(
 )
 _PALM_RADIUS = 0.0125
 #: forearm spheres (with ``HandGeometry(forearm=True)``): from just behind the wrist
-#: back along ``forearm_direction`` (default the palm's -x), thickening a little
+#: back along the palm's -x, thickening a little
 N_FOREARM = 6
-#: the wrist: the forearm turns about this point of the palm frame
-WRIST = np.array([-0.05, 0.0, 0.0])
-_FOREARM_DISTANCES = 0.02 + 0.035 * np.arange(N_FOREARM)  # from the wrist
+_FOREARM_SPHERES = np.array([[-0.07 - 0.035 * k, 0.0, 0.0] for k in range(N_FOREARM)])
 _FOREARM_RADII = np.linspace(0.024, 0.030, N_FOREARM)
 
 #: Joint limits (27,), radians for angles; positions and quaternion unbounded.
@@ -155,21 +153,15 @@ class HandGeometry:
     fingers_per_segment : int
         Spheres interpolated between consecutive joints in :meth:`spheres`.
     forearm : bool
-        Append :data:`N_FOREARM` spheres for the forearm behind the wrist to
-        :meth:`spheres`: a tracker that sees the forearm's skin needs them to explain
-        it, or it slides the palm onto the forearm.
-    forearm_direction : (float, float, float)
-        Unit vector from the wrist (:data:`WRIST`) along the forearm, in the palm frame
-        of a right hand (a left hand's is mirrored with the rest); default the palm's
-        -x.  A wrist bends: the tracker sets it from the observed forearm
-        (:meth:`tracking.hand_tracker.HandTracker`), not a parameter of the 27.
+        Append :data:`N_FOREARM` spheres for the forearm behind the wrist (along the
+        palm's -x) to :meth:`spheres`: a tracker that sees the forearm's skin needs
+        them to explain it, or it slides the palm onto the forearm.
     """
 
     scale: float = 1.0
     side: str = "right"
     fingers_per_segment: int = 2
     forearm: bool = False
-    forearm_direction: tuple[float, float, float] = (-1.0, 0.0, 0.0)
 
     def __post_init__(self):
         if self.side not in ("right", "left"):
@@ -255,8 +247,7 @@ class HandGeometry:
         palm = np.broadcast_to(_PALM_SPHERES * self.scale, (len(p),) + _PALM_SPHERES.shape)
         parts = [palm, fingers]
         if self.forearm:
-            d = np.asarray(self.forearm_direction, float)
-            arm = (WRIST + _FOREARM_DISTANCES[:, None] * d) * self.scale
+            arm = _FOREARM_SPHERES * self.scale
             parts.append(np.broadcast_to(arm, (len(p),) + arm.shape))
         local = np.concatenate(parts, axis=1)
         return self._to_world(p, local), self.sphere_radii()

@@ -8,9 +8,10 @@ et al., BMVC 2011):
   coordinates (palm translation, a body-frame rotation vector, 20 angles) over
   (a) the distance of every observed hand point to the sphere model's surface (the
   ICP-like data term of sphere-mesh trackers, Tkach et al. 2016) and (b) a
-  silhouette term pulling sphere centres that project outside the allowed region
-  (skin, the object as occluder, missing depth) back inside it, through the distance
-  transform of that region.  The sphere centres' Jacobian comes from batched finite
+  silhouette term keeping every hand sphere's disc inside the allowed region (the
+  hand's blob, the object as occluder, skin colour without depth): its centre at
+  least ``rim`` of its projected radius inside, through the signed distance
+  transform of that region (centres alone let a palm lie on the narrower wrist).  The sphere centres' Jacobian comes from batched finite
   differences of the vectorised forward kinematics (27 hypotheses per evaluation).
 - ``"pso"``: FORTH's particle swarm over the rendered-tile objective
   (:func:`tile_objective`: clamped depth discrepancy over the union of observed and
@@ -52,15 +53,7 @@ import numpy as np
 from ._geom import matrix_to_quat, quat_multiply
 from .calibration import TableFrame
 from .camera import Intrinsics, backproject
-from .hand_model import (
-    N_FOREARM,
-    N_PARAMS,
-    UPPER,
-    WRIST,
-    HandGeometry,
-    clamp_params,
-    rest_pose,
-)
+from .hand_model import N_FOREARM, N_PARAMS, UPPER, HandGeometry, clamp_params, rest_pose
 
 __all__ = [
     "HandObservation",
@@ -496,11 +489,6 @@ class HandTracker:
         self.far = 0.03  # metres: the data term's truncation
         # share of a hand sphere's radius its centre keeps inside the allowed region
         self.rim = 0.6
-        # every slide_every tracked frames, try the fit moved by slide (metres) along
-        # the arm (:meth:`_slide`)
-        self.slide_every = 5
-        self.slide = 0.02
-        self.slide_flex = 0.3
 
     def reset(self, params: np.ndarray | None = None) -> None:
         """Forget the track; with ``params`` (27,) start from that known pose."""
@@ -645,41 +633,8 @@ class HandTracker:
         J_s = ws * np.einsum("si,sid->sd", g_table, Jc) * active[:, None]
         return r, np.vstack([J_d, J_s])
 
-    def _fit_forearm(self, params: np.ndarray, obs: HandObservation) -> None:
-        """Point the model's forearm along the observed forearm (the wrist bends).
-
-        The skin points behind the palm (palm-frame x below the wrist's minus 1.5 cm,
-        scale removed) are the forearm's; their principal axis, oriented away from
-        the hand, becomes :attr:`HandGeometry.forearm_direction` when they span at
-        least 3 cm and it lies within 60 degrees of the palm's -x (else the last
-        direction stays).  A straight model forearm on a bent wrist leaves the
-        forearm's skin 1-2 cm off (tune3: 18 mm RMS over half the hand's points),
-        and the fit then buys it back by sliding the palm up the arm and growing the
-        model (size 1.10 for a hand of 1.00).
-        """
-        if not self.geometry.forearm or len(obs.points) < self.min_points:
-            return
-        from ._geom import quat_to_matrix
-
-        R = quat_to_matrix(params[3:7])
-        local = (obs.points - params[:3]) @ R / self.geometry.scale
-        if self.geometry.side == "left":
-            local[:, 1] *= -1
-        rel = local - WRIST
-        arm = rel[(rel[:, 0] < -0.015) & (np.linalg.norm(rel, axis=1) < 0.3)]
-        if len(arm) < 15:
-            return
-        centred = arm - arm.mean(axis=0)
-        _, _, vt = np.linalg.svd(centred, full_matrices=False)
-        d = vt[0] if vt[0][0] < 0 else -vt[0]
-        span = np.ptp(centred @ d)
-        if span < 0.03 or -d[0] < np.cos(np.radians(60)):
-            return
-        self.geometry = replace(self.geometry, forearm_direction=tuple(float(x) for x in d))
-
     def _lm(self, params: np.ndarray, obs: HandObservation, iterations: int, sil=None):
         sil = self._allowed(obs) if sil is None else sil
-        self._fit_forearm(params, obs)
         prior_centre = params.copy()
         n = len(obs.points)
         prior = np.zeros(_N_DOF)
@@ -817,8 +772,6 @@ class HandTracker:
             if self.method in ("pso", "lm+pso"):
                 params, _ = self._pso(params, obs)
             self._since_detection += 1
-            if self.slide_every and self._since_detection % self.slide_every == 0:
-                params, cost = self._slide(params, cost, obs, sil)
             if self.redetect_every and self._since_detection >= self.redetect_every:
                 self._since_detection = 0
                 alt, alt_cost = self._detect(obs, None, sil, fingers=params, iterations=1)
@@ -836,32 +789,6 @@ class HandTracker:
         self._prev = None if redetected else self.params
         self.params = params
         return HandEstimate(params.copy(), False, float(cost), n, explained, outside, redetected)
-
-    def _slide(self, params, cost, obs, sil):
-        """The fit (params, cost) moved along the arm if that explains the frame better.
-
-        The sphere model's cost is shallow along the palm's x axis: when the fingers
-        close, straight fingers over the curled ones and the palm on the wrist explain
-        the skin almost as well as the true pose (tune3: 11.8 vs 10.7 mm^2 at frame
-        20), and a track that takes the first slides on.  The fit is also refined from
-        the pose moved ``slide`` forwards and backwards along the palm's x, with the
-        fingers flexed by ``slide_flex`` more (forwards) or less (backwards), by the
-        same LM iterations; the lowest cost wins.
-        """
-        from ._geom import quat_to_matrix
-
-        x = quat_to_matrix(params[3:7])[:, 0] * self.slide * self.geometry.scale
-        best = (params, cost)
-        for sign in (1.0, -1.0):
-            cand = params.copy()
-            cand[:3] += sign * x
-            for f in range(5):
-                cand[7 + 4 * f] += sign * self.slide_flex
-                cand[9 + 4 * f] += sign * self.slide_flex
-            p, c = self._lm(clamp_params(cand), obs, self.iterations, sil)
-            if c < best[1]:
-                best = (p, c)
-        return best
 
     def _detect(self, obs, arm_direction, sil, fingers=None, iterations: int = 3):
         """The best LM fit (params, cost) from :func:`initial_guesses`.
