@@ -98,3 +98,23 @@ def test_icp_converges_from_perturbation():
     assert np.linalg.norm(res.p - p) < 1e-3
     assert np.degrees(np.arccos((np.trace(res.R.T @ R) - 1) / 2)) < 1.0
     assert res.inlier_ratio > 0.95
+
+
+def test_support_sees_through_a_wrong_pose():
+    """The free-space support of a pose: the box where it stands is supported by the
+    frame's depth; moved 3 cm along the table, the table is seen through much of its
+    camera-facing surface; a pose out of view is not evidence against it."""
+    from tracking.objects import ObjectView
+
+    traj = object_lift_tilt("BOX", 1)
+    pose = default_camera()
+    frame = Renderer(KINECT_QVGA, pose).render(
+        None, "BOX", traj.object_pose[0], np.random.default_rng(0)
+    )
+    view = ObjectView(frame.depth * 0.001, KINECT_QVGA, TableFrame(pose))
+    trk = ObjectTracker(surface_model("BOX"))
+    R, p = quat_to_matrix(traj.object_pose[0, 3:7]), traj.object_pose[0, :3]
+    assert trk.support(R, p, view) > 0.95
+    for shift in ([0.03, 0, 0], [0, 0.03, 0]):
+        assert trk.support(R, p + shift, view) < 0.7
+    assert trk.support(R, p + [3.0, 0, 0], view) == 1.0  # out of the image

@@ -30,7 +30,15 @@ from scipy.spatial import cKDTree
 from ._geom import matrix_to_quat, quat_to_matrix, rot_x, rot_y, rot_z, rotvec_to_matrix
 from .scene import OBJECTS
 
-__all__ = ["SurfaceModel", "surface_model", "mesh_model", "ObjectEstimate", "ObjectTracker", "icp"]
+__all__ = [
+    "SurfaceModel",
+    "surface_model",
+    "mesh_model",
+    "ObjectEstimate",
+    "ObjectTracker",
+    "ObjectView",
+    "icp",
+]
 
 
 @dataclass(frozen=True)
@@ -381,6 +389,26 @@ def icp(
     return _IcpResult(R, p, float(inl.mean()) if n_obs else 0.0, rmse)
 
 
+@dataclass(frozen=True)
+class ObjectView:
+    """A frame's depth, for :meth:`ObjectTracker.support`.
+
+    Attributes
+    ----------
+    depth : ndarray, shape (H, W)
+        Metres, 0 = no reading.
+    intr : Intrinsics
+    table : TableFrame
+    tolerance : float
+        Metres: an observed depth this much beyond a model point sees through it.
+    """
+
+    depth: np.ndarray
+    intr: object
+    table: object
+    tolerance: float = 0.02
+
+
 class ObjectTracker:
     """Frame-to-frame tracker of one rigid object.
 
@@ -397,6 +425,11 @@ class ObjectTracker:
         ICP iterations per frame.
     seed : int
         For the subsampling.
+    min_support : float
+        With a :class:`ObjectView`, a pose whose camera-facing model surface falls
+        on the object's (or an occluder's) pixels in under this share is doubted:
+        the object is detected afresh from the frame and the better supported pose
+        kept (:meth:`support`).
     """
 
     def __init__(
@@ -407,8 +440,10 @@ class ObjectTracker:
         min_inlier_ratio: float = 0.6,
         iterations: int = 12,
         seed: int = 0,
+        min_support: float = 0.8,
     ):
         self.model = model
+        self.min_support = min_support
         self.tree = cKDTree(model.points)
         # the model's principal axis, for initial orientations from the observed one
         centred = model.points - model.points.mean(axis=0)
@@ -488,12 +523,19 @@ class ObjectTracker:
             out += [(R, p - R @ self._centroid * np.array([1, 1, 0])) for R, p in rest]
         return out
 
-    def _initialise(self, obs: np.ndarray, cam: np.ndarray) -> _IcpResult:
+    def _score(self, res: _IcpResult, view: ObjectView | None = None) -> float:
+        """Inlier ratio minus 50 x RMSE (capped at 1 cm), plus the support with a view."""
+        score = res.inlier_ratio - 50.0 * min(res.rmse, 0.01)
+        return score + (self.support(res.R, res.p, view) if view is not None else 0.0)
+
+    def _initialise(
+        self, obs: np.ndarray, cam: np.ndarray, view: ObjectView | None = None
+    ) -> _IcpResult:
         coarse = obs[:: max(len(obs) // 300, 1)]
         best = None
         for R0, p0 in self.candidates(obs, cam):
             res = self._run(coarse, cam, R0, p0, 10, max_distance=0.04)
-            score = res.inlier_ratio - 50.0 * min(res.rmse, 0.01)
+            score = self._score(res, view)
             if best is None or score > best[0]:
                 best = (score, res)
         res = best[1]
@@ -502,7 +544,36 @@ class ObjectTracker:
         R = self.model.canonical(res.R)
         return _IcpResult(R, res.p, res.inlier_ratio, res.rmse)
 
-    def update(self, observed: np.ndarray, camera_centre: np.ndarray) -> ObjectEstimate:
+    def support(self, R: np.ndarray, p: np.ndarray, view: ObjectView) -> float:
+        """Share of the model's camera-facing surface points at pose (R (3, 3), p (3,))
+        that the frame's depth does not see through (free space): the observed depth
+        at the point's pixel is missing, nearer (an occluder: the hand) or within
+        ``view.tolerance`` beyond the point; points out of view count as supported.
+
+        The data term of ICP only asks that observed points lie on the model; a box
+        half hidden by the hand fits its visible half anywhere along its length with
+        every point an inlier (tune1: 28 mm off, inlier ratio 1.0).  The table seen
+        where the model's surface would be says it is not there.
+        """
+        pts = self.model.points @ R.T + p
+        normals = self.model.normals @ R.T
+        facing = np.einsum("ij,ij->i", normals, view.table.pose.center - pts) > 0
+        if not facing.any():
+            return 0.0
+        cam = view.table.to_camera(pts[facing])
+        intr = view.intr
+        z = np.maximum(cam[:, 2], 1e-6)
+        u = np.rint(intr.fx * cam[:, 0] / z + intr.cx).astype(int)
+        v = np.rint(intr.fy * cam[:, 1] / z + intr.cy).astype(int)
+        inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height) & (cam[:, 2] > 0)
+        ok = np.ones(len(u), bool)  # out of view: not evidence against the pose
+        d = view.depth[v[inside], u[inside]]
+        ok[inside] = (d <= 0) | (d <= cam[inside, 2] + view.tolerance)
+        return float(ok.mean())
+
+    def update(
+        self, observed: np.ndarray, camera_centre: np.ndarray, view: ObjectView | None = None
+    ) -> ObjectEstimate:
         """Track one frame.
 
         Parameters
@@ -511,6 +582,10 @@ class ObjectTracker:
             The object's observed surface points, table frame.
         camera_centre : ndarray, shape (3,)
             Table frame.
+        view : ObjectView, optional
+            The frame's pixels where the object may be seen: with it, a tracked pose
+            whose model surface is not supported by them (:meth:`support`) competes
+            with a fresh detection.
 
         Returns
         -------
@@ -523,7 +598,7 @@ class ObjectTracker:
             return ObjectEstimate(np.full(7, np.nan), True, 0.0, np.inf, n)
         reinit = self.R is None
         if reinit:
-            res = self._initialise(obs, camera_centre)
+            res = self._initialise(obs, camera_centre, view)
         else:
             # constant-velocity prediction
             R0, p0 = self.R, self.p
@@ -539,8 +614,14 @@ class ObjectTracker:
                 if alt.inlier_ratio > res.inlier_ratio:
                     res = alt
             if res.inlier_ratio < self.min_inlier_ratio:
-                res = self._initialise(obs, camera_centre)
+                res = self._initialise(obs, camera_centre, view)
                 reinit = True
+            elif view is not None and self.support(res.R, res.p, view) < self.min_support:
+                alt = self._initialise(obs, camera_centre, view)
+                if alt.inlier_ratio >= self.min_inlier_ratio and self._score(
+                    alt, view
+                ) > self._score(res, view):
+                    res, reinit = alt, True
         lost = res.inlier_ratio < self.min_inlier_ratio
         if lost:
             self.reset()

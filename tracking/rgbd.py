@@ -42,7 +42,7 @@ from .calibration import CalibrationError, TableFrame, calibrate_from_frames
 from .camera import CameraPose, Intrinsics, backproject
 from .hand_model import HandGeometry, finger_slice
 from .hand_tracker import HandTracker, allowed_region, observe_hand
-from .objects import ObjectTracker, SurfaceModel, mesh_model, surface_model
+from .objects import ObjectTracker, ObjectView, SurfaceModel, mesh_model, surface_model
 from .recording import Recording, RecordingError, load_frame, read_recording
 from .scene import (
     FINGER_COLUMNS,
@@ -378,7 +378,8 @@ class FrameTracker:
         gate = depth_gate(depth, intr, table)
         blue = open_close(blue_mask(rgb), 1, 0) & gate
         pts, _ = backproject(depth, intr, largest_blobs(blue, 1, 15))
-        obj = self.objects.update(table.to_table(pts), table.pose.center).pose
+        view = ObjectView(depth, intr, table)
+        obj = self.objects.update(table.to_table(pts), table.pose.center, view).pose
         t1 = time.process_time()
         self.cpu["object"] += t1 - t0
         hand = np.full(27, np.nan)
