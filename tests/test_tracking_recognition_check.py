@@ -73,8 +73,16 @@ def test_check_scores_the_same_sequences(monkeypatch):
     assert res.direct == res.tracked and res.gap() == {"task": 0.0, "primitive": 0.0}
 
 
-def test_command_line_refuses_unknown_setting(capsys):
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["--settings", "report99"], "report99"),
+        (["--settings", ","], "at least one"),
+        (["--sequences", "0"], "n_sequences"),
+    ],
+)
+def test_command_line_refuses_bad_input(argv, says, capsys):
     with pytest.raises(SystemExit) as e:
-        rc.main(["--settings", "report99", "--sequences", "1"])
+        rc.main(argv)
     assert e.value.code == 2
-    assert "report99" in capsys.readouterr().err
+    assert says in capsys.readouterr().err

@@ -159,6 +159,8 @@ def recognition_check(
     from .testbed import SETTINGS
     from .world import simulate_dataset, simulate_trajectories
 
+    if not settings:
+        raise ValueError("settings must name at least one render setting")
     for name in settings:
         if name not in SETTINGS:
             raise ValueError(f"unknown render setting {name!r}; known: {', '.join(SETTINGS)}")

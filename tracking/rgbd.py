@@ -15,7 +15,9 @@ Pipeline per recording (DATA_FORMAT.md, "RGB-D recordings"):
    :class:`tracking.segmentation.SkinModel`); the object by ICP
    (:class:`tracking.objects.ObjectTracker`) against ``object.ply``'s surface when
    the folder has one (:func:`tracking.objects.mesh_model`), else the built-in
-   model of its class; then the hand by the model-based fit
+   model of its class, a pose the frame's depth sees through competing with a
+   fresh detection (:meth:`tracking.objects.ObjectTracker.support`); then the hand
+   by the model-based fit
    (:class:`tracking.hand_tracker.HandTracker`) with the object as an occluder and
    the object's motion since the last frame as a prediction of a holding hand's;
 4. the columns: palm position and quaternion, the index/middle/ring angles, object

@@ -4,7 +4,9 @@ Skin starts from a fixed YCrCb box (:func:`skin_mask`) and is then told by a col
 model of the user's own hand fitted to the first frame that shows it
 (:class:`SkinModel`, TRACKING.md): no fixed box fits every skin tone and light (under
 a warm light the brightly lit palm leaves the box, and the fit then has half a
-hand), while the hand's own chromaticity stays put as its shading changes.
+hand), while the hand's own chromaticity stays put as its shading changes.  A colour
+nearer a grey than the fitted skin is never skin: in the dark, pixel noise widens the
+skin's chromaticity test until it takes a dark grey sleeve.
 
 All functions take whole images and return boolean masks of the same height and
 width; the work is done by OpenCV (colour conversion, in-range tests, morphology,
