@@ -8,9 +8,10 @@ et al., BMVC 2011):
   coordinates (palm translation, a body-frame rotation vector, 20 angles) over
   (a) the distance of every observed hand point to the sphere model's surface (the
   ICP-like data term of sphere-mesh trackers, Tkach et al. 2016) and (b) a
-  silhouette term pulling sphere centres that project outside the allowed region
-  (skin, the object as occluder, missing depth) back inside it, through the distance
-  transform of that region.  The sphere centres' Jacobian comes from batched finite
+  silhouette term keeping every hand sphere's disc inside the allowed region (the
+  hand's blob, the object as occluder, skin colour without depth): its centre at
+  least ``rim`` of its projected radius inside, through the signed distance
+  transform of that region (centres alone let a palm lie on the narrower wrist).  The sphere centres' Jacobian comes from batched finite
   differences of the vectorised forward kinematics (27 hypotheses per evaluation).
 - ``"pso"``: FORTH's particle swarm over the rendered-tile objective
   (:func:`tile_objective`: clamped depth discrepancy over the union of observed and
@@ -62,6 +63,7 @@ __all__ = [
     "render_tiles",
     "tile_objective",
     "initial_guesses",
+    "allowed_region",
     "SIZE_FACTORS",
 ]
 
@@ -87,6 +89,10 @@ class HandObservation:
         Pixels of things that may hide the hand (the object).
     intr : Intrinsics
     table : TableFrame
+    allowed : ndarray of bool, shape (H, W), optional
+        Where the hand may be seen: the hand's pixels, the occluder and skin-coloured
+        pixels without a depth reading (:func:`allowed_region`); default ``skin |
+        occluder | no depth``.
     """
 
     points: np.ndarray
@@ -95,6 +101,7 @@ class HandObservation:
     occluder: np.ndarray
     intr: Intrinsics
     table: TableFrame
+    allowed: np.ndarray | None = None
 
 
 def observe_hand(
@@ -105,6 +112,7 @@ def observe_hand(
     table: TableFrame,
     max_points: int = 500,
     rng: np.random.Generator | None = None,
+    allowed: np.ndarray | None = None,
 ) -> HandObservation:
     """Bundle a frame's hand evidence; back-projects and subsamples the skin pixels.
 
@@ -116,6 +124,8 @@ def observe_hand(
     table : TableFrame
     max_points : int
     rng : numpy Generator, optional
+    allowed : ndarray of bool, shape (H, W), optional
+        :attr:`HandObservation.allowed`.
 
     Returns
     -------
@@ -125,7 +135,31 @@ def observe_hand(
     if len(pts) > max_points:
         rng = rng if rng is not None else np.random.default_rng(0)
         pts = pts[rng.choice(len(pts), max_points, replace=False)]
-    return HandObservation(table.to_table(pts), depth, skin, occluder, intr, table)
+    return HandObservation(table.to_table(pts), depth, skin, occluder, intr, table, allowed)
+
+
+def allowed_region(
+    skin: np.ndarray, skin_colour: np.ndarray, occluder: np.ndarray, depth: np.ndarray
+) -> np.ndarray:
+    """Pixels where a hand sphere may be seen (H, W) bool.
+
+    The hand blob, the occluder, and skin-coloured pixels without a depth reading (the
+    sensor's dropouts on the hand), grown by one pixel (outline pixels blend the hand
+    with what is behind it).  Not every pixel without depth: the projector's shadow
+    beside the hand has none, and a model sphere there would go unpenalised.
+
+    Parameters
+    ----------
+    skin : ndarray of bool, shape (H, W)
+        The hand's blob (skin colour with depth above the table).
+    skin_colour : ndarray of bool, shape (H, W)
+        Skin colour alone, before any depth gating.
+    occluder : ndarray of bool, shape (H, W)
+    depth : ndarray, shape (H, W)
+        Metres, 0 = no reading.
+    """
+    region = skin | occluder | (skin_colour & (depth <= 0))
+    return cv2.dilate(region.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
 
 
 @dataclass(frozen=True)
@@ -453,6 +487,8 @@ class HandTracker:
         self.angle_prior = 3e-4  # per rad^2, against ~1e-3 per point per rad^2 of data
         self.huber = 0.006
         self.far = 0.03  # metres: the data term's truncation
+        # share of a hand sphere's radius its centre keeps inside the allowed region
+        self.rim = 0.6
 
     def reset(self, params: np.ndarray | None = None) -> None:
         """Forget the track; with ``params`` (27,) start from that known pose."""
@@ -523,11 +559,17 @@ class HandTracker:
 
     # ------------------------------------------------------------ LM pieces
     def _allowed(self, obs: HandObservation):
-        """Distance (pixels) to the region where the hand may be seen, and its gradient."""
-        allowed = obs.skin | obs.occluder | (obs.depth <= 0)
-        dist = cv2.distanceTransform((~allowed).astype(np.uint8), cv2.DIST_L2, 3)
-        gy, gx = np.gradient(dist)
-        return dist, gx, gy
+        """Signed distance (pixels; positive outside) to the region where the hand may
+        be seen (:attr:`HandObservation.allowed`), and its gradient (gx, gy)."""
+        allowed = obs.allowed
+        if allowed is None:
+            allowed = obs.skin | obs.occluder | (obs.depth <= 0)
+        a = allowed.astype(np.uint8)
+        outside = cv2.distanceTransform(1 - a, cv2.DIST_L2, 3)
+        inside = cv2.distanceTransform(a, cv2.DIST_L2, 3)
+        sdf = outside - inside
+        gy, gx = np.gradient(sdf)
+        return sdf, gx, gy
 
     def _residuals(self, params, obs, sil, with_jacobian: bool):
         """Stacked weighted residuals (and Jacobian, (M, 26)) of the LM cost."""
@@ -553,11 +595,16 @@ class HandTracker:
         w_d = np.where(far, 0.0, np.minimum(1.0, self.huber / np.abs(r_d + 1e-12)))
         sw = np.sqrt(w_d)
         res = [np.where(far, np.sqrt(self.huber * self.far), sw * r_d)]
-        # silhouette: sphere centres outside the allowed region, in metres (not the
-        # forearm's: past the skin it is in a sleeve, which is not allowed)
-        dist_img, gx, gy = sil
+        # silhouette: a hand sphere's disc must lie inside the allowed region, its
+        # centre at least ``rim`` of its projected radius from the region's edge (not
+        # only the centre: a palm on the wrist keeps its centres on the skin but its
+        # discs hang over the sides of the narrower wrist); metres at the sphere.
+        # Not the forearm's: past the skin it is in a sleeve, which is not allowed
+        sdf, gx, gy = sil
+        rad = radii
         if geometry.forearm:
             c, Jc = c[:-N_FOREARM], (Jc[:-N_FOREARM] if with_jacobian else None)
+            rad = radii[:-N_FOREARM]
         R = obs.table.pose.R
         cam = c @ R.T + obs.table.pose.t
         intr = obs.intr
@@ -567,20 +614,23 @@ class HandTracker:
         vi = np.clip(np.rint(v).astype(int), 0, intr.height - 1)
         scale = cam[:, 2] / intr.fx  # metres per pixel at the sphere
         ws = self.silhouette_weight * np.sqrt(len(pts) / len(c))
-        r_s = ws * dist_img[vi, ui] * scale
+        # sdf in metres at the sphere, plus rim * radius: > 0 when the disc leaves
+        excess = sdf[vi, ui] * scale + self.rim * rad
+        active = excess > 0
+        r_s = ws * np.where(active, excess, 0.0)
         res.append(r_s)
         r = np.concatenate(res)
         if not with_jacobian:
             return r, None
         unit = diff[rows, k] / np.maximum(dist[rows, k], 1e-9)[:, None]
         J_d = -np.einsum("ni,nid->nd", unit, Jc_all[k]) * sw[:, None]
-        # d(u, v)/d(camera point), times metres-per-pixel: f/z * z/f = 1
+        # d(u, v)/d(camera point), times metres-per-pixel: f/z * z/f = 1 (the change
+        # of the metres-per-pixel factor itself is second order: left out)
         du = np.stack([np.ones_like(u), np.zeros_like(u), -cam[:, 0] / cam[:, 2]], 1)
         dv = np.stack([np.zeros_like(v), np.ones_like(v), -cam[:, 1] / cam[:, 2]], 1)
         g = gx[vi, ui][:, None] * du + gy[vi, ui][:, None] * dv  # (S, 3) camera frame
         g_table = g @ R
-        active = (dist_img[vi, ui] > 0)[:, None]
-        J_s = ws * np.einsum("si,sid->sd", g_table, Jc) * active
+        J_s = ws * np.einsum("si,sid->sd", g_table, Jc) * active[:, None]
         return r, np.vstack([J_d, J_s])
 
     def _lm(self, params: np.ndarray, obs: HandObservation, iterations: int, sil=None):
