@@ -193,10 +193,37 @@ class _Groups:
         self.perm = None if np.array_equal(perm, np.arange(len(code))) else perm
         self.identity = self.perm is None and len(code) == size and len(self.uniq) == size
         self._indicator = None
+        #: (outer, inner) when the code is one axis of a full grid of states,
+        #: code.reshape(outer, size, inner)[o, c, i] == c: sums and gathers are then
+        #: reshapes (every state of a product reachable, the code one node's axis)
+        self.grid = None
+        inner = int(np.argmax(code != code[0])) if (code != code[0]).any() else len(code)
+        if code[0] == 0 and len(code) % (size * inner) == 0:
+            outer = len(code) // (size * inner)
+            want = np.broadcast_to(np.arange(size)[None, :, None], (outer, size, inner))
+            if np.array_equal(code.reshape(outer, size, inner), want):
+                self.grid = (outer, inner)
+
+    def gather(self, f: np.ndarray) -> np.ndarray:
+        """(..., size) -> (..., m): each state's entry, f[..., code] (maybe a view)."""
+        if self.identity:
+            return f
+        if self.grid is None:
+            return f[..., self.code]
+        outer, inner = self.grid
+        lead = f.shape[:-1]
+        wide = np.broadcast_to(f[..., None, :, None], (*lead, outer, self.size, inner))
+        return wide.reshape(*lead, -1)
 
     def sum(self, a: np.ndarray) -> np.ndarray:
         if self.identity:
             return a
+        if self.grid is not None:  # a reshape and a sum along the grid's other axes
+            outer, inner = self.grid
+            n = a.shape[0]
+            if outer == 1:
+                return (a.reshape(n * self.size, inner) @ np.ones(inner)).reshape(n, self.size)
+            return np.einsum("nosi->ns", a.reshape(n, outer, self.size, inner))
         if len(self.code) * self.size <= _INDICATOR_ENTRIES:
             # one product with the 0/1 matrix of the code: BLAS, several times faster
             # than a gather and a reduceat along the rows
@@ -334,6 +361,9 @@ class Chain:
         codes = np.unravel_index(self.R_J, self.J_shape)
         self._codes = dict(zip(self.slice_vars, codes, strict=True))
         self._groups: dict = {}
+        #: the step's operators (:meth:`InterfaceEngine.step_operator`), by form, batch
+        #: size and the matrices' numbers
+        self.operators: dict = {}
 
     @staticmethod
     def eligible(engine) -> bool:
@@ -459,7 +489,7 @@ class Chain:
             group = self._group(scope)
             f = arr.reshape(1 if first else T, B, -1)
             if not group.identity:  # the states' configurations of the scope
-                f = f[:, :, group.code]
+                f = group.gather(f)
             if log and prob:
                 with np.errstate(divide="ignore"):
                     f = np.log(f)
@@ -506,6 +536,26 @@ class Chain:
     def marginal(self, a: np.ndarray, node: str) -> np.ndarray:
         """(n, n_J) normalised -> (n, card) marginal of a node of ``slice_vars``."""
         return self._group((node,)).sum(a)
+
+    def marginals(self, a: np.ndarray, nodes) -> dict:
+        """{node: (n, card)} marginals of (n, n_J) normalised beliefs for several nodes
+        of ``slice_vars``: over a full grid of states one reshaped sum each, else one
+        product with their stacked 0/1 matrices (one pass over a, which is large:
+        every frame of a batch)."""
+        nodes = tuple(nodes)
+        if len(nodes) < 2 or all(self._group((v,)).grid is not None for v in nodes):
+            return {v: self.marginal(a, v) for v in nodes}
+        key = ("stacked", nodes)
+        if key not in self._groups:
+            cards = [self.cards[v] for v in nodes]
+            at = np.cumsum([0, *cards]).tolist()
+            G = np.zeros((self.n_J, at[-1]))
+            for v, start in zip(nodes, at, strict=False):
+                G[np.arange(self.n_J), start + self._codes[v]] = 1.0
+            self._groups[key] = (G, at)
+        G, at = self._groups[key]
+        m = a @ G
+        return {v: m[:, at[k] : at[k + 1]] for k, v in enumerate(nodes)}
 
     def deferred_marginals(self, a_I: np.ndarray, D: np.ndarray, nodes) -> dict:
         """Marginals {node: (n, card)} of deferred ``nodes`` at a frame whose interface

@@ -56,6 +56,7 @@ References
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -71,6 +72,7 @@ from ._chain import (
     log_matmul,
     support,
 )
+from ._factored import FORMS, StepOperator
 from .errors import ParameterError, ZeroProbabilityError
 from .junction_tree import JunctionTree
 from .network import indicator, layout_families
@@ -348,6 +350,9 @@ class InterfaceEngine:
         #: call rebuilds it if the CPDs' supports changed or a deferred node is observed
         #: (:meth:`_chain_for`)
         self._chains: dict = {}
+        #: how the chain's step is applied: "auto" (the cost model of
+        #: :class:`dbn._factored.StepOperator`), "dense" or "factored" (tests run all)
+        self.step_form = "auto"
         chain = self._chain_for(True) if path != "tree" and Chain.eligible(self) else None
         if path == "chain" and chain is None:
             raise ParameterError("this network cannot be flattened into a chain (see dbn._chain)")
@@ -387,6 +392,21 @@ class InterfaceEngine:
             chain = Chain(self, defer, supports)
             self._chains[key] = chain if chain.step_cost <= MAX_CHAIN_ENTRIES else None
         return self._chains[key]
+
+    def step_operator(self, mats: ChainMatrices, n: int) -> StepOperator:
+        """The chain step a -> a K (and back) for ``n`` sequences per step, in the form
+        :attr:`step_form` asks for; cached on the chain by the matrices' numbers (the
+        same between EM iterations' passes and across calls with unchanged CPDs)."""
+        if self.step_form not in FORMS:
+            raise ParameterError(f"step_form must be one of {FORMS} (got {self.step_form!r})")
+        terms = mats.K[None] if mats.DK is None else mats.DK.transpose(1, 0, 2)
+        cache = mats.chain.operators
+        key = (self.step_form, n, terms.shape, hashlib.blake2b(terms.tobytes()).digest())
+        if key not in cache:
+            if len(cache) >= 4:
+                cache.clear()
+            cache[key] = StepOperator(terms, n, self.step_form)
+        return cache[key]
 
     # -------------------------------------------------------------- parameters
     def tables(self) -> tuple[list, list]:
@@ -837,10 +857,11 @@ class InterfaceEngine:
         z = np.ones((T, B))
         a = None
         add = np.add.reduce
+        step = self.step_operator(mats, B)
         for t, n in enumerate(batch.active_counts()):
             out = joint[t, :n]  # written in place: the fewest numpy calls per step
             if t:
-                np.matmul(a[:n], K, out=out)
+                step.forward(a[:n], out)
                 out *= e[t, :n]
             else:
                 np.multiply(K0, e[0, :n], out=out)
@@ -870,11 +891,12 @@ class InterfaceEngine:
         out = {}
         flat_J, flat_I = joint.reshape(T * B, -1), alpha.reshape(T * B, -1)
         later = [v for v in beliefs if v in chain.deferred]
-        for v in beliefs:
-            if v not in chain.deferred:
-                out[v] = chain.marginal(flat_J, v).reshape(T, B, -1)
-        for v, m in chain.deferred_marginals(flat_I, mats.D, later).items():
+        kept = [v for v in beliefs if v not in chain.deferred]
+        for v, m in chain.marginals(flat_J, kept).items():
             out[v] = m.reshape(T, B, -1)
+        if later:
+            for v, m in chain.deferred_marginals(flat_I, mats.D, later).items():
+                out[v] = m.reshape(T, B, -1)
         return out
 
     def _chain_backward(self, batch, inputs, fwd, beliefs, stats, weight):
@@ -895,13 +917,11 @@ class InterfaceEngine:
         e = chain.frame_factors(inputs, batch, log=False)
         later = [v for v in beliefs if v in chain.deferred]
         xi, xi0 = np.zeros((chain.n_I, chain.n_J)), np.zeros(chain.n_J)
-        # b_x for every x in one product: w (n, n_J) @ (n_J, n_X n_I)
-        split = DK.transpose(2, 1, 0).reshape(chain.n_J, -1) if later else None
+        step = self.step_operator(mats, B)
         px_all = np.zeros((T, B, chain.n_X)) if later else None
         z = np.ones((T, B))
         betas = np.ones((T, B, chain.n_I))  # beta^ = 1 at (and beyond) a last frame
         alpha = fwd.alpha
-        KT = np.ascontiguousarray(K.T)
         counts = batch.active_counts()
         norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
         add = np.add.reduce
@@ -916,11 +936,11 @@ class InterfaceEngine:
             if t == 0:
                 z[0, :n] = total = w @ K0
             elif later:
-                bx = (w @ split).reshape(n, chain.n_X, chain.n_I)
+                bx = step.backward_pieces(w)  # (n, n_X, n_I): b_x for every x
                 px_all[t - 1, :n] = np.einsum("ni,nxi->nx", alpha[t - 1, :n], bx)
                 nb = bx.sum(axis=1)  # D is inside DK
             else:
-                nb = np.matmul(w, KT, out=nb_buf[:n])
+                nb = step.backward(w, nb_buf[:n])
             if stats:
                 if t:
                     total = np.einsum("ni,ni->n", alpha[t - 1, :n], nb)
