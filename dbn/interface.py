@@ -848,7 +848,7 @@ class InterfaceEngine:
         one product and a normalisation per step; everything else is done after it,
         over all frames at once."""
         mats = inputs.chain
-        chain, K0, K = mats.chain, mats.K0, mats.K
+        chain, K0 = mats.chain, mats.K0
         T, B = batch.T, batch.B
         e = chain.frame_factors(inputs, batch, log=False)
         same = chain.n_J == chain.n_I  # J is the interface: one array serves both
