@@ -954,12 +954,17 @@ class InterfaceEngine:
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
                 np.divide(nb, np.maximum(s, _TINY)[:, None], out=betas[t - 1, :n])
         valid = batch.valid()
+        # what the certificate needs of beta, before gamma may take its buffer
+        top = betas.max(axis=2)
+        low_beta = _log_min_positive(betas, axis=2)
+        if fwd.joint is None:  # J is the interface: gamma~ = alpha beta, in place
+            gamma = np.multiply(betas, fwd.alpha, out=betas)
+        else:
+            gamma = fwd.joint * betas[:, :, chain.j_to_i]
+        # sum_J gamma~(J) = sum_I alpha^(I) beta^(I); and
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
-        dot = np.where(valid, np.einsum("tbi,tbi->tb", alpha, betas), 1.0)
+        dot = np.where(valid, add(gamma, axis=2), 1.0)
         z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
-        joint = fwd.alpha if fwd.joint is None else fwd.joint
-        gamma = joint * (betas if fwd.joint is None else betas[:, :, chain.j_to_i])
-        # sum_J gamma~(J) = sum_I alpha(I) beta(I): the dot product above
         gamma /= np.where(dot > 0, dot, 1.0)[:, :, None]
         kept = [v for v in beliefs if v not in chain.deferred]
         smoothed = self._chain_beliefs(mats, gamma, _interface(chain, gamma), kept)
@@ -985,8 +990,7 @@ class InterfaceEngine:
                 for v, m in chain.deferred_of(px_all.reshape(T * B, *chain.X_shape), later).items():
                     smoothed[v] = m.reshape(T, B, -1)
         # the certificate's totals (see BackwardTotals) and the steps that may flush
-        top = betas.max(axis=2)
-        floor = inputs.lik.log_floor + _log_min_positive(betas, axis=2)
+        floor = inputs.lik.log_floor + low_beta
         floor[0] += mats.log_min_K0
         low_alpha = fwd.log_min_alpha
         if low_alpha is None:
@@ -1296,15 +1300,15 @@ def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
 
 def _log_min_positive(a: np.ndarray, axis: int) -> np.ndarray:
     """log of the smallest positive entry along ``axis`` (0 where there is none), for
-    a >= 0: the plain minimum where it is positive, the masked one elsewhere only."""
-    m = a.min(axis=axis)
-    zero = m <= 0
-    if zero.any():
-        sub = np.moveaxis(a, axis, -1)[zero]
-        m[zero] = np.where(sub > 0, sub, np.inf).min(axis=-1)
+    a >= 0 (no NaN, no -0.0).  Non-negative floats order as their bit patterns do, and
+    0.0 is the pattern 0: one less wraps it to the largest, so an integer minimum of
+    the patterns minus one skips the zeros (two passes, no mask; an HHMM's beliefs
+    are mostly zeros, where a masked minimum costs five times as much)."""
+    one = np.uint64(1)
+    m = (np.min(a.view(np.uint64) - one, axis=axis) + one).view(np.float64)
     with np.errstate(divide="ignore"):
         m = np.log(m)
-    return np.where(np.isinf(m) & (m > 0), 0.0, m)
+    return np.where(np.isinf(m), 0.0, m)
 
 
 class BackwardTotals(NamedTuple):
