@@ -522,7 +522,8 @@ class InterfaceEngine:
             peak = ll.max(axis=2)
             peak = np.where(np.isfinite(peak), peak, 0.0)  # no configuration explains it
             shape = (T, B, *self.dbn.cpd_at(node, 1).parent_cards)
-            scaled[node] = np.exp(ll - peak[..., None]).reshape(shape)
+            shifted = ll - peak[..., None]
+            scaled[node] = np.exp(shifted, out=shifted).reshape(shape)
             log[node] = ll.reshape(shape)
             log_scale += peak
             log_floor += _min_finite(ll, axes=(2,)) - peak
@@ -1298,17 +1299,34 @@ def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
     return np.where(np.isfinite(m), m, 0.0)
 
 
+#: rows of a (T, B, n) array per chunk of :func:`_log_min_positive` (a buffer of
+#: about 1 MB, reused: no large temporary)
+_CHUNK_ENTRIES = 1 << 17
+
+
 def _log_min_positive(a: np.ndarray, axis: int) -> np.ndarray:
-    """log of the smallest positive entry along ``axis`` (0 where there is none), for
-    a >= 0 (no NaN, no -0.0).  Non-negative floats order as their bit patterns do, and
-    0.0 is the pattern 0: one less wraps it to the largest, so an integer minimum of
-    the patterns minus one skips the zeros (two passes, no mask; an HHMM's beliefs
-    are mostly zeros, where a masked minimum costs five times as much)."""
+    """log of the smallest positive entry along the last axis (0 where there is none),
+    for a >= 0 (no NaN, no -0.0).  Non-negative floats order as their bit patterns do,
+    and 0.0 is the pattern 0: one less wraps it to the largest, so an integer minimum
+    of the patterns minus one skips the zeros (no mask; an HHMM's beliefs are mostly
+    zeros, where a masked minimum costs five times as much), chunk by chunk through
+    one small buffer."""
+    if axis not in (-1, a.ndim - 1):
+        raise ValueError("the smallest positive entry is taken along the last axis")
+    bits = a.reshape(-1, a.shape[-1]).view(np.uint64)
+    rows = max(1, _CHUNK_ENTRIES // max(a.shape[-1], 1))
+    buf = np.empty((min(rows, len(bits)), a.shape[-1]), np.uint64)
+    m = np.empty(len(bits), np.uint64)
     one = np.uint64(1)
-    m = (np.min(a.view(np.uint64) - one, axis=axis) + one).view(np.float64)
+    for start in range(0, len(bits), rows):
+        part = bits[start : start + rows]
+        tmp = np.subtract(part, one, out=buf[: len(part)])
+        np.min(tmp, axis=1, out=m[start : start + len(part)])
+    m += one
     with np.errstate(divide="ignore"):
-        m = np.log(m)
-    return np.where(np.isinf(m), 0.0, m)
+        out = np.log(m.view(np.float64))
+    out[np.isinf(out)] = 0.0
+    return out.reshape(a.shape[:-1])
 
 
 class BackwardTotals(NamedTuple):
