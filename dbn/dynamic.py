@@ -14,7 +14,7 @@ import copy
 import os
 from collections import deque
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import networkx as nx
 import numpy as np
@@ -27,6 +27,14 @@ from .interface import InterfaceEngine, encode_batch
 from .variables import Variable
 
 __all__ = ["DynamicBayesianNetwork", "OnlineFilter"]
+
+
+class StatsKey(NamedTuple):
+    """The key of one CPD's expected statistics in an E-step's dict: ``part`` 0 for
+    the slice-0 CPD (``initial_cpds``), 1 for the transition CPD (``cpds``)."""
+
+    part: int
+    node: str
 
 
 class DynamicBayesianNetwork:
@@ -735,14 +743,14 @@ class DynamicBayesianNetwork:
                 cpd = self.initial_cpds.get(node) if part == 0 else self.cpds[node]
                 if cpd is None or (part == 0 and not self.previous[node]):
                     continue
-                stats[f"{part}:{node}"] = cpd.init_stats()
+                stats[StatsKey(part, node)] = cpd.init_stats()
         valid = batch.valid()
         for node in self.variables:
             var = self.variables[node]
             if var.discrete:
                 for part in (0, 1):
                     if (node, part) in counts:
-                        key = f"{part}:{node}"
+                        key = StatsKey(part, node)
                         stats[key] = self.cpd_at(node, part).accumulate(
                             stats[key], counts[(node, part)]
                         )
@@ -760,18 +768,18 @@ class DynamicBayesianNetwork:
                         continue
                     mask &= ~np.all(np.isnan(vals), axis=2)
                     if mask.any():
-                        key = f"{self.stats_slice(node, part)}:{node}"
+                        key = StatsKey(self.stats_slice(node, part), node)
                         cpd = self.cpd_at(node, part)
                         stats[key] = cpd.accumulate(stats[key], post[mask], vals[mask])
         return stats, float(result.log_lik.sum())
 
     def _m_step(self, stats) -> None:
         self.cpds = {
-            n: (c.maximize(stats[f"1:{n}"]) if c is not None else None)
+            n: (c.maximize(stats[StatsKey(1, n)]) if c is not None else None)
             for n, c in self.cpds.items()
         }
         self.initial_cpds = {
-            n: (c.maximize(stats[f"0:{n}"]) if c is not None else None)
+            n: (c.maximize(stats[StatsKey(0, n)]) if c is not None else None)
             for n, c in self.initial_cpds.items()
         }
 

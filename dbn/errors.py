@@ -12,7 +12,6 @@ __all__ = [
     "EvidenceError",
     "ZeroProbabilityError",
     "ModelFileError",
-    "DataError",
     "ParameterError",
 ]
 
@@ -89,7 +88,3 @@ class ZeroProbabilityError(EvidenceError):
 
 class ModelFileError(DBNError, ValueError):
     """A model file is missing, corrupted, of a wrong version, or not a model file."""
-
-
-class DataError(DBNError, ValueError):
-    """A data file (CSV, NPZ, dataset folder) breaks the data format."""

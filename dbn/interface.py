@@ -73,9 +73,9 @@ from ._chain import (
     support,
 )
 from ._factored import FORMS, StepOperator
+from ._layout import indicator, layout_families
 from .errors import ParameterError, ZeroProbabilityError
 from .junction_tree import JunctionTree
-from .network import indicator, layout_families
 
 __all__ = [
     "InterfaceEngine",
@@ -290,6 +290,32 @@ class SmoothResult(NamedTuple):
     smoothed: dict
     counts: dict
     posteriors: dict
+
+
+class BackwardResult(NamedTuple):
+    """A scaled backward pass (:meth:`InterfaceEngine._backward`): the smoothed
+    marginals {node: (T, B, card)}, the expected counts {(node, slice): (P, card)}
+    (empty without statistics), the continuous nodes' parent posteriors
+    {node: (T, B, P)}, and which sequences (B,) the pass cannot certify."""
+
+    smoothed: dict
+    counts: dict
+    posteriors: dict
+    uncertain: np.ndarray
+
+
+class ChainBackward(NamedTuple):
+    """The backward pass over the chain (:meth:`InterfaceEngine._chain_backward`):
+    as :class:`BackwardResult`, with the transition pairs xi (n_I, n_X, n_J) summed
+    over t >= 1, the slice-0 beliefs xi0 (n_J,) and ``last`` (n_I,), the interface at
+    each sequence's last frame (summed), in place of the counts."""
+
+    smoothed: dict
+    xi: np.ndarray
+    xi0: np.ndarray
+    last: np.ndarray
+    posteriors: dict
+    uncertain: np.ndarray
 
 
 class _Slice:
@@ -762,9 +788,8 @@ class InterfaceEngine:
             elif node in posteriors:
                 posteriors[node][t, :n] = belief(fam).reshape(n, -1)
 
-    def _tree_backward(self, batch, inputs, fwd, beliefs, stats, weight):
-        """The scaled backward pass over the junction trees: (smoothed, counts,
-        posteriors, uncertain per sequence); see :meth:`_chain_backward`."""
+    def _tree_backward(self, batch, inputs, fwd, beliefs, stats, weight) -> BackwardResult:
+        """The scaled backward pass over the junction trees; see :meth:`_chain_backward`."""
         T, B = batch.T, batch.B
         alpha = fwd.alpha
         smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
@@ -795,17 +820,15 @@ class InterfaceEngine:
         uncertain = _smoothing_uncertain(
             BackwardTotals(log_z, log_dot, log_top, log_flush), fwd, batch, lik_scale
         )
-        return smoothed, counts, posteriors, uncertain
+        return BackwardResult(smoothed, counts, posteriors, uncertain)
 
-    def _backward(self, batch, inputs, fwd, beliefs, stats, weight):
-        """(smoothed, counts, posteriors, uncertain) by the chain or the trees."""
+    def _backward(self, batch, inputs, fwd, beliefs, stats, weight) -> BackwardResult:
+        """The scaled backward pass by the chain or the trees."""
         if inputs.chain is None:
             return self._tree_backward(batch, inputs, fwd, beliefs, stats, weight)
-        smoothed, xi, xi0, last, posteriors, uncertain = self._chain_backward(
-            batch, inputs, fwd, beliefs, stats, weight
-        )
-        counts = inputs.chain.chain.counts(xi, xi0, last, inputs.chain.D) if stats else {}
-        return smoothed, counts, posteriors, uncertain
+        bw = self._chain_backward(batch, inputs, fwd, beliefs, stats, weight)
+        counts = inputs.chain.chain.counts(bw.xi, bw.xi0, bw.last, inputs.chain.D) if stats else {}
+        return BackwardResult(bw.smoothed, counts, bw.posteriors, bw.uncertain)
 
     def smooth(self, batch: EncodedBatch, beliefs: Sequence[str] = (), stats: bool = False):
         """Forward-backward: a scaled pass, with the sequences it cannot certify (error
@@ -824,7 +847,7 @@ class InterfaceEngine:
         if stats and (redo & ~dead).any():
             # a sequence failed the check after its statistics were added: add again
             # without it (rare: the check almost always fails with the bound)
-            _, counts, _, _ = self._backward(batch, inputs, fwd, (), stats, (~redo).astype(float))
+            counts = self._backward(batch, inputs, fwd, (), stats, (~redo).astype(float)).counts
         log_lik = fwd.log_c.sum(axis=0)
         rows = np.flatnonzero(redo)
         if rows.size:
@@ -900,10 +923,9 @@ class InterfaceEngine:
                 out[v] = m.reshape(T, B, -1)
         return out
 
-    def _chain_backward(self, batch, inputs, fwd, beliefs, stats, weight):
-        """The scaled backward pass over the chain: (smoothed, xi (n_I, n_X, n_J), xi0
-        (n_J,), last (n_I,), posteriors, uncertain per sequence); ``weight`` (B,)
-        selects the sequences whose statistics are summed.
+    def _chain_backward(self, batch, inputs, fwd, beliefs, stats, weight) -> ChainBackward:
+        """The scaled backward pass over the chain (a :class:`ChainBackward`); ``weight``
+        (B,) selects the sequences whose statistics are summed.
 
         gamma_t(J) is the forward's alpha_t(J) times beta_t(I(J)), normalised, so the
         loop does one product per step (w_t K^T); the marginals, the certificate's
@@ -1002,7 +1024,7 @@ class InterfaceEngine:
             totals = BackwardTotals(np.log(z), np.log(dot), np.log(top), log_flush)
         uncertain = _smoothing_uncertain(totals, fwd, batch, inputs.lik.log_scale)
         xi = xi[:, None, :] * (DK if DK is not None else K[:, None, :])
-        return smoothed, xi, xi0, last, posteriors, uncertain
+        return ChainBackward(smoothed, xi, xi0, last, posteriors, uncertain)
 
     def _chain_exact_forward(self, batch, inputs, beliefs):
         """Filtering over the chain in the log domain (log alpha over the chain's

@@ -11,6 +11,7 @@ import pytest
 
 import dbn
 from dbn.cpds.gmm import GMMCPD
+from dbn.dynamic import StatsKey
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from _hhmm_dbn import hhmm_dbn_spec  # noqa: E402
@@ -37,8 +38,10 @@ def test_e_step_evaluates_the_mixture_once(monkeypatch):
     monkeypatch.setattr(GMMCPD, "_compute_log_joint", real)
     fresh = _model()
     ref, _ = fresh._e_step(seqs)
-    for name in stats["1:O"]:
-        np.testing.assert_allclose(stats["1:O"][name], ref["1:O"][name], rtol=1e-12, atol=1e-12)
+    for name in stats[StatsKey(1, "O")]:
+        np.testing.assert_allclose(
+            stats[StatsKey(1, "O")][name], ref[StatsKey(1, "O")][name], rtol=1e-12, atol=1e-12
+        )
 
 
 def test_memo_is_not_read_after_maximize():
@@ -154,8 +157,10 @@ def test_reachable_configurations_only_give_the_full_statistics():
     assert calls and all(c is not None and c < P for c in calls)  # a subset, once
     ref, ll_ref = tree._e_step(seqs)
     assert ll == pytest.approx(ll_ref, abs=1e-9)
-    for name in ref["1:O"]:
-        np.testing.assert_allclose(stats["1:O"][name], ref["1:O"][name], rtol=1e-9, atol=1e-10)
+    for name in ref[StatsKey(1, "O")]:
+        np.testing.assert_allclose(
+            stats[StatsKey(1, "O")][name], ref[StatsKey(1, "O")][name], rtol=1e-9, atol=1e-10
+        )
 
 
 def test_log_likelihood_over_a_subset_is_the_full_one_sliced():
