@@ -21,7 +21,9 @@
    <= 15 s).
 
 Every time is the median of repeated runs, as process time (the CPU this process used:
-what counts on a shared machine) and wall time; ratios are engine / reference.
+what counts on a shared machine) and wall time; ratios are engine / reference.  The
+run ends with a markdown table of the CPU ratios and rates (:data:`ROWS`), the table
+README.md's "Measured figures" quotes.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_dbn.py [flat] [hhmm] [long] [em]
 [live]`` (``live`` runs 6 and 7: it simulates and trains, about a minute).
@@ -42,6 +44,48 @@ from _hhmm_dbn import hhmm_dbn_spec  # noqa: E402
 
 import dbn  # noqa: E402
 from dbn.interface import encode_batch  # noqa: E402
+
+
+#: the rows of the table the benchmark prints last (README.md's "Measured figures"
+#: carries the same labels, checked by tests/test_bench_table.py without running this)
+ROWS = {
+    "1": "[1] smoothing 40 x 300 frames, 190-state HMM, 26-D diag Gaussians: engine / "
+    "hand-written batched numpy forward-backward",
+    "1h": "[1] the same / hmmlearn's `GaussianHMM.predict_proba`",
+    "2a": "[2a] paper-scale HHMM (10 x 19, F2, 26-D diag GMM), dense random parameters, "
+    "40 x 300: engine (Q1, Q2 posteriors, log P) / flat 190-state numpy forward-backward",
+    "2b": "[2b] the same with the shipped grammar's structural zeros",
+    "3": "[3] online filtering on the HHMM",
+    "4": "[4] one E-step, 20 x 150 : 20 x 300 : 40 x 150 : 40 x 300 frames",
+    "5": "[5] one sequence, T = 100,000, 2-state chain: engine / numpy scaled "
+    "forward-backward looping over time",
+    "6": "[6] live recognition, the shipped recogniser: features + online step",
+    "6s": "[6] `hhmm stream --no-wait` prints",
+    "7": "[7] `hhmm train`, 32 simulated sequences, default EM iterations",
+}
+TARGETS = {
+    "1": "<= 1.2x",
+    "1h": "< 1",
+    "2a": "<= 1.0x",
+    "2b": "<= 0.3x",
+    "3": ">= 1,000 frames/s",
+    "4": "linear (1 : 2 : 2 : 4)",
+    "5": "<= 2x",
+    "6": ">= 1,000 frames/s",
+    "6s": ">= 1,000 frames/s",
+    "7": "<= 15 s",
+}
+#: what each part measured, {row key: text}, printed as a markdown table at the end
+MEASURED: dict[str, str] = {}
+
+
+def table() -> str:
+    """The markdown table of the rows measured in this run (README's format)."""
+    lines = ["| what | measured | target |", "|---|---|---|"]
+    for key, label in ROWS.items():
+        if key in MEASURED:
+            lines.append(f"| {label} | {MEASURED[key]} | {TARGETS[key]} |")
+    return "\n".join(lines)
 
 
 def median_time(fn, repeat=5):
@@ -133,6 +177,7 @@ def bench_flat_hmm(B=40, T=300, K=190, D=26):
         f"    engine predict_proba           {_fmt(t_engine)}   ratio {_ratio(t_engine, t_numpy)}"
         f" (target <= 1.2)   max |diff| {err:.1e}"
     )
+    MEASURED["1"] = f"{t_engine[0] / t_numpy[0]:.2f}x"
     try:
         from hmmlearn import hmm
     except ImportError:
@@ -147,6 +192,7 @@ def bench_flat_hmm(B=40, T=300, K=190, D=26):
         f"    hmmlearn predict_proba         {_fmt(t_hmmlearn)}   engine / hmmlearn"
         f" {_ratio(t_engine, t_hmmlearn)} (target < 1)"
     )
+    MEASURED["1h"] = f"{t_engine[0] / t_hmmlearn[0]:.2f}x"
 
 
 def flat_hhmm_190(model, q1="Q1", q2="Q2", f2="F2"):
@@ -235,6 +281,8 @@ def _hhmm_case(name, spec, names, B, T, path=None):
         f"    engine predict_proba (+ F2)           {_fmt(t_all)}   ratio {_ratio(t_all, t_flat)}"
     )
     print(f"    max |diff| against the flat chain {err:.1e}")
+    states = f", {engine.chain.n_J} reachable joint states" if engine.chain is not None else ""
+    MEASURED["2" + name] = f"{t_same[0] / t_flat[0]:.2f}x ({how}{states})"
     return model, seqs
 
 
@@ -258,6 +306,7 @@ def bench_hhmm(B=40, T=300):
         f"[3] online filtering on the HHMM: cpu {len(frames) / t[0]:8.0f} frames/s"
         f"  wall {len(frames) / t[1]:8.0f} frames/s (target >= 1000)"
     )
+    MEASURED["3"] = f"{len(frames) / t[0]:,.0f} frames/s"
 
 
 def numpy_loop_forward_backward(b, start, trans):
@@ -323,6 +372,7 @@ def bench_long_chain(T=100_000):
         f"    engine predict_proba {_fmt(t_engine)}   ratio {_ratio(t_engine, t_ref)}"
         f" (target <= 2)   max |diff| {err:.1e}"
     )
+    MEASURED["5"] = f"{t_engine[0] / t_ref[0]:.2f}x"
 
 
 def bench_em_scaling():
@@ -344,6 +394,7 @@ def bench_em_scaling():
             f"    {name} frames: {_fmt(t)}   cpu ratio to 20 x 150: {t[0] / t0[0]:5.2f}"
             f" (linear: {int(name.split()[0]) * int(name.split()[2]) / 3000:.0f})"
         )
+    MEASURED["4"] = "1 : " + " : ".join(f"{t[0] / t0[0]:.2f}" for _, t in rows[1:])
 
 
 def _hhmm_cli(*args: str) -> tuple[str, float, float]:
@@ -381,6 +432,7 @@ def bench_live_and_training():
         out, cpu, wall = _hhmm_cli("train", "--data", data, "--out", model_path, "-q")
         print(f"[7] hhmm train, {len(files)} simulated sequences, default EM iterations")
         print(f"    cpu {cpu:6.1f} s  wall {wall:6.1f} s (target <= 15 s)   {out.strip()}")
+        MEASURED["7"] = f"{cpu:.1f} s (CPU)"
         model = HHMM.load(model_path)
         tests = files[3::4]  # the last repetition of every task
         streams = []
@@ -405,6 +457,7 @@ def bench_live_and_training():
             f"    features + online step ({kind}): cpu {n / t[0]:6.0f} frames/s"
             f"  wall {n / t[1]:6.0f} frames/s (target >= 1000)"
         )
+        MEASURED["6"] = f"{n / t[0]:,.0f} frames/s"
         shown = []
         for f in tests:
             text, _, _ = _hhmm_cli("stream", "--model", model_path, f, "--no-wait")
@@ -413,6 +466,7 @@ def bench_live_and_training():
             f"    hhmm stream --no-wait prints (wall, median of {len(tests)} files): "
             f"{statistics.median(shown):6.0f} frames/s"
         )
+        MEASURED["6s"] = f"{statistics.median(shown):,.0f} frames/s (wall)"
 
 
 if __name__ == "__main__":
@@ -427,3 +481,5 @@ if __name__ == "__main__":
         bench_em_scaling()
     if "live" in which:
         bench_live_and_training()
+    print()
+    print(table())

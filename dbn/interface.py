@@ -943,7 +943,9 @@ class InterfaceEngine:
         step = self.step_operator(mats, B)
         px_all = np.zeros((T, B, chain.n_X)) if later else None
         z = np.ones((T, B))
-        betas = np.ones((T, B, chain.n_I))  # beta^ = 1 at (and beyond) a last frame
+        # beta^ = 1 at (and beyond) a sequence's last frame: those rows are set as the
+        # loop reaches them, the others written by it (no pass filling the whole array)
+        betas = np.empty((T, B, chain.n_I))
         alpha = fwd.alpha
         counts = batch.active_counts()
         norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
@@ -953,6 +955,8 @@ class InterfaceEngine:
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
         for t in range(T - 1, -1, -1):
             n = counts[t]
+            if n < B or t == T - 1:  # rows of sequences that end at t or before
+                betas[t, n if t < T - 1 else 0 :] = 1.0
             w = np.multiply(
                 e[t, :n], chain.expand(betas[t, :n]) if expand else betas[t, :n], out=w_buf[:n]
             )
@@ -972,14 +976,14 @@ class InterfaceEngine:
                     xi += (alpha[t - 1, :n] * (weight[:n] / scale)[:, None]).T @ w
                 else:
                     xi0 += (weight[:n] / scale) @ (K0 * w)
-            if t:  # sequences that end at t - 1 keep beta = 1
+            if t:  # sequences that end at t - 1 get beta = 1
+                betas[t - 1, n : counts[t - 1]] = 1.0
                 norm[t, :n] = s = add(nb, axis=1)
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
                 np.divide(nb, np.maximum(s, _TINY)[:, None], out=betas[t - 1, :n])
         valid = batch.valid()
         # what the certificate needs of beta, before gamma may take its buffer
-        top = betas.max(axis=2)
-        low_beta = _log_min_positive(betas, axis=2)
+        low_beta, top = _log_min_positive(betas, axis=2, with_max=True)
         if fwd.joint is None:  # J is the interface: gamma~ = alpha beta, in place
             gamma = np.multiply(betas, fwd.alpha, out=betas)
         else:
@@ -1326,29 +1330,34 @@ def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
 _CHUNK_ENTRIES = 1 << 17
 
 
-def _log_min_positive(a: np.ndarray, axis: int) -> np.ndarray:
+def _log_min_positive(a: np.ndarray, axis: int, with_max: bool = False):
     """log of the smallest positive entry along the last axis (0 where there is none),
-    for a >= 0 (no NaN, no -0.0).  Non-negative floats order as their bit patterns do,
-    and 0.0 is the pattern 0: one less wraps it to the largest, so an integer minimum
-    of the patterns minus one skips the zeros (no mask; an HHMM's beliefs are mostly
-    zeros, where a masked minimum costs five times as much), chunk by chunk through
-    one small buffer."""
+    for a >= 0 (no NaN, no -0.0); with ``with_max`` also the largest entry (the same
+    pass).  Non-negative floats order as their bit patterns do, and 0.0 is the pattern
+    0: one less wraps it to the largest, so an integer minimum of the patterns minus
+    one skips the zeros (no mask; an HHMM's beliefs are mostly zeros, where a masked
+    minimum costs five times as much), chunk by chunk through one small buffer."""
     if axis not in (-1, a.ndim - 1):
         raise ValueError("the smallest positive entry is taken along the last axis")
-    bits = a.reshape(-1, a.shape[-1]).view(np.uint64)
+    flat = a.reshape(-1, a.shape[-1])
+    bits = flat.view(np.uint64)
     rows = max(1, _CHUNK_ENTRIES // max(a.shape[-1], 1))
     buf = np.empty((min(rows, len(bits)), a.shape[-1]), np.uint64)
     m = np.empty(len(bits), np.uint64)
+    top = np.empty(len(bits)) if with_max else None
     one = np.uint64(1)
     for start in range(0, len(bits), rows):
         part = bits[start : start + rows]
         tmp = np.subtract(part, one, out=buf[: len(part)])
         np.min(tmp, axis=1, out=m[start : start + len(part)])
+        if with_max:  # the chunk is still in cache
+            np.max(flat[start : start + rows], axis=1, out=top[start : start + len(part)])
     m += one
     with np.errstate(divide="ignore"):
         out = np.log(m.view(np.float64))
     out[np.isinf(out)] = 0.0
-    return out.reshape(a.shape[:-1])
+    out = out.reshape(a.shape[:-1])
+    return (out, top.reshape(a.shape[:-1])) if with_max else out
 
 
 class BackwardTotals(NamedTuple):
