@@ -101,6 +101,9 @@ _CHECK_TOLERANCE = 1e-9
 #: the smallest positive float (a subnormal): max(total, _TINY) is the total itself
 #: unless it is zero
 _TINY = 5e-324
+#: entries per chunk of the passes over every frame that run chunk by chunk
+#: (:func:`_log_min_positive`, :func:`_scale_rows`): about 1 MB, in cache
+_CHUNK_ENTRIES = 1 << 17
 
 
 def prev_name(node: str) -> str:
@@ -513,10 +516,14 @@ class InterfaceEngine:
                 alone.append((node, ll))
             elif scope in groups:
                 ll = groups[scope][1]
+            elif len(parts) == 1 and not subsets and parts[0][0].all() and parts[0][0].size:
+                # the first node over this scope, every frame observed: its own
+                # evaluation becomes the group's array (no zeros to add it into)
+                ll = None
             else:
                 ll = np.zeros((T, B, P))
                 groups[scope] = (node, ll)
-            flat = ll.reshape(T * B, P)
+            flat = None if ll is None else ll.reshape(T * B, P)
             if reached is not None and node not in log0:
                 reached_of.setdefault(scope, reached)
             if subsets and node not in log0:
@@ -526,10 +533,16 @@ class InterfaceEngine:
             for mask, cpd in parts:
                 if not mask.any():
                     continue
-                if flat.shape[1] < P:
+                if flat is not None and flat.shape[1] < P:
                     ll_rows = cpd.log_likelihood(vals[mask], reached)
                 else:
                     ll_rows = cpd.log_likelihood(vals[mask])
+                if flat is None:
+                    # a CPD may hand out an array it keeps: the group's array is
+                    # written later (other nodes, bounds), so it must be this call's own
+                    own = weight * ll_rows if weight != 1.0 else np.array(ll_rows, dtype=float)
+                    groups[scope] = (node, own.reshape(T, B, P))
+                    continue
                 if weight != 1.0:  # a new array: a CPD may hand out one it keeps
                     ll_rows = weight * ll_rows
                 if mask.all():  # every frame observed: no gather and scatter
@@ -545,14 +558,12 @@ class InterfaceEngine:
             flat[:, cols] = -np.inf
         self._merge_sub_scopes(groups)
         for node, ll in [*groups.values(), *alone]:
-            peak = ll.max(axis=2)
-            peak = np.where(np.isfinite(peak), peak, 0.0)  # no configuration explains it
             shape = (T, B, *self.dbn.cpd_at(node, 1).parent_cards)
-            shifted = ll - peak[..., None]
-            scaled[node] = np.exp(shifted, out=shifted).reshape(shape)
+            factor, peak, low = _scale_rows(ll.reshape(T * B, -1))
+            scaled[node] = factor.reshape(shape)
             log[node] = ll.reshape(shape)
-            log_scale += peak
-            log_floor += _min_finite(ll, axes=(2,)) - peak
+            log_scale += peak.reshape(T, B)
+            log_floor += (low - peak).reshape(T, B)
         return Likelihoods(log, scaled, log0, scaled0, log_scale, log_floor)
 
     def _merge_sub_scopes(self, groups: dict) -> None:
@@ -1313,6 +1324,25 @@ def _interface(chain, a: np.ndarray) -> np.ndarray:
     return chain.interface_of(a.reshape(T * B, -1)).reshape(T, B, -1)
 
 
+def _scale_rows(ll: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A likelihood factor from log-likelihoods ll (N, P): (exp(ll - peak) (N, P),
+    peak (N,), smallest finite entry (N,)), peak the row's maximum (0 where no entry is
+    finite: nothing explains the row) and the smallest 0 where none is finite.  Chunk by
+    chunk (~1 MB): each chunk is read from memory once for all three."""
+    N, P = ll.shape
+    scaled = np.empty((N, P))
+    peak, low = np.empty(N), np.empty(N)
+    rows = max(1, _CHUNK_ENTRIES // max(P, 1))
+    for start in range(0, N, rows):
+        part = ll[start : start + rows]
+        top = np.max(part, axis=1, out=peak[start : start + len(part)])
+        top[~np.isfinite(top)] = 0.0
+        low[start : start + len(part)] = _min_finite(part, axes=(1,))
+        out = np.subtract(part, top[:, None], out=scaled[start : start + len(part)])
+        np.exp(out, out=out)
+    return scaled, peak, low
+
+
 def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
     """Smallest finite entry over ``axes`` (0 where there is none): the plain minimum
     where it is finite (no -inf there), the masked one over the rest only."""
@@ -1323,11 +1353,6 @@ def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
         sub = moved[bad].reshape(int(bad.sum()), -1)
         m[bad] = np.where(np.isfinite(sub), sub, np.inf).min(axis=1)
     return np.where(np.isfinite(m), m, 0.0)
-
-
-#: rows of a (T, B, n) array per chunk of :func:`_log_min_positive` (a buffer of
-#: about 1 MB, reused: no large temporary)
-_CHUNK_ENTRIES = 1 << 17
 
 
 def _log_min_positive(a: np.ndarray, axis: int, with_max: bool = False):
