@@ -954,23 +954,36 @@ class InterfaceEngine:
         step = self.step_operator(mats, B)
         px_all = np.zeros((T, B, chain.n_X)) if later else None
         z = np.ones((T, B))
-        # beta^ = 1 at (and beyond) a sequence's last frame: those rows are set as the
-        # loop reaches them, the others written by it (no pass filling the whole array)
-        betas = np.empty((T, B, chain.n_I))
         alpha = fwd.alpha
+        joint = alpha if fwd.joint is None else fwd.joint
         counts = batch.active_counts()
         norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
         add = np.add.reduce
         expand = not chain.expand_is_identity
+        # gamma_t = alpha_t beta^_t / (alpha_t . beta^_t) is formed as the loop reaches
+        # frame t, with what the certificate needs of beta^_t (its total with alpha, its
+        # largest and smallest positive entries): beta itself is one row per sequence,
+        # in cache, and never stored for every frame.  Rows past a sequence's end keep
+        # gamma = 0, dot = 1 and beta^ = 1
+        gamma = np.zeros((T, B, chain.n_J))
+        dot, top = np.ones((T, B)), np.ones((T, B))
+        low_bits = np.full((T, B), np.float64(1.0).view(np.uint64) - np.uint64(1))
+        one = np.uint64(1)
         # per-step buffers: at one short row per step, allocations are part of the cost
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
+        beta, bits = np.ones((B, chain.n_I)), np.empty((B, chain.n_I), np.uint64)
         for t in range(T - 1, -1, -1):
             n = counts[t]
-            if n < B or t == T - 1:  # rows of sequences that end at t or before
-                betas[t, n if t < T - 1 else 0 :] = 1.0
-            w = np.multiply(
-                e[t, :n], chain.expand(betas[t, :n]) if expand else betas[t, :n], out=w_buf[:n]
-            )
+            b_t = beta[:n]
+            b_J = chain.expand(b_t) if expand else b_t
+            g = np.multiply(joint[t, :n], b_J, out=gamma[t, :n])
+            d = add(g, axis=1)
+            # evidence impossible: gamma stays zero (0 / the smallest subnormal)
+            np.divide(g, np.maximum(d, _TINY)[:, None], out=g)
+            dot[t, :n] = d
+            np.max(b_t, axis=1, out=top[t, :n])
+            np.min(np.subtract(b_t.view(np.uint64), one, out=bits[:n]), axis=1, out=low_bits[t, :n])
+            w = np.multiply(e[t, :n], b_J, out=w_buf[:n])
             if t == 0:
                 z[0, :n] = total = w @ K0
             elif later:
@@ -987,23 +1000,19 @@ class InterfaceEngine:
                     xi += (alpha[t - 1, :n] * (weight[:n] / scale)[:, None]).T @ w
                 else:
                     xi0 += (weight[:n] / scale) @ (K0 * w)
-            if t:  # sequences that end at t - 1 get beta = 1
-                betas[t - 1, n : counts[t - 1]] = 1.0
+            if t:
                 norm[t, :n] = s = add(nb, axis=1)
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
-                np.divide(nb, np.maximum(s, _TINY)[:, None], out=betas[t - 1, :n])
+                np.divide(nb, np.maximum(s, _TINY)[:, None], out=beta[:n])
+                beta[n : counts[t - 1]] = 1.0  # sequences whose last frame is t - 1
         valid = batch.valid()
-        # what the certificate needs of beta, before gamma may take its buffer
-        low_beta, top = _log_min_positive(betas, axis=2, with_max=True)
-        if fwd.joint is None:  # J is the interface: gamma~ = alpha beta, in place
-            gamma = np.multiply(betas, fwd.alpha, out=betas)
-        else:
-            gamma = fwd.joint * betas[:, :, chain.j_to_i]
+        with np.errstate(divide="ignore"):
+            low_beta = np.log((low_bits + one).view(np.float64))
+        low_beta[np.isinf(low_beta)] = 0.0  # no positive entry
         # sum_J gamma~(J) = sum_I alpha^(I) beta^(I); and
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
-        dot = np.where(valid, add(gamma, axis=2), 1.0)
+        dot = np.where(valid, dot, 1.0)
         z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
-        gamma /= np.where(dot > 0, dot, 1.0)[:, :, None]
         kept = [v for v in beliefs if v not in chain.deferred]
         smoothed = self._chain_beliefs(mats, gamma, _interface(chain, gamma), kept)
         flat = gamma.reshape(T * B, -1)
