@@ -969,6 +969,7 @@ class InterfaceEngine:
         dot, top = np.ones((T, B)), np.ones((T, B))
         low_bits = np.full((T, B), np.float64(1.0).view(np.uint64) - np.uint64(1))
         one = np.uint64(1)
+        high, low = np.maximum.reduce, np.minimum.reduce
         # per-step buffers: at one short row per step, allocations are part of the cost
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
         beta, bits = np.ones((B, chain.n_I)), np.empty((B, chain.n_I), np.uint64)
@@ -981,8 +982,8 @@ class InterfaceEngine:
             # evidence impossible: gamma stays zero (0 / the smallest subnormal)
             np.divide(g, np.maximum(d, _TINY)[:, None], out=g)
             dot[t, :n] = d
-            np.max(b_t, axis=1, out=top[t, :n])
-            np.min(np.subtract(b_t.view(np.uint64), one, out=bits[:n]), axis=1, out=low_bits[t, :n])
+            high(b_t, axis=1, out=top[t, :n])
+            low(np.subtract(b_t.view(np.uint64), one, out=bits[:n]), axis=1, out=low_bits[t, :n])
             w = np.multiply(e[t, :n], b_J, out=w_buf[:n])
             if t == 0:
                 z[0, :n] = total = w @ K0
