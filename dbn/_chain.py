@@ -25,6 +25,12 @@ Two reductions make the chain small where the structure allows it (:class:`Chain
   their marginals and counts come from the pairs (i, x, j) of the step after them
   (and from the interface at a sequence's last frame).
 
+The scaled passes apply the step's product through :class:`dbn._factored.StepOperator`:
+where the numbers of K = sum_x D(i, x) Kx(i, x, .) break into blocks (a copied node) or
+a low-rank term (a node redrawn from few parents), and its cost model finds that
+cheaper for the batch, the product is taken in that form (an HHMM's step then costs
+K J^2 + 2 K J per sequence instead of (K J)^2, Murphy and Paskin 2001).
+
 The log-domain versions (for sequences the scaled pass cannot certify, and the online
 filter) use :func:`log_matmul`, which splits the log message into bands of 300 nats and
 multiplies each band in the probability domain: exact unless an entry of K is below

@@ -286,6 +286,9 @@ class StepOperator:
     ----------
     factored : bool
         Whether any piece is applied in factored form.
+    dense, dense_T : ndarray (S, R) and (R, S), or None
+        K and K^T (contiguous) when the step is the dense product: a pass's loop then
+        calls the product itself (a long sequence of a small chain pays per call).
     cost, dense_cost : int
         The cost model's multiply-adds (and call overheads) per step: the chosen form's
         and the dense product's.
@@ -325,6 +328,8 @@ class StepOperator:
             self.cost = self.dense_cost
             self._pieces = [_merge([("dense", M)]) for M in pieces]
             self._terms = _merge([("dense", sum(pieces[1:], pieces[0]))])
+        self.dense = None if self.factored else self._terms.dense
+        self.dense_T = None if self.factored else self._terms.dense_T
 
     def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """a (n, S) -> a K (n, R), written into ``out`` when given."""

@@ -104,6 +104,9 @@ _TINY = 5e-324
 #: entries per chunk of the passes over every frame that run chunk by chunk
 #: (:func:`_log_min_positive`, :func:`_scale_rows`): about 1 MB, in cache
 _CHUNK_ENTRIES = 1 << 17
+#: the backward chain pass forms each frame's posterior in its loop when a step's rows
+#: (sequences x states) have at least this many entries (else after the loop)
+_FUSED_ENTRIES = 2048
 
 
 def prev_name(node: str) -> str:
@@ -893,10 +896,14 @@ class InterfaceEngine:
         a = None
         add = np.add.reduce
         step = self.step_operator(mats, B)
+        dense = step.dense
         for t, n in enumerate(batch.active_counts()):
             out = joint[t, :n]  # written in place: the fewest numpy calls per step
             if t:
-                step.forward(a[:n], out)
+                if dense is not None:
+                    np.matmul(a[:n], dense, out=out)
+                else:
+                    step.forward(a[:n], out)
                 out *= e[t, :n]
             else:
                 np.multiply(K0, e[0, :n], out=out)
@@ -952,6 +959,7 @@ class InterfaceEngine:
         later = [v for v in beliefs if v in chain.deferred]
         xi, xi0 = np.zeros((chain.n_I, chain.n_J)), np.zeros(chain.n_J)
         step = self.step_operator(mats, B)
+        dense_T = step.dense_T
         px_all = np.zeros((T, B, chain.n_X)) if later else None
         z = np.ones((T, B))
         alpha = fwd.alpha
@@ -960,12 +968,17 @@ class InterfaceEngine:
         norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
         add = np.add.reduce
         expand = not chain.expand_is_identity
-        # gamma_t = alpha_t beta^_t / (alpha_t . beta^_t) is formed as the loop reaches
-        # frame t, with what the certificate needs of beta^_t (its total with alpha, its
-        # largest and smallest positive entries): beta itself is one row per sequence,
-        # in cache, and never stored for every frame.  Rows past a sequence's end keep
+        # With wide rows (fused), gamma_t = alpha_t beta^_t / (alpha_t . beta^_t) is
+        # formed as the loop reaches frame t, with what the certificate needs of
+        # beta^_t (its total with alpha, its largest and smallest positive entries):
+        # beta itself is one row per sequence, in cache, never stored for every frame.
+        # With narrow rows (a long sequence of a small chain) those seven calls per
+        # step would cost more than passes over all frames after the loop: beta^ is
+        # stored (betas) and they are formed from it.  Rows past a sequence's end keep
         # gamma = 0, dot = 1 and beta^ = 1
-        gamma = np.zeros((T, B, chain.n_J))
+        fused = B * chain.n_J >= _FUSED_ENTRIES
+        betas = None if fused else np.ones((T, B, chain.n_I))
+        gamma = np.zeros((T, B, chain.n_J)) if fused else None
         dot, top = np.ones((T, B)), np.ones((T, B))
         low_bits = np.full((T, B), np.float64(1.0).view(np.uint64) - np.uint64(1))
         one = np.uint64(1)
@@ -975,15 +988,17 @@ class InterfaceEngine:
         beta, bits = np.ones((B, chain.n_I)), np.empty((B, chain.n_I), np.uint64)
         for t in range(T - 1, -1, -1):
             n = counts[t]
-            b_t = beta[:n]
+            b_t = beta[:n] if fused else betas[t, :n]
             b_J = chain.expand(b_t) if expand else b_t
-            g = np.multiply(joint[t, :n], b_J, out=gamma[t, :n])
-            d = add(g, axis=1)
-            # evidence impossible: gamma stays zero (0 / the smallest subnormal)
-            np.divide(g, np.maximum(d, _TINY)[:, None], out=g)
-            dot[t, :n] = d
-            high(b_t, axis=1, out=top[t, :n])
-            low(np.subtract(b_t.view(np.uint64), one, out=bits[:n]), axis=1, out=low_bits[t, :n])
+            if fused:
+                g = np.multiply(joint[t, :n], b_J, out=gamma[t, :n])
+                d = add(g, axis=1)
+                # evidence impossible: gamma stays zero (0 / the smallest subnormal)
+                np.divide(g, np.maximum(d, _TINY)[:, None], out=g)
+                dot[t, :n] = d
+                high(b_t, axis=1, out=top[t, :n])
+                bits_t = np.subtract(b_t.view(np.uint64), one, out=bits[:n])
+                low(bits_t, axis=1, out=low_bits[t, :n])
             w = np.multiply(e[t, :n], b_J, out=w_buf[:n])
             if t == 0:
                 z[0, :n] = total = w @ K0
@@ -991,6 +1006,8 @@ class InterfaceEngine:
                 bx = step.backward_pieces(w)  # (n, n_X, n_I): b_x for every x
                 px_all[t - 1, :n] = np.einsum("ni,nxi->nx", alpha[t - 1, :n], bx)
                 nb = bx.sum(axis=1)  # D is inside DK
+            elif dense_T is not None:
+                nb = np.matmul(w, dense_T, out=nb_buf[:n])
             else:
                 nb = step.backward(w, nb_buf[:n])
             if stats:
@@ -1004,12 +1021,21 @@ class InterfaceEngine:
             if t:
                 norm[t, :n] = s = add(nb, axis=1)
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
-                np.divide(nb, np.maximum(s, _TINY)[:, None], out=beta[:n])
-                beta[n : counts[t - 1]] = 1.0  # sequences whose last frame is t - 1
+                if fused:
+                    np.divide(nb, np.maximum(s, _TINY)[:, None], out=beta[:n])
+                    beta[n : counts[t - 1]] = 1.0  # sequences whose last frame is t - 1
+                else:
+                    np.divide(nb, np.maximum(s, _TINY)[:, None], out=betas[t - 1, :n])
         valid = batch.valid()
-        with np.errstate(divide="ignore"):
-            low_beta = np.log((low_bits + one).view(np.float64))
-        low_beta[np.isinf(low_beta)] = 0.0  # no positive entry
+        if fused:
+            with np.errstate(divide="ignore"):
+                low_beta = np.log((low_bits + one).view(np.float64))
+            low_beta[np.isinf(low_beta)] = 0.0  # no positive entry
+        else:
+            low_beta, top = _log_min_positive(betas, axis=2, with_max=True)
+            gamma = joint * (betas[:, :, chain.j_to_i] if expand else betas)
+            dot = add(gamma, axis=2)
+            gamma /= np.maximum(dot, _TINY)[:, :, None]
         # sum_J gamma~(J) = sum_I alpha^(I) beta^(I); and
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
         dot = np.where(valid, dot, 1.0)
