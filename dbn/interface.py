@@ -536,10 +536,12 @@ class InterfaceEngine:
             for mask, cpd in parts:
                 if not mask.any():
                     continue
+                # every frame observed: the values as they are (a view, no gather)
+                x = vals.reshape(T * B, -1) if mask.all() else vals[mask]
                 if flat is not None and flat.shape[1] < P:
-                    ll_rows = cpd.log_likelihood(vals[mask], reached)
+                    ll_rows = cpd.log_likelihood(x, reached)
                 else:
-                    ll_rows = cpd.log_likelihood(vals[mask])
+                    ll_rows = cpd.log_likelihood(x)
                 if flat is None:
                     # a CPD may hand out an array it keeps: the group's array is
                     # written later (other nodes, bounds), so it must be this call's own
