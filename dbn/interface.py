@@ -104,9 +104,6 @@ _TINY = 5e-324
 #: entries per chunk of the passes over every frame that run chunk by chunk
 #: (:func:`_log_min_positive`, :func:`_scale_rows`): about 1 MB, in cache
 _CHUNK_ENTRIES = 1 << 17
-#: the backward chain pass forms each frame's posterior in its loop when a step's rows
-#: (sequences x states) have at least this many entries (else after the loop)
-_FUSED_ENTRIES = 2048
 
 
 def prev_name(node: str) -> str:
@@ -970,38 +967,17 @@ class InterfaceEngine:
         norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
         add = np.add.reduce
         expand = not chain.expand_is_identity
-        # With wide rows (fused), gamma_t = alpha_t beta^_t / (alpha_t . beta^_t) is
-        # formed as the loop reaches frame t, with what the certificate needs of
-        # beta^_t (its total with alpha, its largest and smallest positive entries):
-        # beta itself is one row per sequence, in cache, never stored for every frame.
-        # With narrow rows (a long sequence of a small chain) those seven calls per
-        # step would cost more than passes over all frames after the loop: beta^ is
-        # stored (betas) and they are formed from it.  Rows past a sequence's end keep
-        # gamma = 0, dot = 1 and beta^ = 1
-        fused = B * chain.n_J >= _FUSED_ENTRIES
-        betas = None if fused else np.ones((T, B, chain.n_I))
-        gamma = np.zeros((T, B, chain.n_J)) if fused else None
-        dot, top = np.ones((T, B)), np.ones((T, B))
-        low_bits = np.full((T, B), np.float64(1.0).view(np.uint64) - np.uint64(1))
-        one = np.uint64(1)
-        high, low = np.maximum.reduce, np.minimum.reduce
+        # beta^ = 1 at (and beyond) a sequence's last frame: those rows are set as the
+        # loop reaches them, the others written by it (no pass filling the whole array)
+        betas = np.empty((T, B, chain.n_I))
         # per-step buffers: at one short row per step, allocations are part of the cost
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
-        beta, bits = np.ones((B, chain.n_I)), np.empty((B, chain.n_I), np.uint64)
         for t in range(T - 1, -1, -1):
             n = counts[t]
-            b_t = beta[:n] if fused else betas[t, :n]
-            b_J = chain.expand(b_t) if expand else b_t
-            if fused:
-                g = np.multiply(joint[t, :n], b_J, out=gamma[t, :n])
-                d = add(g, axis=1)
-                # evidence impossible: gamma stays zero (0 / the smallest subnormal)
-                np.divide(g, np.maximum(d, _TINY)[:, None], out=g)
-                dot[t, :n] = d
-                high(b_t, axis=1, out=top[t, :n])
-                bits_t = np.subtract(b_t.view(np.uint64), one, out=bits[:n])
-                low(bits_t, axis=1, out=low_bits[t, :n])
-            w = np.multiply(e[t, :n], b_J, out=w_buf[:n])
+            if n < B or t == T - 1:  # rows of sequences that end at t or before
+                betas[t, n if t < T - 1 else 0 :] = 1.0
+            b_t = betas[t, :n]
+            w = np.multiply(e[t, :n], chain.expand(b_t) if expand else b_t, out=w_buf[:n])
             if t == 0:
                 z[0, :n] = total = w @ K0
             elif later:
@@ -1021,23 +997,14 @@ class InterfaceEngine:
                 else:
                     xi0 += (weight[:n] / scale) @ (K0 * w)
             if t:
+                betas[t - 1, n : counts[t - 1]] = 1.0  # sequences whose last frame is t - 1
                 norm[t, :n] = s = add(nb, axis=1)
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
-                if fused:
-                    np.divide(nb, np.maximum(s, _TINY)[:, None], out=beta[:n])
-                    beta[n : counts[t - 1]] = 1.0  # sequences whose last frame is t - 1
-                else:
-                    np.divide(nb, np.maximum(s, _TINY)[:, None], out=betas[t - 1, :n])
+                np.divide(nb, np.maximum(s, _TINY)[:, None], out=betas[t - 1, :n])
         valid = batch.valid()
-        if fused:
-            with np.errstate(divide="ignore"):
-                low_beta = np.log((low_bits + one).view(np.float64))
-            low_beta[np.isinf(low_beta)] = 0.0  # no positive entry
-        else:
-            low_beta, top = _log_min_positive(betas, axis=2, with_max=True)
-            gamma = joint * (betas[:, :, chain.j_to_i] if expand else betas)
-            dot = add(gamma, axis=2)
-            gamma /= np.maximum(dot, _TINY)[:, :, None]
+        # gamma~ = joint beta^ (in beta's buffer when J is the interface), its totals
+        # and what the certificate needs of beta^, in one chunked pass
+        gamma, dot, top, low_beta = _posterior_rows(joint, betas, chain.j_to_i if expand else None)
         # sum_J gamma~(J) = sum_I alpha^(I) beta^(I); and
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
         dot = np.where(valid, dot, 1.0)
@@ -1391,6 +1358,40 @@ def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
         sub = moved[bad].reshape(int(bad.sum()), -1)
         m[bad] = np.where(np.isfinite(sub), sub, np.inf).min(axis=1)
     return np.where(np.isfinite(m), m, 0.0)
+
+
+def _posterior_rows(joint: np.ndarray, betas: np.ndarray, j_to_i: np.ndarray | None):
+    """gamma = joint beta / (joint . beta) per frame, chunk by chunk (~1 MB in cache):
+    joint (T, B, n_J), betas (T, B, n_I) (read through ``j_to_i`` (n_J,) when J is not
+    the interface; else gamma takes betas' buffer).  Returns (gamma (T, B, n_J), the
+    totals joint . beta (T, B), max beta (T, B), log of beta's smallest positive entry
+    (T, B), 0 where none)."""
+    T, B, n = joint.shape
+    J = joint.reshape(T * B, n)
+    b = betas.reshape(T * B, -1)
+    g = b if j_to_i is None else np.empty((T * B, n))
+    dot, top = np.empty(T * B), np.empty(T * B)
+    low = np.empty(T * B, np.uint64)
+    rows = max(1, _CHUNK_ENTRIES // max(n, 1))
+    bits = np.empty((min(rows, T * B), b.shape[1]), np.uint64)
+    one = np.uint64(1)
+    for s in range(0, T * B, rows):
+        part = slice(s, s + rows)
+        bp = b[part]
+        k = len(bp)
+        np.maximum.reduce(bp, axis=1, out=top[part])
+        # the smallest positive entry as in _log_min_positive (bit patterns minus one)
+        np.minimum.reduce(np.subtract(bp.view(np.uint64), one, out=bits[:k]), axis=1, out=low[part])
+        gp = np.multiply(J[part], bp if j_to_i is None else bp[:, j_to_i], out=g[part])
+        d = np.add.reduce(gp, axis=1, out=dot[part])
+        # evidence impossible: gamma stays zero (0 / the smallest subnormal)
+        np.divide(gp, np.maximum(d, _TINY)[:, None], out=gp)
+    low += one
+    with np.errstate(divide="ignore"):
+        log_low = np.log(low.view(np.float64))
+    log_low[np.isinf(log_low)] = 0.0
+    shape = (T, B)
+    return g.reshape(T, B, n), dot.reshape(shape), top.reshape(shape), log_low.reshape(shape)
 
 
 def _log_min_positive(a: np.ndarray, axis: int, with_max: bool = False):
