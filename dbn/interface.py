@@ -542,7 +542,12 @@ class InterfaceEngine:
                 if flat is None:
                     # a CPD may hand out an array it keeps: the group's array is
                     # written later (other nodes, bounds), so it must be this call's own
-                    own = weight * ll_rows if weight != 1.0 else np.array(ll_rows, dtype=float)
+                    if weight != 1.0:
+                        own = weight * ll_rows
+                    elif getattr(cpd, "log_likelihood_fresh", False) and ll_rows.dtype == float:
+                        own = ll_rows
+                    else:
+                        own = np.array(ll_rows, dtype=float)
                     groups[scope] = (node, own.reshape(T, B, P))
                     continue
                 if weight != 1.0:  # a new array: a CPD may hand out one it keeps

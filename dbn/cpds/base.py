@@ -168,6 +168,9 @@ class CPD(ABC):
     #: something else, e.g. a classifier's conditional likelihood): the engine then does
     #: not report a decrease as a bug.
     em_monotone: ClassVar[bool] = True
+    #: True if :meth:`log_likelihood` always returns a new array, which the caller may
+    #: keep and write (the engine then adopts it instead of copying it)
+    log_likelihood_fresh: ClassVar[bool] = False
     #: the keys of a node's declaration this type reads besides ``states``/``dim``,
     #: ``prior`` and ``frozen`` (``covariance``, ``components`` ...): spec readers accept
     #: them on a node of this type and pass them to :meth:`from_dict` and

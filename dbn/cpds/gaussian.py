@@ -78,6 +78,9 @@ class GaussianCPD(gm.GaussianFamilyCPD):
         super().__init__(child, parents, parent_cards, frozen)
         self._setup((self.n_parent_configs,), mean, cov, covariance, prior)
 
+    #: :meth:`log_likelihood` computes a new array every call
+    log_likelihood_fresh = True
+
     def log_likelihood(self, values: np.ndarray) -> np.ndarray:
         """log N(x_n; mu_p, Sigma_p) over the observed components of each row, (N, P).
 

@@ -135,6 +135,8 @@ class GMMCPD(gm.GaussianFamilyCPD):
     # ------------------------------------------------------------------ inference
     #: :meth:`log_likelihood` evaluates a subset of the parent configurations on request
     evaluates_subsets = True
+    #: :meth:`log_likelihood` hands out a copy of its memo
+    log_likelihood_fresh = True
 
     def _log_joint(self, x: np.ndarray, configs: np.ndarray | None = None):
         """log w_pm + log N(x_n | p, m), (N, C, M), and its log-sum-exp over m, (N, C),
