@@ -21,7 +21,9 @@
    <= 15 s).
 
 Every time is the median of repeated runs, as process time (the CPU this process used:
-what counts on a shared machine) and wall time; ratios are engine / reference.  The
+what counts on a shared machine) and wall time; ratios are engine / reference, the
+engine and its reference run in turn (:func:`paired_times`) and the ratio the median of
+the rounds' ratios.  The
 run ends with a markdown table of the CPU ratios and rates (:data:`ROWS`), the table
 README.md's "Measured figures" quotes.
 
@@ -44,7 +46,6 @@ from _hhmm_dbn import hhmm_dbn_spec  # noqa: E402
 
 import dbn  # noqa: E402
 from dbn.interface import encode_batch  # noqa: E402
-
 
 #: the rows of the table the benchmark prints last (README.md's "Measured figures"
 #: carries the same labels, checked by tests/test_bench_table.py without running this)
@@ -100,12 +101,38 @@ def median_time(fn, repeat=5):
     return statistics.median(cpu), statistics.median(wall)
 
 
+def paired_times(fns, repeat=5):
+    """Interleaved timing of ``fns`` (the reference first): each round runs every one
+    once, in order.  Returns the (process, wall) medians of each, and the medians of
+    each one's per-round ratios to the reference's (a change of load between rounds,
+    on a shared machine, cancels in the ratio)."""
+    cpu, wall = [[] for _ in fns], [[] for _ in fns]
+    for _ in range(repeat):
+        for k, fn in enumerate(fns):
+            c, w = time.process_time(), time.perf_counter()
+            fn()
+            cpu[k].append(time.process_time() - c)
+            wall[k].append(time.perf_counter() - w)
+    times = [(statistics.median(c), statistics.median(w)) for c, w in zip(cpu, wall, strict=True)]
+    ratios = [
+        (
+            statistics.median(a / b for a, b in zip(cpu[k], cpu[0], strict=True)),
+            statistics.median(a / b for a, b in zip(wall[k], wall[0], strict=True)),
+        )
+        for k in range(len(fns))
+    ]
+    return times, ratios
+
+
 def _fmt(t) -> str:
     return f"cpu {t[0] * 1e3:8.1f} ms  wall {t[1] * 1e3:8.1f} ms"
 
 
-def _ratio(t, ref) -> str:
-    return f"cpu {t[0] / ref[0]:5.2f}  wall {t[1] / ref[1]:5.2f}"
+def _ratio(t, ref=None) -> str:
+    """t / ref, or (with ``ref`` None) ``t`` a (cpu, wall) pair of ratios itself."""
+    if ref is not None:
+        t = (t[0] / ref[0], t[1] / ref[1])
+    return f"cpu {t[0]:5.2f}  wall {t[1]:5.2f}"
 
 
 def numpy_forward_backward(log_b, start, trans, lengths):
@@ -169,15 +196,16 @@ def bench_flat_hmm(B=40, T=300, K=190, D=26):
     post_ref, ll_ref = reference()
     post = model.predict_proba(seqs)
     err = max(np.abs(post[b]["Q"] - post_ref[:, b]).max() for b in range(B))
-    t_engine = median_time(lambda: model.predict_proba(seqs), 3)
-    t_numpy = median_time(reference, 3)
+    (t_numpy, t_engine), (_, r_engine) = paired_times(
+        [reference, lambda: model.predict_proba(seqs)], 5
+    )
     print(f"[1] 190-state HMM, {B} x {T} frames, 26-D diag Gaussian: smoothing")
     print(f"    numpy batched forward-backward {_fmt(t_numpy)}")
     print(
-        f"    engine predict_proba           {_fmt(t_engine)}   ratio {_ratio(t_engine, t_numpy)}"
+        f"    engine predict_proba           {_fmt(t_engine)}   ratio {_ratio(r_engine)}"
         f" (target <= 1.2)   max |diff| {err:.1e}"
     )
-    MEASURED["1"] = f"{t_engine[0] / t_numpy[0]:.2f}x"
+    MEASURED["1"] = f"{r_engine[0]:.2f}x"
     try:
         from hmmlearn import hmm
     except ImportError:
@@ -267,22 +295,18 @@ def _hhmm_case(name, spec, names, B, T, path=None):
         np.abs(res.smoothed[q2] - ref.sum(2)[:, batch.order]).max(),
         np.abs(res.log_lik - ll_ref[batch.order]).max() / T,
     )
-    t_flat = median_time(flat)
-    t_same = median_time(same_outputs)
-    t_all = median_time(lambda: model.predict_proba(seqs))
+    (t_flat, t_same, t_all), (_, r_same, r_all) = paired_times(
+        [flat, same_outputs, lambda: model.predict_proba(seqs)]
+    )
     how = "chain" if engine.chain is not None else "trees"
     print(f"[2{name}] HHMM 10 x 19 (+F2), {B} x {T} frames, 26-D diag GMM: smoothing ({how})")
     print(f"    {engine.describe() if hasattr(engine, 'describe') else ''}".rstrip())
     print(f"    flat 190-state numpy forward-backward {_fmt(t_flat)}")
-    print(
-        f"    engine, Q1 Q2 posteriors + log P(y)   {_fmt(t_same)}   ratio {_ratio(t_same, t_flat)}"
-    )
-    print(
-        f"    engine predict_proba (+ F2)           {_fmt(t_all)}   ratio {_ratio(t_all, t_flat)}"
-    )
+    print(f"    engine, Q1 Q2 posteriors + log P(y)   {_fmt(t_same)}   ratio {_ratio(r_same)}")
+    print(f"    engine predict_proba (+ F2)           {_fmt(t_all)}   ratio {_ratio(r_all)}")
     print(f"    max |diff| against the flat chain {err:.1e}")
     states = f", {engine.chain.n_J} reachable joint states" if engine.chain is not None else ""
-    MEASURED["2" + name] = f"{t_same[0] / t_flat[0]:.2f}x ({how}{states})"
+    MEASURED["2" + name] = f"{r_same[0]:.2f}x ({how}{states})"
     return model, seqs
 
 
@@ -364,15 +388,16 @@ def bench_long_chain(T=100_000):
     post_ref, _ = reference()
     post = model.predict_proba({"Y": y})["Q"]
     err = np.abs(post - post_ref).max()
-    t_ref = median_time(reference, 3)
-    t_engine = median_time(lambda: model.predict_proba({"Y": y}), 3)
+    (t_ref, t_engine), (_, r_engine) = paired_times(
+        [reference, lambda: model.predict_proba({"Y": y})], 3
+    )
     print(f"[5] one sequence, T = {T:,}, 2-state chain with a 1-D Gaussian: smoothing")
     print(f"    numpy scaled forward-backward looping over time {_fmt(t_ref)}")
     print(
-        f"    engine predict_proba {_fmt(t_engine)}   ratio {_ratio(t_engine, t_ref)}"
+        f"    engine predict_proba {_fmt(t_engine)}   ratio {_ratio(r_engine)}"
         f" (target <= 2)   max |diff| {err:.1e}"
     )
-    MEASURED["5"] = f"{t_engine[0] / t_ref[0]:.2f}x"
+    MEASURED["5"] = f"{r_engine[0]:.2f}x"
 
 
 def bench_em_scaling():

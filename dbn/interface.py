@@ -1002,7 +1002,8 @@ class InterfaceEngine:
                 else:
                     xi0 += (weight[:n] / scale) @ (K0 * w)
             if t:
-                betas[t - 1, n : counts[t - 1]] = 1.0  # sequences whose last frame is t - 1
+                if counts[t - 1] > n:  # sequences whose last frame is t - 1
+                    betas[t - 1, n : counts[t - 1]] = 1.0
                 norm[t, :n] = s = add(nb, axis=1)
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
                 np.divide(nb, np.maximum(s, _TINY)[:, None], out=betas[t - 1, :n])
