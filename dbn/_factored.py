@@ -258,6 +258,7 @@ def _apply(terms: _Terms, a: np.ndarray, out: np.ndarray, back: bool) -> np.ndar
             out[:, dst.reshape(-1)] += y.reshape(n, -1)
     if terms.U is not None:
         first, second = (terms.V_T, terms.U_T) if back else (terms.U, terms.V)
+        assert first is not None and second is not None  # set together with U
         if written:
             out += (a @ first) @ second
         else:

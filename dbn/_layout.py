@@ -46,8 +46,12 @@ class FamilyLayout:
 
 def layout_families(nodes: Sequence[tuple[str, tuple[str, ...], bool]], extra=()) -> FamilyLayout:
     """Factor scopes for nodes given as (name, parent variable names, discrete)."""
-    scopes, batched = [], []
-    table_of, evidence_of, likelihood_of, family = {}, {}, {}, {}
+    scopes: list[tuple] = []
+    batched: list[bool] = []
+    table_of: dict = {}
+    evidence_of: dict = {}
+    likelihood_of: dict = {}
+    family: dict = {}
     for name, pa, discrete in nodes:
         if discrete:
             table_of[name] = len(scopes)
