@@ -56,6 +56,7 @@ References
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -71,9 +72,10 @@ from ._chain import (
     log_matmul,
     support,
 )
+from ._factored import FORMS, StepOperator
+from ._layout import indicator, layout_families
 from .errors import ParameterError, ZeroProbabilityError
 from .junction_tree import JunctionTree
-from .network import indicator, layout_families
 
 __all__ = [
     "InterfaceEngine",
@@ -99,6 +101,9 @@ _CHECK_TOLERANCE = 1e-9
 #: the smallest positive float (a subnormal): max(total, _TINY) is the total itself
 #: unless it is zero
 _TINY = 5e-324
+#: entries per chunk of the passes over every frame that run chunk by chunk
+#: (:func:`_log_min_positive`, :func:`_scale_rows`): about 1 MB, in cache
+_CHUNK_ENTRIES = 1 << 17
 
 
 def prev_name(node: str) -> str:
@@ -290,6 +295,32 @@ class SmoothResult(NamedTuple):
     posteriors: dict
 
 
+class BackwardResult(NamedTuple):
+    """A scaled backward pass (:meth:`InterfaceEngine._backward`): the smoothed
+    marginals {node: (T, B, card)}, the expected counts {(node, slice): (P, card)}
+    (empty without statistics), the continuous nodes' parent posteriors
+    {node: (T, B, P)}, and which sequences (B,) the pass cannot certify."""
+
+    smoothed: dict
+    counts: dict
+    posteriors: dict
+    uncertain: np.ndarray
+
+
+class ChainBackward(NamedTuple):
+    """The backward pass over the chain (:meth:`InterfaceEngine._chain_backward`):
+    as :class:`BackwardResult`, with the transition pairs xi (n_I, n_X, n_J) summed
+    over t >= 1, the slice-0 beliefs xi0 (n_J,) and ``last`` (n_I,), the interface at
+    each sequence's last frame (summed), in place of the counts."""
+
+    smoothed: dict
+    xi: np.ndarray
+    xi0: np.ndarray
+    last: np.ndarray
+    posteriors: dict
+    uncertain: np.ndarray
+
+
 class _Slice:
     """One compiled junction tree (slice 0, or the 1.5-slice network) and its layout."""
 
@@ -348,6 +379,9 @@ class InterfaceEngine:
         #: call rebuilds it if the CPDs' supports changed or a deferred node is observed
         #: (:meth:`_chain_for`)
         self._chains: dict = {}
+        #: how the chain's step is applied: "auto" (the cost model of
+        #: :class:`dbn._factored.StepOperator`), "dense" or "factored" (tests run all)
+        self.step_form = "auto"
         chain = self._chain_for(True) if path != "tree" and Chain.eligible(self) else None
         if path == "chain" and chain is None:
             raise ParameterError("this network cannot be flattened into a chain (see dbn._chain)")
@@ -387,6 +421,21 @@ class InterfaceEngine:
             chain = Chain(self, defer, supports)
             self._chains[key] = chain if chain.step_cost <= MAX_CHAIN_ENTRIES else None
         return self._chains[key]
+
+    def step_operator(self, mats: ChainMatrices, n: int) -> StepOperator:
+        """The chain step a -> a K (and back) for ``n`` sequences per step, in the form
+        :attr:`step_form` asks for; cached on the chain by the matrices' numbers (the
+        same between EM iterations' passes and across calls with unchanged CPDs)."""
+        if self.step_form not in FORMS:
+            raise ParameterError(f"step_form must be one of {FORMS} (got {self.step_form!r})")
+        terms = mats.K[None] if mats.DK is None else mats.DK.transpose(1, 0, 2)
+        cache = mats.chain.operators
+        key = (self.step_form, n, terms.shape, hashlib.blake2b(terms.tobytes()).digest())
+        if key not in cache:
+            if len(cache) >= 4:
+                cache.clear()
+            cache[key] = StepOperator(terms, n, self.step_form)
+        return cache[key]
 
     # -------------------------------------------------------------- parameters
     def tables(self) -> tuple[list, list]:
@@ -467,10 +516,14 @@ class InterfaceEngine:
                 alone.append((node, ll))
             elif scope in groups:
                 ll = groups[scope][1]
+            elif len(parts) == 1 and not subsets and parts[0][0].all() and parts[0][0].size:
+                # the first node over this scope, every frame observed: its own
+                # evaluation becomes the group's array (no zeros to add it into)
+                ll = None
             else:
                 ll = np.zeros((T, B, P))
                 groups[scope] = (node, ll)
-            flat = ll.reshape(T * B, P)
+            flat = None if ll is None else ll.reshape(T * B, P)
             if reached is not None and node not in log0:
                 reached_of.setdefault(scope, reached)
             if subsets and node not in log0:
@@ -480,10 +533,23 @@ class InterfaceEngine:
             for mask, cpd in parts:
                 if not mask.any():
                     continue
-                if flat.shape[1] < P:
-                    ll_rows = cpd.log_likelihood(vals[mask], reached)
+                # every frame observed: the values as they are (a view, no gather)
+                x = vals.reshape(T * B, -1) if mask.all() else vals[mask]
+                if flat is not None and flat.shape[1] < P:
+                    ll_rows = cpd.log_likelihood(x, reached)
                 else:
-                    ll_rows = cpd.log_likelihood(vals[mask])
+                    ll_rows = cpd.log_likelihood(x)
+                if flat is None:
+                    # a CPD may hand out an array it keeps: the group's array is
+                    # written later (other nodes, bounds), so it must be this call's own
+                    if weight != 1.0:
+                        own = weight * ll_rows
+                    elif getattr(cpd, "log_likelihood_fresh", False) and ll_rows.dtype == float:
+                        own = ll_rows
+                    else:
+                        own = np.array(ll_rows, dtype=float)
+                    groups[scope] = (node, own.reshape(T, B, P))
+                    continue
                 if weight != 1.0:  # a new array: a CPD may hand out one it keeps
                     ll_rows = weight * ll_rows
                 if mask.all():  # every frame observed: no gather and scatter
@@ -499,13 +565,12 @@ class InterfaceEngine:
             flat[:, cols] = -np.inf
         self._merge_sub_scopes(groups)
         for node, ll in [*groups.values(), *alone]:
-            peak = ll.max(axis=2)
-            peak = np.where(np.isfinite(peak), peak, 0.0)  # no configuration explains it
             shape = (T, B, *self.dbn.cpd_at(node, 1).parent_cards)
-            scaled[node] = np.exp(ll - peak[..., None]).reshape(shape)
+            factor, peak, low = _scale_rows(ll.reshape(T * B, -1))
+            scaled[node] = factor.reshape(shape)
             log[node] = ll.reshape(shape)
-            log_scale += peak
-            log_floor += _min_finite(ll, axes=(2,)) - peak
+            log_scale += peak.reshape(T, B)
+            log_floor += (low - peak).reshape(T, B)
         return Likelihoods(log, scaled, log0, scaled0, log_scale, log_floor)
 
     def _merge_sub_scopes(self, groups: dict) -> None:
@@ -741,9 +806,8 @@ class InterfaceEngine:
             elif node in posteriors:
                 posteriors[node][t, :n] = belief(fam).reshape(n, -1)
 
-    def _tree_backward(self, batch, inputs, fwd, beliefs, stats, weight):
-        """The scaled backward pass over the junction trees: (smoothed, counts,
-        posteriors, uncertain per sequence); see :meth:`_chain_backward`."""
+    def _tree_backward(self, batch, inputs, fwd, beliefs, stats, weight) -> BackwardResult:
+        """The scaled backward pass over the junction trees; see :meth:`_chain_backward`."""
         T, B = batch.T, batch.B
         alpha = fwd.alpha
         smoothed = {v: np.zeros((T, B, self.dbn.variables[v].card)) for v in beliefs}
@@ -774,17 +838,15 @@ class InterfaceEngine:
         uncertain = _smoothing_uncertain(
             BackwardTotals(log_z, log_dot, log_top, log_flush), fwd, batch, lik_scale
         )
-        return smoothed, counts, posteriors, uncertain
+        return BackwardResult(smoothed, counts, posteriors, uncertain)
 
-    def _backward(self, batch, inputs, fwd, beliefs, stats, weight):
-        """(smoothed, counts, posteriors, uncertain) by the chain or the trees."""
+    def _backward(self, batch, inputs, fwd, beliefs, stats, weight) -> BackwardResult:
+        """The scaled backward pass by the chain or the trees."""
         if inputs.chain is None:
             return self._tree_backward(batch, inputs, fwd, beliefs, stats, weight)
-        smoothed, xi, xi0, last, posteriors, uncertain = self._chain_backward(
-            batch, inputs, fwd, beliefs, stats, weight
-        )
-        counts = inputs.chain.chain.counts(xi, xi0, last, inputs.chain.D) if stats else {}
-        return smoothed, counts, posteriors, uncertain
+        bw = self._chain_backward(batch, inputs, fwd, beliefs, stats, weight)
+        counts = inputs.chain.chain.counts(bw.xi, bw.xi0, bw.last, inputs.chain.D) if stats else {}
+        return BackwardResult(bw.smoothed, counts, bw.posteriors, bw.uncertain)
 
     def smooth(self, batch: EncodedBatch, beliefs: Sequence[str] = (), stats: bool = False):
         """Forward-backward: a scaled pass, with the sequences it cannot certify (error
@@ -803,7 +865,7 @@ class InterfaceEngine:
         if stats and (redo & ~dead).any():
             # a sequence failed the check after its statistics were added: add again
             # without it (rare: the check almost always fails with the bound)
-            _, counts, _, _ = self._backward(batch, inputs, fwd, (), stats, (~redo).astype(float))
+            counts = self._backward(batch, inputs, fwd, (), stats, (~redo).astype(float)).counts
         log_lik = fwd.log_c.sum(axis=0)
         rows = np.flatnonzero(redo)
         if rows.size:
@@ -828,7 +890,7 @@ class InterfaceEngine:
         one product and a normalisation per step; everything else is done after it,
         over all frames at once."""
         mats = inputs.chain
-        chain, K0, K = mats.chain, mats.K0, mats.K
+        chain, K0 = mats.chain, mats.K0
         T, B = batch.T, batch.B
         e = chain.frame_factors(inputs, batch, log=False)
         same = chain.n_J == chain.n_I  # J is the interface: one array serves both
@@ -837,10 +899,15 @@ class InterfaceEngine:
         z = np.ones((T, B))
         a = None
         add = np.add.reduce
+        step = self.step_operator(mats, B)
+        dense = step.dense
         for t, n in enumerate(batch.active_counts()):
             out = joint[t, :n]  # written in place: the fewest numpy calls per step
             if t:
-                np.matmul(a[:n], K, out=out)
+                if dense is not None:
+                    np.matmul(a[:n], dense, out=out)
+                else:
+                    step.forward(a[:n], out)
                 out *= e[t, :n]
             else:
                 np.multiply(K0, e[0, :n], out=out)
@@ -870,17 +937,17 @@ class InterfaceEngine:
         out = {}
         flat_J, flat_I = joint.reshape(T * B, -1), alpha.reshape(T * B, -1)
         later = [v for v in beliefs if v in chain.deferred]
-        for v in beliefs:
-            if v not in chain.deferred:
-                out[v] = chain.marginal(flat_J, v).reshape(T, B, -1)
-        for v, m in chain.deferred_marginals(flat_I, mats.D, later).items():
+        kept = [v for v in beliefs if v not in chain.deferred]
+        for v, m in chain.marginals(flat_J, kept).items():
             out[v] = m.reshape(T, B, -1)
+        if later:
+            for v, m in chain.deferred_marginals(flat_I, mats.D, later).items():
+                out[v] = m.reshape(T, B, -1)
         return out
 
-    def _chain_backward(self, batch, inputs, fwd, beliefs, stats, weight):
-        """The scaled backward pass over the chain: (smoothed, xi (n_I, n_X, n_J), xi0
-        (n_J,), last (n_I,), posteriors, uncertain per sequence); ``weight`` (B,)
-        selects the sequences whose statistics are summed.
+    def _chain_backward(self, batch, inputs, fwd, beliefs, stats, weight) -> ChainBackward:
+        """The scaled backward pass over the chain (a :class:`ChainBackward`); ``weight``
+        (B,) selects the sequences whose statistics are summed.
 
         gamma_t(J) is the forward's alpha_t(J) times beta_t(I(J)), normalised, so the
         loop does one product per step (w_t K^T); the marginals, the certificate's
@@ -895,32 +962,37 @@ class InterfaceEngine:
         e = chain.frame_factors(inputs, batch, log=False)
         later = [v for v in beliefs if v in chain.deferred]
         xi, xi0 = np.zeros((chain.n_I, chain.n_J)), np.zeros(chain.n_J)
-        # b_x for every x in one product: w (n, n_J) @ (n_J, n_X n_I)
-        split = DK.transpose(2, 1, 0).reshape(chain.n_J, -1) if later else None
+        step = self.step_operator(mats, B)
+        dense_T = step.dense_T
         px_all = np.zeros((T, B, chain.n_X)) if later else None
         z = np.ones((T, B))
-        betas = np.ones((T, B, chain.n_I))  # beta^ = 1 at (and beyond) a last frame
         alpha = fwd.alpha
-        KT = np.ascontiguousarray(K.T)
+        joint = alpha if fwd.joint is None else fwd.joint
         counts = batch.active_counts()
         norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
         add = np.add.reduce
         expand = not chain.expand_is_identity
+        # beta^ = 1 at (and beyond) a sequence's last frame: those rows are set as the
+        # loop reaches them, the others written by it (no pass filling the whole array)
+        betas = np.empty((T, B, chain.n_I))
         # per-step buffers: at one short row per step, allocations are part of the cost
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
         for t in range(T - 1, -1, -1):
             n = counts[t]
-            w = np.multiply(
-                e[t, :n], chain.expand(betas[t, :n]) if expand else betas[t, :n], out=w_buf[:n]
-            )
+            if n < B or t == T - 1:  # rows of sequences that end at t or before
+                betas[t, n if t < T - 1 else 0 :] = 1.0
+            b_t = betas[t, :n]
+            w = np.multiply(e[t, :n], chain.expand(b_t) if expand else b_t, out=w_buf[:n])
             if t == 0:
                 z[0, :n] = total = w @ K0
             elif later:
-                bx = (w @ split).reshape(n, chain.n_X, chain.n_I)
+                bx = step.backward_pieces(w)  # (n, n_X, n_I): b_x for every x
                 px_all[t - 1, :n] = np.einsum("ni,nxi->nx", alpha[t - 1, :n], bx)
                 nb = bx.sum(axis=1)  # D is inside DK
+            elif dense_T is not None:
+                nb = np.matmul(w, dense_T, out=nb_buf[:n])
             else:
-                nb = np.matmul(w, KT, out=nb_buf[:n])
+                nb = step.backward(w, nb_buf[:n])
             if stats:
                 if t:
                     total = np.einsum("ni,ni->n", alpha[t - 1, :n], nb)
@@ -929,18 +1001,20 @@ class InterfaceEngine:
                     xi += (alpha[t - 1, :n] * (weight[:n] / scale)[:, None]).T @ w
                 else:
                     xi0 += (weight[:n] / scale) @ (K0 * w)
-            if t:  # sequences that end at t - 1 keep beta = 1
+            if t:
+                if counts[t - 1] > n:  # sequences whose last frame is t - 1
+                    betas[t - 1, n : counts[t - 1]] = 1.0
                 norm[t, :n] = s = add(nb, axis=1)
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
                 np.divide(nb, np.maximum(s, _TINY)[:, None], out=betas[t - 1, :n])
         valid = batch.valid()
+        # gamma~ = joint beta^ (in beta's buffer when J is the interface), its totals
+        # and what the certificate needs of beta^, in one chunked pass
+        gamma, dot, top, low_beta = _posterior_rows(joint, betas, chain.j_to_i if expand else None)
+        # sum_J gamma~(J) = sum_I alpha^(I) beta^(I); and
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
-        dot = np.where(valid, np.einsum("tbi,tbi->tb", alpha, betas), 1.0)
+        dot = np.where(valid, dot, 1.0)
         z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
-        joint = fwd.alpha if fwd.joint is None else fwd.joint
-        gamma = joint * (betas if fwd.joint is None else betas[:, :, chain.j_to_i])
-        # sum_J gamma~(J) = sum_I alpha(I) beta(I): the dot product above
-        gamma /= np.where(dot > 0, dot, 1.0)[:, :, None]
         kept = [v for v in beliefs if v not in chain.deferred]
         smoothed = self._chain_beliefs(mats, gamma, _interface(chain, gamma), kept)
         flat = gamma.reshape(T * B, -1)
@@ -965,8 +1039,7 @@ class InterfaceEngine:
                 for v, m in chain.deferred_of(px_all.reshape(T * B, *chain.X_shape), later).items():
                     smoothed[v] = m.reshape(T, B, -1)
         # the certificate's totals (see BackwardTotals) and the steps that may flush
-        top = betas.max(axis=2)
-        floor = inputs.lik.log_floor + _log_min_positive(betas, axis=2)
+        floor = inputs.lik.log_floor + low_beta
         floor[0] += mats.log_min_K0
         low_alpha = fwd.log_min_alpha
         if low_alpha is None:
@@ -977,7 +1050,7 @@ class InterfaceEngine:
             totals = BackwardTotals(np.log(z), np.log(dot), np.log(top), log_flush)
         uncertain = _smoothing_uncertain(totals, fwd, batch, inputs.lik.log_scale)
         xi = xi[:, None, :] * (DK if DK is not None else K[:, None, :])
-        return smoothed, xi, xi0, last, posteriors, uncertain
+        return ChainBackward(smoothed, xi, xi0, last, posteriors, uncertain)
 
     def _chain_exact_forward(self, batch, inputs, beliefs):
         """Filtering over the chain in the log domain (log alpha over the chain's
@@ -1262,6 +1335,25 @@ def _interface(chain, a: np.ndarray) -> np.ndarray:
     return chain.interface_of(a.reshape(T * B, -1)).reshape(T, B, -1)
 
 
+def _scale_rows(ll: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A likelihood factor from log-likelihoods ll (N, P): (exp(ll - peak) (N, P),
+    peak (N,), smallest finite entry (N,)), peak the row's maximum (0 where no entry is
+    finite: nothing explains the row) and the smallest 0 where none is finite.  Chunk by
+    chunk (~1 MB): each chunk is read from memory once for all three."""
+    N, P = ll.shape
+    scaled = np.empty((N, P))
+    peak, low = np.empty(N), np.empty(N)
+    rows = max(1, _CHUNK_ENTRIES // max(P, 1))
+    for start in range(0, N, rows):
+        part = ll[start : start + rows]
+        top = np.max(part, axis=1, out=peak[start : start + len(part)])
+        top[~np.isfinite(top)] = 0.0
+        low[start : start + len(part)] = _min_finite(part, axes=(1,))
+        out = np.subtract(part, top[:, None], out=scaled[start : start + len(part)])
+        np.exp(out, out=out)
+    return scaled, peak, low
+
+
 def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
     """Smallest finite entry over ``axes`` (0 where there is none): the plain minimum
     where it is finite (no -inf there), the masked one over the rest only."""
@@ -1274,17 +1366,68 @@ def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
     return np.where(np.isfinite(m), m, 0.0)
 
 
-def _log_min_positive(a: np.ndarray, axis: int) -> np.ndarray:
-    """log of the smallest positive entry along ``axis`` (0 where there is none), for
-    a >= 0: the plain minimum where it is positive, the masked one elsewhere only."""
-    m = a.min(axis=axis)
-    zero = m <= 0
-    if zero.any():
-        sub = np.moveaxis(a, axis, -1)[zero]
-        m[zero] = np.where(sub > 0, sub, np.inf).min(axis=-1)
+def _posterior_rows(joint: np.ndarray, betas: np.ndarray, j_to_i: np.ndarray | None):
+    """gamma = joint beta / (joint . beta) per frame, chunk by chunk (~1 MB in cache):
+    joint (T, B, n_J), betas (T, B, n_I) (read through ``j_to_i`` (n_J,) when J is not
+    the interface; else gamma takes betas' buffer).  Returns (gamma (T, B, n_J), the
+    totals joint . beta (T, B), max beta (T, B), log of beta's smallest positive entry
+    (T, B), 0 where none)."""
+    T, B, n = joint.shape
+    J = joint.reshape(T * B, n)
+    b = betas.reshape(T * B, -1)
+    g = b if j_to_i is None else np.empty((T * B, n))
+    dot, top = np.empty(T * B), np.empty(T * B)
+    low = np.empty(T * B, np.uint64)
+    rows = max(1, _CHUNK_ENTRIES // max(n, 1))
+    bits = np.empty((min(rows, T * B), b.shape[1]), np.uint64)
+    one = np.uint64(1)
+    for s in range(0, T * B, rows):
+        part = slice(s, s + rows)
+        bp = b[part]
+        k = len(bp)
+        np.maximum.reduce(bp, axis=1, out=top[part])
+        # the smallest positive entry as in _log_min_positive (bit patterns minus one)
+        np.minimum.reduce(np.subtract(bp.view(np.uint64), one, out=bits[:k]), axis=1, out=low[part])
+        gp = np.multiply(J[part], bp if j_to_i is None else bp[:, j_to_i], out=g[part])
+        d = np.add.reduce(gp, axis=1, out=dot[part])
+        # evidence impossible: gamma stays zero (0 / the smallest subnormal)
+        np.divide(gp, np.maximum(d, _TINY)[:, None], out=gp)
+    low += one
     with np.errstate(divide="ignore"):
-        m = np.log(m)
-    return np.where(np.isinf(m) & (m > 0), 0.0, m)
+        log_low = np.log(low.view(np.float64))
+    log_low[np.isinf(log_low)] = 0.0
+    shape = (T, B)
+    return g.reshape(T, B, n), dot.reshape(shape), top.reshape(shape), log_low.reshape(shape)
+
+
+def _log_min_positive(a: np.ndarray, axis: int, with_max: bool = False):
+    """log of the smallest positive entry along the last axis (0 where there is none),
+    for a >= 0 (no NaN, no -0.0); with ``with_max`` also the largest entry (the same
+    pass).  Non-negative floats order as their bit patterns do, and 0.0 is the pattern
+    0: one less wraps it to the largest, so an integer minimum of the patterns minus
+    one skips the zeros (no mask; an HHMM's beliefs are mostly zeros, where a masked
+    minimum costs five times as much), chunk by chunk through one small buffer."""
+    if axis not in (-1, a.ndim - 1):
+        raise ValueError("the smallest positive entry is taken along the last axis")
+    flat = a.reshape(-1, a.shape[-1])
+    bits = flat.view(np.uint64)
+    rows = max(1, _CHUNK_ENTRIES // max(a.shape[-1], 1))
+    buf = np.empty((min(rows, len(bits)), a.shape[-1]), np.uint64)
+    m = np.empty(len(bits), np.uint64)
+    top = np.empty(len(bits)) if with_max else None
+    one = np.uint64(1)
+    for start in range(0, len(bits), rows):
+        part = bits[start : start + rows]
+        tmp = np.subtract(part, one, out=buf[: len(part)])
+        np.min(tmp, axis=1, out=m[start : start + len(part)])
+        if with_max:  # the chunk is still in cache
+            np.max(flat[start : start + rows], axis=1, out=top[start : start + len(part)])
+    m += one
+    with np.errstate(divide="ignore"):
+        out = np.log(m.view(np.float64))
+    out[np.isinf(out)] = 0.0
+    out = out.reshape(a.shape[:-1])
+    return (out, top.reshape(a.shape[:-1])) if with_max else out
 
 
 class BackwardTotals(NamedTuple):
