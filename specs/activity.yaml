@@ -159,6 +159,18 @@ levels:
 #   0.884; 0.02: 0.945 / 0.895; 0.01: 0.948 / 0.896; 0.005: 0.940 / 0.884).
 # * Covariance prior 0.01 in standard units (the engine now rescues the likelihood
 #   underflow that 0.1 had worked around: 0.1 measured 1.4 points worse on primitives).
+# * Tried, not adopted: a memory of the object's orientation (a node of the object's up
+#   axes with `derive: [least]`, the running minimum since the start, given [task,
+#   primitive]), so that the frames after a distinctive move (the put-back after a
+#   dishwasher's inversion) tell the task apart.  Dev 1-8, task mean / worst, primitive
+#   mean / worst: without 0.967 / 0.904, 0.912 / 0.878; weight 0.01: 0.884 / 0.726,
+#   0.865 / 0.805; 0.001: 0.974 / 0.884, 0.906 / 0.873; 0.0003: 0.979 / 0.915, 0.911 /
+#   0.876.  But one value per sequence, fitted per (task, primitive) from few
+#   repetitions, gives tight Gaussians that an unusual test sequence falls far outside:
+#   with 2 training repetitions per task (the paper's protocol on the original world)
+#   task fell from 0.966 to 0.874 at 0.0003; a covariance prior of 1.0 (standard units)
+#   undoes both the loss and the gain, 0.1 keeps the paper's 0.966 and gains dev 0.3
+#   points.
 # * The speed's rate (`derive: speed_rate`) did not help (dev: 0.947 / 0.884 with it,
 #   0.946 / 0.884 without, weights 0.05) and is left out.
 observations:
