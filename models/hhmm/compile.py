@@ -17,7 +17,8 @@ bottom; d = l + 1 in the papers):
 ``F_l``  same-slice parents ``[Q_0 .. Q_l, F_{l+1}]``: ``F_{l+1} = false`` gives
          false (fixed rows); otherwise P(F_l = true) = A^d_k(i, end) (eq. 4 of the paper).
 
-``D_l``  (a bottom level with ``min_frames``, DESIGN.md's explicit-duration extension)
+``D_l``  (a bottom level with ``min_frames``: explicit minimum durations, described in
+         :mod:`models.hhmm.layout`)
          previous-slice parents ``[D_l, F_l, Q_l]``, same-slice ``[Q_l]``: 0 when a
          segment begins (F_l(t-1) true or Q_l(t) != Q_l(t-1)), else
          min(D_l(t-1) + 1, n_i - 1) for Q_l(t) = i; fixed rows.  ``Q_l`` then has
@@ -36,7 +37,16 @@ from typing import Any
 
 import numpy as np
 
-from .layout import Row, d_parents, duration_cards, f_layout, f_parents, q_layout, q_parents
+from .layout import (
+    Row,
+    d_parents,
+    duration_cards,
+    duration_states,
+    f_layout,
+    f_parents,
+    q_layout,
+    q_parents,
+)
 from .spec import FLAG_STATES, HHMMStructure, duration_node, finish_node
 
 __all__ = ["compile_dbn", "q_parents", "f_parents", "read_parameters"]
@@ -157,7 +167,7 @@ def compile_dbn(s: HHMMStructure) -> dict[str, Any]:
             table, initial = _d_cpds(s, l)
             nodes[duration_node(lv.name)] = {
                 "type": "discrete",
-                "states": [f"d{j}" for j in range(duration_cards(s, l))],
+                "states": list(duration_states(s, l)),
                 "parents": same,
                 "previous": prev,
                 "initial": initial,

@@ -91,6 +91,8 @@ DIFFERENCES = ("backward", "central")
 #: the outputs ``derive`` may list (``both`` is raw then velocity)
 DERIVED = ("raw", "velocity", "speed", "speed_rate", "least", "most")
 _DERIVE_ALIASES = {"raw": ("raw",), "velocity": ("velocity",), "both": ("raw", "velocity")}
+#: the running extremes ``derive`` may list, with the ufunc that accumulates each
+_RUNNING = {"least": np.fmin, "most": np.fmax}
 
 
 def quaternion_hemisphere(q: np.ndarray) -> np.ndarray:
@@ -488,7 +490,7 @@ class ObservationFeatures:
             after a distinctive move apart from the same frames of another task.
         """
         parts = {"raw": base}
-        for key, running in (("least", np.fmin), ("most", np.fmax)):
+        for key, running in _RUNNING.items():
             if key in self.outputs:
                 start = (before or {}).get(key)
                 block = base if start is None else np.vstack([start[None], base])
@@ -837,7 +839,7 @@ class OnlineFeatures:
         if len(hist) > self._reach[name] + self.delay + 1:
             gone = hist.pop(0)
             before = self._before[name]
-            for key, running in (("least", np.fmin), ("most", np.fmax)):
+            for key, running in _RUNNING.items():
                 if key in self.pipeline.features[name].outputs:
                     before[key] = running(before[key], gone) if key in before else gone
 

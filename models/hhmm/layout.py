@@ -54,6 +54,7 @@ __all__ = [
     "f_parents",
     "d_parents",
     "duration_cards",
+    "duration_states",
 ]
 
 
@@ -310,10 +311,17 @@ def duration_cards(s: HHMMStructure, l: int) -> int:
     return int(s.levels[l].min_frames.max())
 
 
+def duration_states(s: HHMMStructure, l: int) -> tuple[str, ...]:
+    """State names of D_l: ``d0`` (the segment's first frame) .. ``d{n - 1}``."""
+    return tuple(f"d{j}" for j in range(duration_cards(s, l)))
+
+
 def _cards(s: HHMMStructure, names: list[str]) -> tuple[int, ...]:
     card = {lv.name: lv.card for lv in s.levels}
     card |= {
-        duration_node(lv.name): int(lv.min_frames.max()) for lv in s.levels if lv.counts_duration
+        duration_node(lv.name): duration_cards(s, l)
+        for l, lv in enumerate(s.levels)
+        if lv.counts_duration
     }
     return tuple(card.get(n, 2) for n in names)  # finish flags have 2 states
 

@@ -36,6 +36,7 @@ from . import moves
 from .compile import compile_dbn, f_parents, q_parents, read_parameters
 from .features import DEFAULT_FPS, FeaturePipeline, discrete_indices
 from .flat import FlatHMM, HiddenNode, build_flat_hmm
+from .layout import d_parents, duration_states
 from .spec import FLAG_STATES, HHMMStructure, duration_node, finish_node, parse_spec
 
 __all__ = ["HHMM", "FlatHMM", "from_spec", "load_spec"]
@@ -877,16 +878,16 @@ class HHMM:
                     np.asarray(init[lv.name].table),
                 )
             )
-        for lv in s.levels:  # duration counters: part of the joint state
+        for l, lv in enumerate(s.levels):  # duration counters: part of the joint state
             if lv.counts_duration:
                 name = duration_node(lv.name)
-                node = compile_dbn(s)["nodes"][name]
+                prev, same = d_parents(s, l)
                 hidden.append(
                     HiddenNode(
                         name,
-                        tuple(node["states"]),
-                        tuple(node["previous"]),
-                        tuple(node["parents"]),
+                        duration_states(s, l),
+                        tuple(prev),
+                        tuple(same),
                         np.asarray(cpds[name].table),
                         np.asarray(init[name].table),
                     )
