@@ -138,12 +138,26 @@ levels:
 # * Orientations through the up axis (`transform: up`: the vertical component of each
 #   body axis), which is the same for q and -q and for any heading of the scene; the
 #   object, symmetric about its own axis, only through its tilt.
-# * Task-specific primitive models: motion nodes depend on [task, primitive] (a POUR's
-#   lift rises higher than a SHIFT's; the paper's eq. 5 shares them between tasks:
-#   task accuracy 0.82 shared vs 0.99 task-specific on the original world; dev, with
-#   motion weight 0.05: task 0.859 shared vs 0.946 task-specific, primitive 0.881 vs
-#   0.884).  A (task, primitive) pair that training never showed backs off to the
-#   shared primitive model (models.recognizer, `backoff`).
+# * Task-specific primitive models for the OBJECT's motion: the object nodes depend on
+#   [task, primitive] (a POUR's lift rises higher than a SHIFT's; the paper's eq. 5
+#   shares them between tasks: task accuracy 0.82 shared vs 0.99 task-specific on the
+#   original world; dev, with motion weight 0.05: task 0.859 shared vs 0.946
+#   task-specific, primitive 0.881 vs 0.884).  A (task, primitive) pair that training
+#   never showed backs off to the shared primitive model (models.recognizer, `backoff`).
+# * The HAND's motion (height, travel, speed, turn, fingers, closing, approach) depends
+#   on the primitive only, shared by the tasks: how the hand turns and closes while it
+#   carries an object follows the grasp (a top grasp turns the hand otherwise than a
+#   middle one), which a task's few training repetitions show with one or two grasps,
+#   while what the task does is what the object does.  Task-specific hand models read a
+#   SHIFT carried with an unseen grasp as a DSHWSH from the hand's turn alone.  Dev
+#   worlds 1-8, task mean / worst, primitive mean / worst: task-specific 0.967 / 0.904,
+#   0.912 / 0.878; shared turn only 0.964 / 0.902, 0.908 / 0.877; shared turn and
+#   fingers 0.970 / 0.924, 0.910 / 0.881; + approach 0.970 / 0.923, 0.912 / 0.881; every
+#   hand node shared 0.982 / 0.926, 0.913 / 0.887 (kept).  Weights with it: hand 0.02
+#   0.981 / 0.893, 0.920 / 0.890; 0.015 0.980 / 0.892, 0.917 / 0.891; 0.005 0.975 /
+#   0.920, 0.904 / 0.876; hand 0.02 and object 0.015 0.977 / 0.893, 0.918 / 0.888;
+#   posture 0.003 0.980 / 0.928, 0.912 / 0.885.  The paper's protocol on the original
+#   world (10 seeds): task 0.966 -> 0.976, primitive 0.914 -> 0.915.
 # * Grasp posture (hand orientation, where the hand sits on the object, how closed it
 #   is) is constant from grasp to release and depends on the grasp and the object,
 #   not on the primitive; with few training repetitions per task it otherwise decides
@@ -183,7 +197,7 @@ observations:
     lag_seconds: 0.2
     difference: central
     standardize: true
-    depends_on: [task, primitive]
+    depends_on: [primitive]
     weight: 0.01
     prior: {cov_prior_weight: 0.01, weight_prior: 1.0}
   hand_travel:         # hndMot: rate of the (horizontal, vertical) displacement from the rest
@@ -197,7 +211,7 @@ observations:
     lag_seconds: 0.2
     difference: central
     standardize: true
-    depends_on: [task, primitive]
+    depends_on: [primitive]
     weight: 0.01
     prior: {cov_prior_weight: 0.01, weight_prior: 1.0}
   hand_speed:          # hndMot
@@ -209,7 +223,7 @@ observations:
     lag_seconds: 0.2
     difference: central
     standardize: true
-    depends_on: [task, primitive]
+    depends_on: [primitive]
     weight: 0.01
     prior: {cov_prior_weight: 0.01, weight_prior: 1.0}
   hand_turn:           # hndOri: rate of the body axes' vertical components
@@ -222,7 +236,7 @@ observations:
     lag_seconds: 0.2
     difference: central
     standardize: true
-    depends_on: [task, primitive]
+    depends_on: [primitive]
     weight: 0.01
     prior: {cov_prior_weight: 0.01, weight_prior: 1.0}
   finger_motion:       # fgrJnt*: joint rates of index, middle, ring (closing, opening)
@@ -236,7 +250,7 @@ observations:
     lag_seconds: 0.2
     difference: central
     standardize: true
-    depends_on: [task, primitive]
+    depends_on: [primitive]
     weight: 0.01
     prior: {cov_prior_weight: 0.01, weight_prior: 1.0}
   closure_rate:        # fgrJnt*: rate of the overall flexion (norm of the 12 joints)
@@ -251,7 +265,7 @@ observations:
     lag_seconds: 0.2
     difference: central
     standardize: true
-    depends_on: [task, primitive]
+    depends_on: [primitive]
     weight: 0.01
     prior: {cov_prior_weight: 0.01, weight_prior: 1.0}
   hand_approach:       # hand relative to the object: rate of (horizontal, vertical) offset
@@ -265,7 +279,7 @@ observations:
     lag_seconds: 0.2
     difference: central
     standardize: true
-    depends_on: [task, primitive]
+    depends_on: [primitive]
     weight: 0.01
     prior: {cov_prior_weight: 0.01, weight_prior: 1.0}
   object_height:       # objMot: height of the object and its rate
