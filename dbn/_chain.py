@@ -63,6 +63,8 @@ MAX_FULL_ENTRIES = 1 << 23
 _INDICATOR_ENTRIES = 1 << 22
 #: the online step uses :class:`_LogProduct` up to this many positive entries of K
 _SPARSE_LOG_ENTRIES = 1 << 16
+#: the largest k-step prediction matrix (n_I x n_J entries) a stepper forms
+_PREDICT_ENTRIES = 1 << 20
 #: width of the bands of :func:`log_matmul`, in nats
 _BAND = 300.0
 
@@ -704,6 +706,8 @@ class ChainStepper:
             G[np.arange(chain.n_J), a + chain._codes[v]] = 1.0
         self._marginals = G
         self._split = [(v, a, a + c) for v, a, c in zip(self.nodes, at, cards, strict=True)]
+        #: the k-step matrices of predict, by k
+        self._ahead: dict[int, np.ndarray] = {}
 
     def _log_factor(self, frame: Mapping, t: int) -> np.ndarray:
         """log e_t (n_J,) of one frame {node: value}."""
@@ -712,6 +716,8 @@ class ChainStepper:
 
         dbn = self.engine.dbn
         log_e = np.zeros(self.chain.n_J)
+        if not frame:  # nothing observed: a frame of pure prediction
+            return log_e
         x = np.full(self.stacked.dim, np.nan) if self.stacked is not None else None
         values = {}
         for node, value in frame.items():
@@ -791,6 +797,33 @@ class ChainStepper:
         absorbed."""
         return self._beliefs(step.joint)
 
+    def predict(self, carried, t: int, ahead: int) -> dict[str, np.ndarray]:
+        """The beliefs {node: (card,)} ``ahead`` >= 1 unobserved frames after the
+        normalised log alpha ``carried`` (1, n_I) of the stream's frame t - 1 (None at
+        t = 0: the prior of frame ahead - 1).
+
+        One product with the k-step matrix M_k = K (P K)^(k-1) (n_I, n_J), P the 0/1
+        map of each reachable slice state to its interface state: without evidence
+        the forward recursion is linear, and in the probability domain exact (every
+        term non-negative, no cancellation; carried is normalised, so nothing that
+        matters underflows).  M_k is formed once per k while n_I n_J is small, else
+        the frames are stepped one by one."""
+        if carried is None or self.chain.n_I * self.chain.n_J > _PREDICT_ENTRIES:
+            return predict_by_steps(self, carried, t, ahead)
+        M = self._ahead.get(ahead)
+        if M is None:
+            P = np.zeros((self.chain.n_J, self.chain.n_I))
+            P[np.arange(self.chain.n_J), self.chain.j_to_i] = 1.0
+            PK = P @ self.K
+            M = self.K
+            for _ in range(ahead - 1):
+                M = M @ PK
+            self._ahead[ahead] = M
+        p = np.exp(carried[0] - carried.max()) @ M
+        m = p @ self._marginals
+        m /= m[: self._split[0][2]].sum()
+        return {v: m[a:b] for v, a, b in self._split}
+
     def smoothed(self, window, first: int, count: int) -> list[dict[str, np.ndarray]]:
         """The beliefs {node: (card,)} of ``window[first:first + count]`` given every
         frame of the window (oldest first), by a backward pass from its newest frame."""
@@ -817,3 +850,14 @@ def _family(full: np.ndarray, names: list, want: list, node) -> np.ndarray:
     m = full.sum(axis=other) if other else full
     kept = [v for v in names if v in want]
     return m.transpose([kept.index(v) for v in want])
+
+
+def predict_by_steps(stepper, carried, t: int, ahead: int) -> dict[str, np.ndarray]:
+    """A stepper's beliefs ``ahead`` >= 1 frames after the log alpha ``carried`` of
+    frame t - 1 (None at t = 0), by ``ahead`` steps on frames with nothing observed
+    (the forward recursion with every evidence factor 1)."""
+    step = None
+    for k in range(ahead):
+        step = stepper.forward({}, t + k, carried)
+        carried = step.log_alpha
+    return stepper.filtered(step)

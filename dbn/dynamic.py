@@ -844,6 +844,7 @@ class OnlineFilter:
         """Start a new stream (with the network's CPDs as they are now)."""
         self.t = 0
         self.log_alpha = None
+        self._last = None
         self.log_likelihood = 0.0
         #: the engine's online step (the chain's or the junction trees')
         self._stepper = self.engine.stepper(self.lag)
@@ -880,6 +881,7 @@ class OnlineFilter:
         step = self._stepper.forward(frame, self.t, self.log_alpha)
         self.log_alpha = step.log_alpha
         self.log_likelihood += step.log_c
+        self._last = step  # the newest frame's step (for predict(0))
         self.t += 1
         if self.lag == 0:
             return self._stepper.filtered(step)
@@ -887,6 +889,45 @@ class OnlineFilter:
         if self.t <= self.lag:
             return None
         return self._stepper.smoothed(self._window, 0, 1)[0]
+
+    def predict(self, ahead: int = 1) -> dict[str, np.ndarray]:
+        """The beliefs {node: (card,)} about frame t - 1 + ``ahead`` given the frames
+        absorbed so far (t of them): P(X_{t-1+k} | y_{0:t-1}) =
+        sum_x P(X_{t-1} = x | y_{0:t-1}) P(X_{t-1+k} | X_{t-1} = x), ``ahead`` = k
+        steps of the transition without evidence (Murphy 2002, sec. 3.1: prediction
+        is filtering with the future frames unobserved), whatever the lag.  Before any
+        frame (t = 0) it is the prior of frame k - 1.  The stream is not changed.
+
+        Parameters
+        ----------
+        ahead : int
+            k >= 0 (k = 0: the filtered belief of the newest frame, needs t >= 1;
+            at t = 0, k >= 1).
+
+        Returns
+        -------
+        dict str -> ndarray, shape (card,)
+            Every discrete hidden node's beliefs.
+
+        Raises
+        ------
+        ParameterError
+            If ``ahead`` is not an integer >= 0, or 0 before any frame.
+        """
+        if (
+            isinstance(ahead, bool)
+            or not isinstance(ahead, int | np.integer)
+            or ahead < 0
+            or (ahead == 0 and self.t == 0)
+        ):
+            least = 1 if self.t == 0 else 0
+            raise ParameterError(
+                f"ahead: expected a number of frames >= {least} after {self.t} frames, "
+                f"got {ahead!r}"
+            )
+        if ahead == 0:
+            return self._stepper.filtered(self._last)
+        return self._stepper.predict(self.log_alpha, self.t, int(ahead))
 
     def flush(self) -> list[dict[str, np.ndarray]]:
         """The beliefs {node: (card,)} of the frames ``step`` has not returned yet

@@ -70,6 +70,7 @@ from ._chain import (
     ChainStepper,
     _logsumexp_rows,
     log_matmul,
+    predict_by_steps,
     support,
 )
 from ._factored import FORMS, StepOperator
@@ -1290,6 +1291,12 @@ class TreeStepper:
             )[0]
             for v in self.nodes
         }
+
+    def predict(self, carried, t: int, ahead: int) -> dict[str, np.ndarray]:
+        """The beliefs {node: (card,)} ``ahead`` >= 1 unobserved frames after the
+        normalised log alpha ``carried`` of the stream's frame t - 1 (None at t = 0):
+        ``ahead`` calibrations on frames of pure prediction."""
+        return predict_by_steps(self, carried, t, ahead)
 
     def smoothed(
         self, window: Sequence[StreamStep], first: int, count: int

@@ -915,9 +915,9 @@ def test_the_em_summary_names_nodes_from_the_warnings_attribute(caplog):
 
 
 def test_stream_with_a_lag_prints_smoothed_beliefs_of_every_frame_once(demo):
-    """--lag 0.2: every frame's line once, with its index, the belief about it given
-    0.2 s more (the last ones given the whole file); checked against offline smoothing
-    of the prefix."""
+    """--lag 0.2: every frame's line once, with its index, the belief about it 0.2 s
+    after it arrived (the last ones given the whole file); checked against offline
+    smoothing of the prefix."""
     from models.cli.common import _load_model
     from tracking.io import read_metadata
     from tracking.stream import replay
@@ -949,12 +949,14 @@ def test_stream_with_a_lag_prints_smoothed_beliefs_of_every_frame_once(demo):
     obs = rec.sequence_observations
     values = [sequence_value({o.column: [f[o.column] for f in frames]}, o) for o in obs]
     model = modulated_model(model, entry_factors(obs, values, list(model.states(top))))
-    # the belief about frame j is given the features of frames up to j + lag (a central
-    # difference's look-ahead makes the stream wait for them): the whole file's
-    # features, cut after frame j + lag
+    # the belief about frame j, printed once frame j + lag has arrived, is given the
+    # features known by then: of frames up to j + lag - delay (a central difference
+    # looks delay frames ahead), the whole file's features cut there
+    delay = model.online(fps=fps).delay
+    assert 0 < delay <= lag
     evidence = model.evidence({k: [f[k] for f in frames] for k in frames[0]})
     for j in (0, T // 2, T - 2, T - 1):
-        t = min(j + lag, T - 1)
+        t = min(j + lag - delay, T - 1)
         prefix = {k: np.asarray(v)[: t + 1] for k, v in evidence.items()}
         p = model.dbn.predict_proba([prefix])[0][top][j]
         best = int(p.argmax())

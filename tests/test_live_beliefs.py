@@ -206,36 +206,3 @@ def test_the_weighted_flat_hmm_tempers_the_emissions_as_the_engine_does():
     plain = model.to_flat_hmm().log_emission(seq)
     for m in (model, from_spec(spec)):  # compiled or not yet
         np.testing.assert_allclose(m.to_flat_hmm(weighted=True).log_emission(seq), 0.3 * plain)
-
-
-def test_with_look_ahead_features_the_evaluation_sees_what_the_stream_holds():
-    """difference: central looks lag // 2 = 2 frames ahead: the stream's filtered
-    belief about frame u comes 2 frames after u; the evaluation's 'filtered' belief of
-    frame t is the newest the stream holds when t arrives (frame t - 2's), and its
-    lag-L belief of frame t the stream's belief about t after t + L (lag L - 2)."""
-    import copy
-
-    spec = copy.deepcopy(_tiny_with_sequence_object())
-    spec["observations"]["x"].update(derive="both", lag=4, difference="central")
-    rng = np.random.default_rng(5)
-    data = [tiny_sequence(t, r, rng) for t in ("A", "B") for r in range(1, 5)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", dbn.cpds.DegenerateEMWarning)
-        rec = Recognizer(spec).fit(split_by_repetition(data)[0], max_iter=3)
-    seq = tiny_sequence("B", 7, np.random.default_rng(3))
-    lag_s = 5 / 30  # 5 frames at the default 30 fps
-    (b,) = live_beliefs(rec, [seq], [lag_s])
-    about = {}  # per lag, the stream's beliefs in the order of the frames they are about
-    for lag in (0, 3):
-        online = rec.model.online(lag=lag)  # it enters the object itself
-        assert online.behind == lag + 2
-        got = [online.step(f) for f in _frames(seq)]
-        got = [g for g in got if g is not None] + online.flush()
-        about[lag] = got
-    T = len(seq["x0"])
-    for lv in LEVELS:
-        held = np.array([about[0][max(t - 2, 0)][lv] for t in range(T)])
-        np.testing.assert_allclose(b.filtered[lv], held, atol=ATOL)
-        np.testing.assert_allclose(
-            b.lagged[lag_s][lv], np.array([r[lv] for r in about[3]]), atol=ATOL
-        )

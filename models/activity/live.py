@@ -28,7 +28,10 @@ unlabelled frame):
 **Beliefs** for evaluation (:func:`live_beliefs`): the filtered beliefs
 P(X_t | y_0:t) and the fixed-lag beliefs P(X_t | y_0:min(t+L, T-1)) of every level for
 every test sequence, with the sequence observations (object class) entered, equal to
-what ``model.online(lag=L)`` streams (``step`` then ``flush``).  They are computed on
+what ``model.online(lag=L, present=True)`` streams (``step`` then ``flush``; with
+features that look ahead, the belief about frame t the stream holds L frames after t,
+predicted across the look-ahead where L is shorter, :func:`_as_streamed`).  They are
+computed on
 the model's flat HMM over the levels' joint state (finish flags summed into the
 transition, exact for the Q marginals, :mod:`models.hhmm.flat`; the emission weights
 applied as the engine applies them), in the log domain,
@@ -540,10 +543,11 @@ class LiveBeliefs:
     Attributes
     ----------
     filtered : dict of str -> ndarray
-        P(Q^d_t | y_0:t).
+        P(Q^d_t | y_0:t - delay) (the filter itself without look-ahead features;
+        :func:`_as_streamed`).
     lagged : dict of float -> dict of str -> ndarray
-        Per lag in seconds, P(Q^d_t | y_0:min(t + L, T - 1)), L = ``lags[seconds]``
-        frames.
+        Per lag in seconds, P(Q^d_t | y_0:min(t + L - delay, T - 1)), L =
+        ``lags[seconds]`` frames.
     lags : dict of float -> int
         The lags in frames at the sequence's fps.
     """
@@ -554,24 +558,60 @@ class LiveBeliefs:
 
 
 def _as_streamed(
-    log_alpha: np.ndarray, log_em: np.ndarray, log_trans: np.ndarray, lag: int, delay: int
+    log_alpha: np.ndarray,
+    log_em: np.ndarray,
+    log_trans: np.ndarray,
+    lag: int,
+    delay: int,
+    log_start: np.ndarray,
 ) -> np.ndarray:
-    """The belief about frame t that a stream holds ``lag`` frames after frame t came.
+    """The belief about frame t that a stream holds ``lag`` frames after frame t came
+    (what ``model.online(lag, present=True)`` returns, :class:`OnlineHHMM`).
 
     Features that look ``delay`` frames ahead (``difference: central``) are known up to
-    frame ``t + lag - delay`` by then: with ``lag >= delay`` that is the fixed-lag
-    posterior at lag ``lag - delay``; with a shorter lag, the newest belief the stream
-    has is the filtered one of frame ``t + lag - delay``, held for frame t (the first
-    frames, before any, take frame 0's).  ``delay = 0`` gives the filter and the fixed
-    lag themselves, shape (T, S) log posteriors.
+    frame r = t + lag - delay by then: with ``lag >= delay`` that is the fixed-lag
+    posterior at lag ``lag - delay``; with a shorter lag, the filtered belief of frame
+    r predicted k = delay - lag frames ahead, P(z_t | y_0:r) = alpha_r A^k (Rabiner
+    1989, eq. 19 without the emissions), and for the first k frames (r < 0, nothing
+    observed yet) the prior P(z_t) = pi A^t.  ``delay = 0`` gives the filter and the
+    fixed lag themselves.
+
+    Parameters
+    ----------
+    log_alpha : ndarray, shape (T, S)
+        Normalised filtered log beliefs.
+    log_em : ndarray, shape (T, S)
+    log_trans : ndarray, shape (S, S)
+        log A, A(i, j) = P(z_t = j | z_{t-1} = i).
+    lag, delay : int
+        Frames, >= 0.
+    log_start : ndarray, shape (S,)
+        log pi = log P(z_0).
+
+    Returns
+    -------
+    ndarray, shape (T, S)
+        Normalised log beliefs.
     """
     if lag >= delay:
         if lag == 0:
             return log_alpha
         return fixed_lag_log_posterior(log_alpha, log_em, log_trans, lag - delay)
     T = len(log_alpha)
-    rows = np.clip(np.arange(T) + lag - delay, 0, None)
-    return log_alpha[rows]
+    k = delay - lag
+    A = np.exp(log_trans)
+    out = np.empty_like(log_alpha)
+    p = np.exp(log_start - log_start.max())
+    with np.errstate(divide="ignore"):  # log 0 = -inf: states out of reach
+        for t in range(min(k, T)):  # the priors: no frame observed yet
+            out[t] = np.log(p / p.sum())
+            p = p @ A
+        if T > k:
+            a = log_alpha[: T - k]
+            P = np.exp(a - a.max(axis=1, keepdims=True))
+            P /= P.sum(axis=1, keepdims=True)
+            out[k:] = np.log(P @ np.linalg.matrix_power(A, k))
+    return out
 
 
 def live_beliefs(rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float] = ()):
@@ -589,9 +629,9 @@ def live_beliefs(rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float]
         Lags in seconds (converted with each sequence's fps, :func:`lag_frames`).
 
     The beliefs are those a stream holds (:func:`_as_streamed`): with features that
-    look ahead, the filtered belief of frame t is the newest one the stream has when
-    frame t arrives (about an earlier frame), so the latency the look-ahead costs is
-    counted in every live figure.
+    look ahead, the "filtered" belief of frame t is the one the stream has about frame
+    t when t arrives, the newest filtered belief (of an earlier frame) predicted to
+    frame t, so the latency the look-ahead costs is counted in every live figure.
 
     Returns
     -------
@@ -629,10 +669,10 @@ def live_beliefs(rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float]
             frames = {s: lag_frames(s, fps) for s in lags_s}
             delay = model0.features.delay(fps)
             lagged = {
-                s: per_level(_as_streamed(log_alpha, log_em, log_trans, L, delay))
+                s: per_level(_as_streamed(log_alpha, log_em, log_trans, L, delay, log_start))
                 for s, L in frames.items()
             }
-            filtered = per_level(_as_streamed(log_alpha, log_em, log_trans, 0, delay))
+            filtered = per_level(_as_streamed(log_alpha, log_em, log_trans, 0, delay, log_start))
             out[i] = LiveBeliefs(filtered, lagged, frames)
     return out
 

@@ -222,7 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=_lag_seconds,
         default=0.0,
         metavar="SECONDS",
-        help="fixed-lag beliefs about the frame SECONDS back, with its index (0: filtered)",
+        help="fixed-lag beliefs about the frame SECONDS back, with its index (0: the present "
+        "frame, filtered and predicted across the features' look-ahead)",
     )
     p.set_defaults(run=_cmd_stream)
 

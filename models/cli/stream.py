@@ -27,9 +27,10 @@ def _cmd_stream(args) -> int:
     states = {lv: model.states(lv) for lv in levels}
     scored = {lv: set(rec.labels(lv)) for lv in levels}  # independent states do not count
     fps = read_metadata(Path(args.file).parent)["fps"]  # what replay paces by
-    # --lag in seconds, as frames of this file: beliefs about frame i - lag after frame i
+    # --lag in seconds, as frames of this file: beliefs about frame i - lag after frame
+    # i, given what has arrived by then (present: the features' look-ahead included)
     lag = int(round(args.lag * fps))
-    online = model.online(lag=lag, fps=fps)
+    online = model.online(lag=lag, fps=fps, present=True)
     frames = replay(args.file, realtime=not args.no_wait, speed=args.speed)
     right = {lv: [0, 0] for lv in levels}
     spent, n = 0.0, 0
@@ -55,11 +56,7 @@ def _cmd_stream(args) -> int:
     known = list(online.sequence_values)  # the sequence observations entered so far
     for i, frame in frames:
         if i == 0 and online.delay:  # on stderr, so that stdout stays one line per frame
-            print(
-                f"the features look {online.delay} frame(s) ({online.delay / fps:.2f} s) "
-                "ahead: each belief is printed that much after its frame arrived",
-                file=sys.stderr,
-            )
+            print(_look_ahead_note(online, fps), file=sys.stderr)
         # the label columns named after the levels are the truth, not evidence
         labels = {lv: [frame.pop(lv, None)] for lv in levels}
         pending.append((i, {lv: t[0] for lv, t in rec.truth(labels).items()}))
@@ -89,6 +86,18 @@ def _cmd_stream(args) -> int:
             summary += f"; {what} {lv} accuracy {100 * ok / total:.1f} %"
     print(summary)
     return EXIT_OK
+
+
+def _look_ahead_note(online, fps: float) -> str:
+    """What features that look ahead do to the beliefs printed for a frame."""
+    d = online.delay
+    head = f"the features look {d} frame(s) ({d / fps:.2f} s) ahead: "
+    if online.ahead:
+        return head + (
+            "each frame's belief is predicted from the evidence up to "
+            f"{online.ahead} frame(s) before it"
+        )
+    return head + f"the lag smooths over {online.lag - d} frame(s) of evidence after each frame"
 
 
 def _print_entered(online, frame: int) -> None:

@@ -622,12 +622,14 @@ class HHMM:
 
         return sample_dataset(self, reps, length, seed, missing, progress, source=self.source)
 
-    def online(self, lag: int = 0, fps: float | None = None) -> OnlineHHMM:
+    def online(self, lag: int = 0, fps: float | None = None, present: bool = False) -> OnlineHHMM:
         """A streaming recogniser: ``step(frame) -> {level: (card,)}`` filtered beliefs;
         with ``lag=L`` frames the fixed-lag smoothed beliefs about frame t - L (None for
         the first L frames; ``flush()`` gives the last L; see :class:`dbn.OnlineFilter`).
         Features that look ahead (``difference: central``) add their ``delay``: the
-        beliefs are about frame ``t - behind`` (:class:`OnlineHHMM`); ``fps`` is the
+        beliefs are about frame ``t - behind`` (:class:`OnlineHHMM`), or, with
+        ``present=True``, about frame t - L of the stream's own clock (the delay
+        predicted across where L is shorter); ``fps`` is the
         stream's frame rate, needed by ``lag_seconds``.  The spec's fitted
         ``sequence_observations`` (the object class) are entered as soon as a frame
         holds them (:class:`OnlineHHMM`).
@@ -638,6 +640,9 @@ class HHMM:
             Frames of fixed lag, >= 0.
         fps : float, optional
             Frames per second of the stream.
+        present : bool
+            Count ``lag`` from the newest frame that arrived, the features' look-ahead
+            included (:class:`OnlineHHMM`).
 
         Returns
         -------
@@ -651,7 +656,7 @@ class HHMM:
             If a feature's lag is in seconds (``lag_seconds``) and no valid ``fps``
             is given.
         """
-        return OnlineHHMM(self, lag, fps)
+        return OnlineHHMM(self, lag, fps, present)
 
     # ------------------------------------------------------------------ data
     def to_spec(self) -> dict[str, Any]:
@@ -950,36 +955,61 @@ class OnlineHHMM:
     them (a warning says so) in O(lag) memory.  Beliefs already returned are not
     revised.  An attribute whose value changes within the stream is refused.
 
+    With ``present=True`` the lag counts on the stream's clock, the features'
+    look-ahead included: after frame t arrived, :meth:`step` gives the beliefs about
+    frame t - lag given what is known then, the evidence of frames up to r = t - delay.
+    With lag >= delay that is the engine's fixed-lag belief at lag - delay; with a
+    shorter lag (lag 0: the present frame) the filtered belief of frame r predicted
+    k = delay - lag frames ahead, P(Q_{t-lag} | y_0:r) = sum_z P(z_r | y_0:r)
+    P(z_{r+k} | z_r) (:meth:`dbn.OnlineFilter.predict`: k steps of the transition
+    without evidence), and before any evidence (r < 0) the prior of frame t - lag.
+    So a robot reads a belief about the frame it is at, not one about ``delay`` frames
+    ago held for it; :func:`models.activity.live.live_beliefs` evaluates these.
+    :meth:`flush` then gives the frames not yet returned the same way (with the last
+    frames' evidence, whose differences the features end one-sided).
+
     Parameters
     ----------
     model : HHMM
     lag : int
-        Frames of fixed lag of the engine's smoother.
+        Frames of fixed lag: of the engine's smoother, or with ``present`` of the
+        stream's clock.
     fps : float, optional
         The stream's frame rate (needed by features whose lag is in seconds).
+    present : bool
+        Count ``lag`` from the newest frame that arrived (above).
 
     Attributes
     ----------
     delay : int
         Frames the features look ahead (a central difference: :class:`OnlineFeatures`).
     behind : int
-        ``delay + lag``: after frame t, :meth:`step` gives the beliefs about frame
-        ``t - behind``.
+        ``delay + lag`` (``lag`` with ``present``): after frame t, :meth:`step` gives
+        the beliefs about frame ``t - behind``.
+    ahead : int
+        Frames the newest filtered belief is predicted ahead (``delay - lag`` with
+        ``present`` when positive, else 0).
     """
 
     #: frames kept for the replay while a sequence observation is unknown (5.5 min at
     #: 30 fps, a few tens of MB)
     max_replay = 10_000
 
-    def __init__(self, model: HHMM, lag: int = 0, fps: float | None = None):
+    def __init__(self, model: HHMM, lag: int = 0, fps: float | None = None, present: bool = False):
         from .sequence_obs import parse_sequence_observations
 
+        if isinstance(lag, bool) or not isinstance(lag, int | np.integer) or lag < 0:
+            raise dbn.errors.ParameterError(f"lag: expected a number of frames >= 0, got {lag!r}")
         self.model = model
         self._features = model.features.online(fps)
-        self._filter = model.dbn.online(lag)
-        self.lag = self._filter.lag
         self.delay = self._features.delay
-        self.behind = self.delay + self.lag
+        self.lag = int(lag)
+        self.present = bool(present)
+        # the engine's lag: with `present`, what the look-ahead leaves of the stream's
+        self._engine_lag = max(0, self.lag - self.delay) if self.present else self.lag
+        self.ahead = max(0, self.delay - self.lag) if self.present else 0
+        self.behind = self.lag if self.present else self.delay + self.lag
+        self._filter = model.dbn.online(self._engine_lag)
         self._labels: list[dict[str, int]] = []  # label evidence of the delayed frames
         s = model.structure
         declared = parse_sequence_observations(
@@ -1009,9 +1039,20 @@ class OnlineHHMM:
             At most ``behind`` of them, one per frame not yet returned.
         """
         out = []
+        if self.ahead:  # frames max(0, t - lag) .. t - 1, each from the evidence up to
+            # `ahead` frames before it: the prior where there is none (a stream
+            # shorter than its delay, so that nothing has been filtered yet)
+            first = max(0, self.t - self.lag)
+            out += [
+                self._named(self._filter.predict(f + 1))
+                for f in range(first, min(self.t, self.ahead))
+            ]
         for ev in self._features.flush():
             beliefs = self._step_filter({**self._labels.pop(0), **ev})
-            if beliefs is not None:
+            if self.ahead:
+                if self._filter.t - 1 + self.ahead < self.t:  # not past the stream's end
+                    out.append(self._named(self._filter.predict(self.ahead)))
+            elif beliefs is not None:
                 out.append(beliefs)
         return out + [self._named(b) for b in self._filter.flush()]
 
@@ -1051,7 +1092,7 @@ class OnlineHHMM:
 
         states = self.model.states(self.model.levels[0])
         l = entry_factors(self.sequence_observations, self.sequence_values, states)
-        self._filter = modulated_model(self.model, l).dbn.online(self.lag)
+        self._filter = modulated_model(self.model, l).dbn.online(self._engine_lag)
         for ev in self._seen:
             self._filter.step(ev)
         if min(self.sequence_values) >= 0:
@@ -1091,7 +1132,8 @@ class OnlineHHMM:
         Returns
         -------
         dict str -> ndarray, shape (card,), or None
-            The beliefs of every level and finish flag.
+            The beliefs of every level and finish flag (predicted ones with
+            ``present`` and ``ahead`` > 0, the prior before any evidence).
 
         Raises
         ------
@@ -1113,8 +1155,13 @@ class OnlineHHMM:
         self.t += 1
         ev = self._features.step(frame)
         if ev is None:  # the features of the oldest frame need frames still to come
+            if self.ahead and self.t > self.lag:  # no evidence yet: the prior of t - lag
+                return self._named(self._filter.predict(self.t - self.lag))
             return None
-        return self._step_filter({**self._labels.pop(0), **ev})
+        beliefs = self._step_filter({**self._labels.pop(0), **ev})
+        if self.ahead:  # filtered up to frame t - delay: predicted to frame t - lag
+            return self._named(self._filter.predict(self.ahead))
+        return beliefs
 
     def _step_filter(self, ev: dict[str, Any]) -> dict[str, np.ndarray] | None:
         """One frame's evidence into the filter (kept for a replay while a sequence
