@@ -1005,7 +1005,8 @@ class OnlineHHMM:
         self.delay = self._features.delay
         self.lag = int(lag)
         self.present = bool(present)
-        # the engine's lag: with `present`, what the look-ahead leaves of the stream's
+        # the engine's lag: with `present`, the part of the stream's lag that the
+        # look-ahead leaves (the rest of the way, if any, is predicted)
         self._engine_lag = max(0, self.lag - self.delay) if self.present else self.lag
         self.ahead = max(0, self.delay - self.lag) if self.present else 0
         self.behind = self.lag if self.present else self.delay + self.lag
