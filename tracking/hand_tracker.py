@@ -822,9 +822,12 @@ class HandTracker:
             c = c[:-N_FOREARM]
         cam = obs.table.to_camera(c)
         intr = obs.intr
-        u = np.rint(intr.fx * cam[:, 0] / cam[:, 2] + intr.cx).astype(int)
-        v = np.rint(intr.fy * cam[:, 1] / cam[:, 2] + intr.cy).astype(int)
-        inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
-        dist = np.full(len(c), np.inf)
-        dist[inside] = sil[0][v[inside], u[inside]]
+        # a centre beyond the image is judged at the nearest border pixel, as the
+        # silhouette term of :meth:`_residuals` does: past a border the hand's blob
+        # reaches, the hand goes on out of view (near1: the fingers past the image's
+        # bottom edge made 36 % of the spheres "outside", the track was dropped and
+        # the re-detection slid the hand 9 cm up the arm, into view)
+        u = np.clip(np.rint(intr.fx * cam[:, 0] / cam[:, 2] + intr.cx).astype(int), 0, intr.width - 1)
+        v = np.clip(np.rint(intr.fy * cam[:, 1] / cam[:, 2] + intr.cy).astype(int), 0, intr.height - 1)
+        dist = np.where(cam[:, 2] > 0, sil[0][v, u], np.inf)
         return explained, float(np.mean(dist > 2.0))
