@@ -71,6 +71,9 @@ _N_DOF = N_PARAMS - 1  # 26: the quaternion's 4 numbers are 3 degrees of freedom
 
 #: Relative model sizes :meth:`HandTracker.fit_size` tries by default (then refines).
 SIZE_FACTORS = np.array([0.9, 0.95, 1.0, 1.05, 1.1])
+#: The provisional size's grid on the first detection (``size_search``): one frame's
+#: fit may lie in a wrong basin, where the wide grid's ends win (tune1, tune4: 1.10).
+PROVISIONAL_SIZE_FACTORS = np.array([0.95, 1.0, 1.05])
 
 
 @dataclass(frozen=True)
@@ -427,8 +430,12 @@ class HandTracker:
         reset and re-initialised next frame).
     seed : int
     size_search : bool
-        When the track first starts from the observed points (not from a known pose),
-        also choose the model's size (:meth:`fit_size`) and keep it from then on.
+        Choose the model's size: a provisional one on the first detection
+        (:data:`PROVISIONAL_SIZE_FACTORS`), then the one to keep from five tracked
+        frames (the 12th, 18th, ... 36th tracked frame, :meth:`_fit_size_views`).  The first
+        detection's frame alone followed that detection's basin: tune4's 0.94 hand
+        got a model of 1.10, the palm 2-3 cm up the arm and the fingers 8.5 degrees
+        off (4.8 now); tune1's 1.04 hand got 1.10 and 34 mm unmarked errors.
     min_explained : float
         A fit that leaves more than ``1 - min_explained`` of the observed hand points
         further than :attr:`explained_distance` from its surface has lost the hand.
@@ -480,6 +487,15 @@ class HandTracker:
         self.explained_distance = 0.015  # metres
         self._since_detection = 0
         self._size_fitted = False
+        # the size search's views: ``size_views`` tracked frames, the first after
+        # ``size_start`` tracked frames (the first detection's basin is often 2-3 cm
+        # up the arm; by then the track has mostly left it), then every ``size_every``
+        self.size_views = 5
+        self.size_start = 12
+        self.size_every = 6
+        self._tracked_frames = 0
+        self._size_base: HandGeometry | None = None  # the geometry before any size fit
+        self._size_views: list = []
         self.params: np.ndarray | None = None
         self._prev: np.ndarray | None = None
         # weights: silhouette residuals vs point distances, prior on angles (per point)
@@ -531,17 +547,28 @@ class HandTracker:
         return factor
 
     def _fit_size(self, params, obs, factors=SIZE_FACTORS):
-        """(params, cost, factor) of the best size; sets the geometry to it.
+        """(params, cost, factor) of the best size on one frame; sets the geometry."""
+        fitted, cost, factor = self._fit_size_views([(params, obs, self._allowed(obs))], factors)
+        return fitted[0], cost, factor
 
+    def _fit_size_views(self, views, factors=SIZE_FACTORS):
+        """(params per view, summed cost, factor) of the size that best explains several
+        frames; sets the geometry to it.
+
+        ``views`` is a list of (params (27,), HandObservation, silhouette) of tracked
+        frames.  Each candidate size refits every view by LM from its pose and the
+        costs add up: one frame's fit can sit in a wrong basin (the palm slid 2-3 cm
+        along the arm) in which a wrong size fits best, several frames rarely all do.
         The cost is smooth in the size: after the grid, the vertex of the parabola
         through the best factor and its two neighbours is fitted too (a finer grid
-        would cost one LM fit per point).
+        would cost one LM fit per view and point).
         """
-        base, sil = self.geometry, self._allowed(obs)
+        base = self.geometry
 
         def fit(f):
             self.geometry = replace(base, scale=base.scale * float(f))
-            return (*self._lm(params, obs, self.iterations, sil), float(f))
+            fits = [self._lm(p, o, self.iterations, sil) for p, o, sil in views]
+            return [p for p, _ in fits], float(sum(c for _, c in fits)), float(f)
 
         fits = [fit(f) for f in factors]
         k = int(np.argmin([c for _, c, _ in fits]))
@@ -760,8 +787,14 @@ class HandTracker:
         redetected = self.params is None
         if redetected:
             params, cost = self._detect(obs, arm_direction, sil)
-            if self.size_search and not self._size_fitted and self._plausible(params, obs, sil):
-                params, cost, _ = self._fit_size(params, obs)
+            if self.size_search and self._size_base is None:
+                # a provisional size from the first detection, on a narrow grid (its
+                # basin may be wrong); the views below choose the size to keep
+                self._size_base = self.geometry
+                explained, outside = self._quality(params, obs, sil)
+                if explained >= self.min_explained and outside <= self.max_outside:
+                    params, cost, _ = self._fit_size(params, obs, PROVISIONAL_SIZE_FACTORS)
+                    self._size_fitted = False
             self._since_detection = 0
         else:
             seeds = self._seeds(object_motion)
@@ -786,9 +819,23 @@ class HandTracker:
             return HandEstimate(
                 np.full(N_PARAMS, np.nan), True, float(cost), n, explained, outside, redetected
             )
-        self._prev = None if redetected else self.params
+        restart = False  # the motion model restarts (a new size moves the palm)
+        if self.size_search and not self._size_fitted and self._size_view_due():
+            # the size from several tracked frames, refitted together once there
+            # are ``size_views`` of them
+            self._size_views.append((params, obs, sil))
+            if len(self._size_views) >= self.size_views:
+                self.geometry = self._size_base or self.geometry
+                fitted, _, _ = self._fit_size_views(self._size_views)
+                params, self._size_views, restart = fitted[-1], [], True
+        self._prev = None if redetected or restart else self.params
         self.params = params
         return HandEstimate(params.copy(), False, float(cost), n, explained, outside, redetected)
+
+    def _size_view_due(self) -> bool:
+        """Counts a tracked frame; True when it is one of the size search's views."""
+        k = self._tracked_frames = self._tracked_frames + 1
+        return k >= self.size_start and (k - self.size_start) % self.size_every == 0
 
     def _detect(self, obs, arm_direction, sil, fingers=None, iterations: int = 3):
         """The best LM fit (params, cost) from :func:`initial_guesses`.
@@ -808,10 +855,6 @@ class HandTracker:
                 best = (p, cost)
         return best
 
-    def _plausible(self, params, obs, sil) -> bool:
-        explained, outside = self._quality(params, obs, sil)
-        return explained >= self.min_explained and outside <= self.max_outside
-
     def _quality(self, params: np.ndarray, obs: HandObservation, sil) -> tuple[float, float]:
         """(explained, outside) of :class:`HandEstimate` for a fit."""
         centres, radii = self.geometry.spheres(params[None])
@@ -827,7 +870,11 @@ class HandTracker:
         # reaches, the hand goes on out of view (near1: the fingers past the image's
         # bottom edge made 36 % of the spheres "outside", the track was dropped and
         # the re-detection slid the hand 9 cm up the arm, into view)
-        u = np.clip(np.rint(intr.fx * cam[:, 0] / cam[:, 2] + intr.cx).astype(int), 0, intr.width - 1)
-        v = np.clip(np.rint(intr.fy * cam[:, 1] / cam[:, 2] + intr.cy).astype(int), 0, intr.height - 1)
+        u = np.clip(
+            np.rint(intr.fx * cam[:, 0] / cam[:, 2] + intr.cx).astype(int), 0, intr.width - 1
+        )
+        v = np.clip(
+            np.rint(intr.fy * cam[:, 1] / cam[:, 2] + intr.cy).astype(int), 0, intr.height - 1
+        )
         dist = np.where(cam[:, 2] > 0, sil[0][v, u], np.inf)
         return explained, float(np.mean(dist > 2.0))

@@ -174,8 +174,23 @@ def _group(prefix: str, role: str, seed: int, n: int) -> tuple[RenderSetting, ..
     return tuple(out)
 
 
+def _near_group(first: int, seed: int, n: int) -> tuple[RenderSetting, ...]:
+    """Tuning settings at the near end of the ranges (camera 0.70-0.76 m, elevation
+    40-48 degrees), named ``tune<first>`` on: the six drawn tuning settings came no
+    nearer than 0.80 m, and a near, low camera is where a hand leaves the view at the
+    image's bottom edge (tune7)."""
+    rng = np.random.default_rng(5)
+    out = []
+    for k, s in enumerate(_group("near", "tuning", seed, n)):
+        near = {"distance": float(rng.uniform(0.70, 0.76)), "elevation": float(rng.uniform(40, 48))}
+        out.append(replace(s, name=f"tune{first + k}", **near))
+    return tuple(out)
+
+
 #: Settings on which the tracker may be tuned.
-TUNING_SETTINGS: tuple[RenderSetting, ...] = _group("tune", "tuning", 20261217, 6)
+TUNING_SETTINGS: tuple[RenderSetting, ...] = _group("tune", "tuning", 20261217, 6) + _near_group(
+    7, 1217, 4
+)
 #: Settings never used for a decision: the reported figures.
 REPORT_SETTINGS: tuple[RenderSetting, ...] = _group("report", "report", 71122026, 8)
 #: Every setting by name.
