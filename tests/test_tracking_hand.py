@@ -175,8 +175,12 @@ def test_initialises_without_known_pose(motion):
     # the forearm comes from the palm's -x side
     arm = quat_to_matrix(traj.hand[0, 3:7])[:, 0]
     e = trk.update(obs[0], arm_direction=arm)
-    assert not e.lost
-    assert np.linalg.norm(e.params[:3] - traj.hand[0, :3]) < 0.02
+    # a detection with no track before it is not reported, but the track starts there
+    assert e.lost and e.unconfirmed and np.isnan(e.params).all()
+    assert np.linalg.norm(trk.params[:3] - traj.hand[0, :3]) < 0.02
+    e = trk.update(obs[1])
+    assert not e.lost and not e.unconfirmed
+    assert np.linalg.norm(e.params[:3] - traj.hand[1, :3]) < 0.02
 
 
 def test_pso_budget_runs(motion):
@@ -196,3 +200,51 @@ def test_lost_without_skin(motion):
     assert e.lost and np.isnan(e.params).all()
     with pytest.raises(ValueError, match="method"):
         HandTracker(method="gradient")
+
+
+def test_spheres_beyond_the_image_border_are_judged_at_the_border(motion):
+    """A hand partly out of view (the image cut through it) is not 'outside' where the
+    allowed region reaches the border: past it the hand may go on; it is where the
+    border pixel is not allowed.  Centres projected independently here."""
+    from dataclasses import replace
+
+    traj, obs = motion
+    trk = HandTracker(HandGeometry(scale=1.06))
+    params = traj.hand[0]
+    centres, _ = trk.geometry.spheres(params[None])
+    cam = TABLE.to_camera(centres[0])
+    v = KINECT_QVGA.fy * cam[:, 1] / cam[:, 2] + KINECT_QVGA.cy
+    cut = int(np.median(v))  # an image whose bottom edge runs through the hand
+    intr = replace(KINECT_QVGA, height=cut)
+    beyond = float(np.mean(np.rint(v) >= cut))
+    assert 0.3 < beyond < 0.7
+    o = obs[0]
+    for allowed_rows, expected in ((cut, 0.0), (cut - 12, beyond)):
+        allowed = np.zeros((cut, intr.width), bool)
+        allowed[:allowed_rows] = True
+        view = type(o)(o.points, o.depth[:cut], allowed, allowed & False, intr, TABLE, allowed)
+        _, outside = trk._quality(params, view, trk._allowed(view))
+        # the last 12 rows not allowed: every centre beyond the border is outside
+        assert outside >= expected if expected else outside == 0.0
+
+
+def test_a_short_loss_is_recovered_from_the_last_pose(motion):
+    """One frame without the hand: the next frame's detection also starts from the
+    lost track's last pose, which explains it, so the frame is reported (a pose from
+    the segmentation alone would be marked unconfirmed)."""
+    traj, obs = motion
+    o = obs[0]
+    empty = type(o)(o.points[:5], o.depth, o.skin & False, o.occluder, o.intr, o.table)
+    trk = HandTracker(HandGeometry(scale=1.06))
+    trk.reset(traj.hand[0])
+    assert not trk.update(obs[1]).lost
+    assert trk.update(empty).lost
+    e = trk.update(obs[2])
+    assert not e.lost and e.redetected and not e.unconfirmed
+    assert np.linalg.norm(e.params[:3] - traj.hand[2, :3]) < 0.02
+    # long after the loss the last pose is forgotten: a detection starts unconfirmed
+    trk = HandTracker(HandGeometry(scale=1.06))
+    trk.reset(traj.hand[0])
+    for _ in range(trk.recall_frames + 1):
+        trk.update(empty)
+    assert trk.update(obs[2]).unconfirmed

@@ -39,6 +39,14 @@ detects the hand afresh from that frame's segmentation (:func:`initial_guesses`:
 principal axes of the skin points, the palm at their centroid or behind their far
 end).  Every ``redetect_every`` tracked frames the same detection, with the tracked
 finger angles, competes with the track, which a track caught in a wrong basin loses.
+Sphere centres beyond the image are judged at the nearest border pixel: a hand
+leaving the view where its blob reaches the border is not lost.  A detection with
+no track before it is not reported (its frame is NaN, :attr:`HandEstimate.unconfirmed`)
+unless the lost track's last pose, refitted to the frame, agrees with it: one
+frame's segmentation and guesses put the first frame's palm 20-34 mm off on the
+tuning settings, and a re-detection after a loss once slid the hand 9 cm up the
+arm for 17 frames.  The model's size (``size_search``) comes from several tracked
+frames, not from the first detection's basin.
 
 Budgets (LM iterations, particles x generations, tile size) are arguments.
 """
@@ -186,6 +194,13 @@ class HandEstimate:
     redetected : bool
         This frame's pose comes from a detection in this frame's segmentation (the
         first frame, after a loss, or a periodic re-detection that beat the track).
+    unconfirmed : bool
+        A detection with no track before it (the first frame, or after a loss that
+        the lost track's last pose does not explain): the track starts from it
+        (:attr:`HandTracker.params`), but the frame is reported lost.  Such a pose
+        rests on one frame's segmentation and initial guesses: on the tuning
+        settings the first frame's was 20-34 mm off, the next frame's track mostly
+        under 20.
     """
 
     params: np.ndarray
@@ -195,6 +210,7 @@ class HandEstimate:
     explained: float = np.nan
     outside: float = np.nan
     redetected: bool = False
+    unconfirmed: bool = False
 
 
 # ---------------------------------------------------------------- local coordinates
@@ -450,7 +466,9 @@ class HandTracker:
         (0: never).
 
     A lost hand's parameters are NaN; the next frame detects it afresh from its
-    segmentation.
+    segmentation, with the lost track's last pose as one more start for
+    ``recall_frames`` (5) frames; a detection is reported only when that start lands
+    within ``recall_distance`` (1.5 cm) of it (:attr:`HandEstimate.unconfirmed`).
     """
 
     def __init__(
@@ -494,6 +512,12 @@ class HandTracker:
         self.size_start = 12
         self.size_every = 6
         self._tracked_frames = 0
+        # a lost track's last pose is one more guess of the re-detection for this
+        # many frames (a fit dropped by the checks is often right, or nearly)
+        self.recall_frames = 5
+        self.recall_distance = 0.015  # metres (palm to palm)
+        self._last_good: np.ndarray | None = None
+        self._lost_for = 0
         self._size_base: HandGeometry | None = None  # the geometry before any size fit
         self._size_views: list = []
         self.params: np.ndarray | None = None
@@ -510,6 +534,15 @@ class HandTracker:
         """Forget the track; with ``params`` (27,) start from that known pose."""
         self.params = None if params is None else clamp_params(np.array(params, float))
         self._prev = None
+        self._last_good, self._lost_for = None, 0
+
+    def _lose(self) -> None:
+        """Drop the track, remembering its last pose for :attr:`recall_frames` frames."""
+        last, lost_for = self._last_good, self._lost_for
+        if self.params is not None:
+            last, lost_for = self.params, 0
+        self.reset()
+        self._last_good, self._lost_for = last, lost_for + 1
 
     def fit_size(self, obs: HandObservation, factors: np.ndarray = SIZE_FACTORS) -> float:
         """Rescale the model to the size that best explains one frame.
@@ -781,12 +814,24 @@ class HandTracker:
         """
         n = len(obs.points)
         if n < self.min_points:
-            self.reset()
+            self._lose()
             return HandEstimate(np.full(N_PARAMS, np.nan), True, np.inf, n)
         sil = self._allowed(obs)
         redetected = self.params is None
+        unconfirmed = False
         if redetected:
             params, cost = self._detect(obs, arm_direction, sil)
+            # a pose found in this frame's segmentation alone has nothing to agree
+            # with yet: its frame is not reported (the track goes on from it and the
+            # next frame's fit reports), unless the lost track's last pose, refitted
+            # to this frame, lands within ``recall_distance`` of it (the track
+            # recovered); the refit is kept when it explains the frame better
+            unconfirmed = True
+            if self._last_good is not None and self._lost_for <= self.recall_frames:
+                p_r, c_r = self._lm(self._last_good, obs, 3 * self.iterations, sil)
+                if c_r < cost:
+                    params, cost = p_r, c_r
+                unconfirmed = np.linalg.norm(params[:3] - p_r[:3]) > self.recall_distance
             if self.size_search and self._size_base is None:
                 # a provisional size from the first detection, on a narrow grid (its
                 # basin may be wrong); the views below choose the size to keep
@@ -815,7 +860,7 @@ class HandTracker:
             cost > self.max_rms**2 or explained < self.min_explained or outside > self.max_outside
         )
         if lost:
-            self.reset()
+            self._lose()
             return HandEstimate(
                 np.full(N_PARAMS, np.nan), True, float(cost), n, explained, outside, redetected
             )
@@ -830,6 +875,11 @@ class HandTracker:
                 params, self._size_views, restart = fitted[-1], [], True
         self._prev = None if redetected or restart else self.params
         self.params = params
+        self._last_good, self._lost_for = None, 0
+        if unconfirmed:
+            return HandEstimate(
+                np.full(N_PARAMS, np.nan), True, float(cost), n, explained, outside, True, True
+            )
         return HandEstimate(params.copy(), False, float(cost), n, explained, outside, redetected)
 
     def _size_view_due(self) -> bool:
