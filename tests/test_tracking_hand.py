@@ -248,3 +248,20 @@ def test_a_short_loss_is_recovered_from_the_last_pose(motion):
     for _ in range(trk.recall_frames + 1):
         trk.update(empty)
     assert trk.update(obs[2]).unconfirmed
+
+
+def test_size_search_keeps_the_size_of_several_tracked_frames():
+    """size_search: a provisional size on the first detection from a narrow grid
+    (0.95-1.05), then the size refitted on the 12th, 18th, ... 36th tracked frames
+    together, kept from then on (a hand 8% larger than the model: the cost's minimum
+    lies a few % above the true size, as in test_fits_the_hand_size)."""
+    traj = hand_motion(40)
+    obs = _observations(traj, drawn=HandGeometry(scale=1.08))
+    trk = HandTracker(HandGeometry(), size_search=True)
+    scales = []
+    for o in obs:
+        trk.update(o)
+        scales.append(trk.geometry.scale)
+    assert 0.95 <= scales[0] <= 1.05
+    assert len(set(scales[:35])) == 1  # unchanged until the 36th frame completes the views
+    assert 1.06 <= scales[-1] <= 1.15 and scales[-1] != scales[0]

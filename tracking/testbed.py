@@ -14,7 +14,9 @@ The settings come in two disjoint groups (DESIGN.md, "Evaluating across worlds")
 :data:`TUNING_SETTINGS`, on which every choice of the tracker may be made, and
 :data:`REPORT_SETTINGS`, never used for a decision, whose figures are the ones
 reported.  Both are drawn from the same ranges by different seeds; each has left
-and right hands at both resolutions.
+and right hands at both resolutions.  Four of the ten tuning settings are drawn at
+the near end of the camera's ranges (0.70-0.76 m, 40-48 degrees), which the other
+six left uncovered.
 
 :func:`offset_errors` scores a tracked sequence against the truth after the best
 constant offsets (issue 15): a palm-centre convention is a constant offset in the
