@@ -597,10 +597,13 @@ class HandTracker:
         would cost one LM fit per view and point).
         """
         base = self.geometry
+        # one view: the per-frame iterations (fit_size); several: half as many each
+        # (they start from tracked poses; the search is paid for once, ~0.5 s)
+        iterations = self.iterations if len(views) == 1 else max(3, self.iterations // 2)
 
         def fit(f):
             self.geometry = replace(base, scale=base.scale * float(f))
-            fits = [self._lm(p, o, self.iterations, sil) for p, o, sil in views]
+            fits = [self._lm(p, o, iterations, sil) for p, o, sil in views]
             return [p for p, _ in fits], float(sum(c for _, c in fits)), float(f)
 
         fits = [fit(f) for f in factors]
