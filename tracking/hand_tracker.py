@@ -451,7 +451,7 @@ class HandTracker:
         frames (the 12th, 18th, ... 36th tracked frame, :meth:`_fit_size_views`).  The first
         detection's frame alone followed that detection's basin: tune4's 0.94 hand
         got a model of 1.10, the palm 2-3 cm up the arm and the fingers 8.5 degrees
-        off (4.8 now); tune1's 1.04 hand got 1.10 and 34 mm unmarked errors.
+        off (5.0 now); tune1's 1.04 hand got 1.10 and 34 mm unmarked errors.
     min_explained : float
         A fit that leaves more than ``1 - min_explained`` of the observed hand points
         further than :attr:`explained_distance` from its surface has lost the hand.
@@ -920,7 +920,7 @@ class HandTracker:
         intr = obs.intr
         # a centre beyond the image is judged at the nearest border pixel, as the
         # silhouette term of :meth:`_residuals` does: past a border the hand's blob
-        # reaches, the hand goes on out of view (near1: the fingers past the image's
+        # reaches, the hand goes on out of view (tune7: the fingers past the image's
         # bottom edge made 36 % of the spheres "outside", the track was dropped and
         # the re-detection slid the hand 9 cm up the arm, into view)
         u = np.clip(
