@@ -39,6 +39,14 @@ detects the hand afresh from that frame's segmentation (:func:`initial_guesses`:
 principal axes of the skin points, the palm at their centroid or behind their far
 end).  Every ``redetect_every`` tracked frames the same detection, with the tracked
 finger angles, competes with the track, which a track caught in a wrong basin loses.
+Sphere centres beyond the image are judged at the nearest border pixel: a hand
+leaving the view where its blob reaches the border is not lost.  A detection with
+no track before it is not reported (its frame is NaN, :attr:`HandEstimate.unconfirmed`)
+unless the lost track's last pose, refitted to the frame, agrees with it: one
+frame's segmentation and guesses put the first frame's palm 20-34 mm off on the
+tuning settings, and a re-detection after a loss once slid the hand 9 cm up the
+arm for 17 frames.  The model's size (``size_search``) comes from several tracked
+frames, not from the first detection's basin.
 
 Budgets (LM iterations, particles x generations, tile size) are arguments.
 """
@@ -71,6 +79,9 @@ _N_DOF = N_PARAMS - 1  # 26: the quaternion's 4 numbers are 3 degrees of freedom
 
 #: Relative model sizes :meth:`HandTracker.fit_size` tries by default (then refines).
 SIZE_FACTORS = np.array([0.9, 0.95, 1.0, 1.05, 1.1])
+#: The provisional size's grid on the first detection (``size_search``): one frame's
+#: fit may lie in a wrong basin, where the wide grid's ends win (tune1, tune4: 1.10).
+PROVISIONAL_SIZE_FACTORS = np.array([0.95, 1.0, 1.05])
 
 
 @dataclass(frozen=True)
@@ -183,6 +194,13 @@ class HandEstimate:
     redetected : bool
         This frame's pose comes from a detection in this frame's segmentation (the
         first frame, after a loss, or a periodic re-detection that beat the track).
+    unconfirmed : bool
+        A detection with no track before it (the first frame, or after a loss that
+        the lost track's last pose does not explain): the track starts from it
+        (:attr:`HandTracker.params`), but the frame is reported lost.  Such a pose
+        rests on one frame's segmentation and initial guesses: on the tuning
+        settings the first frame's was 20-34 mm off, the next frame's track mostly
+        under 20.
     """
 
     params: np.ndarray
@@ -192,6 +210,7 @@ class HandEstimate:
     explained: float = np.nan
     outside: float = np.nan
     redetected: bool = False
+    unconfirmed: bool = False
 
 
 # ---------------------------------------------------------------- local coordinates
@@ -427,8 +446,12 @@ class HandTracker:
         reset and re-initialised next frame).
     seed : int
     size_search : bool
-        When the track first starts from the observed points (not from a known pose),
-        also choose the model's size (:meth:`fit_size`) and keep it from then on.
+        Choose the model's size: a provisional one on the first detection
+        (:data:`PROVISIONAL_SIZE_FACTORS`), then the one to keep from five tracked
+        frames (the 12th, 18th, ... 36th tracked frame, :meth:`_fit_size_views`).  The first
+        detection's frame alone followed that detection's basin: tune4's 0.94 hand
+        got a model of 1.10, the palm 2-3 cm up the arm and the fingers 8.5 degrees
+        off (5.0 now); tune1's 1.04 hand got 1.10 and 34 mm unmarked errors.
     min_explained : float
         A fit that leaves more than ``1 - min_explained`` of the observed hand points
         further than :attr:`explained_distance` from its surface has lost the hand.
@@ -443,7 +466,9 @@ class HandTracker:
         (0: never).
 
     A lost hand's parameters are NaN; the next frame detects it afresh from its
-    segmentation.
+    segmentation, with the lost track's last pose as one more start for
+    ``recall_frames`` (5) frames; a detection is reported only when that start lands
+    within ``recall_distance`` (1.5 cm) of it (:attr:`HandEstimate.unconfirmed`).
     """
 
     def __init__(
@@ -480,6 +505,21 @@ class HandTracker:
         self.explained_distance = 0.015  # metres
         self._since_detection = 0
         self._size_fitted = False
+        # the size search's views: ``size_views`` tracked frames, the first after
+        # ``size_start`` tracked frames (the first detection's basin is often 2-3 cm
+        # up the arm; by then the track has mostly left it), then every ``size_every``
+        self.size_views = 5
+        self.size_start = 12
+        self.size_every = 6
+        self._tracked_frames = 0
+        # a lost track's last pose is one more guess of the re-detection for this
+        # many frames (a fit dropped by the checks is often right, or nearly)
+        self.recall_frames = 5
+        self.recall_distance = 0.015  # metres (palm to palm)
+        self._last_good: np.ndarray | None = None
+        self._lost_for = 0
+        self._size_base: HandGeometry | None = None  # the geometry before any size fit
+        self._size_views: list = []
         self.params: np.ndarray | None = None
         self._prev: np.ndarray | None = None
         # weights: silhouette residuals vs point distances, prior on angles (per point)
@@ -494,6 +534,15 @@ class HandTracker:
         """Forget the track; with ``params`` (27,) start from that known pose."""
         self.params = None if params is None else clamp_params(np.array(params, float))
         self._prev = None
+        self._last_good, self._lost_for = None, 0
+
+    def _lose(self) -> None:
+        """Drop the track, remembering its last pose for :attr:`recall_frames` frames."""
+        last, lost_for = self._last_good, self._lost_for
+        if self.params is not None:
+            last, lost_for = self.params, 0
+        self.reset()
+        self._last_good, self._lost_for = last, lost_for + 1
 
     def fit_size(self, obs: HandObservation, factors: np.ndarray = SIZE_FACTORS) -> float:
         """Rescale the model to the size that best explains one frame.
@@ -531,17 +580,31 @@ class HandTracker:
         return factor
 
     def _fit_size(self, params, obs, factors=SIZE_FACTORS):
-        """(params, cost, factor) of the best size; sets the geometry to it.
+        """(params, cost, factor) of the best size on one frame; sets the geometry."""
+        fitted, cost, factor = self._fit_size_views([(params, obs, self._allowed(obs))], factors)
+        return fitted[0], cost, factor
 
+    def _fit_size_views(self, views, factors=SIZE_FACTORS):
+        """(params per view, summed cost, factor) of the size that best explains several
+        frames; sets the geometry to it.
+
+        ``views`` is a list of (params (27,), HandObservation, silhouette) of tracked
+        frames.  Each candidate size refits every view by LM from its pose and the
+        costs add up: one frame's fit can sit in a wrong basin (the palm slid 2-3 cm
+        along the arm) in which a wrong size fits best, several frames rarely all do.
         The cost is smooth in the size: after the grid, the vertex of the parabola
         through the best factor and its two neighbours is fitted too (a finer grid
-        would cost one LM fit per point).
+        would cost one LM fit per view and point).
         """
-        base, sil = self.geometry, self._allowed(obs)
+        base = self.geometry
+        # one view: the per-frame iterations (fit_size); several: half as many each
+        # (they start from tracked poses; the search is paid for once, ~0.5 s)
+        iterations = self.iterations if len(views) == 1 else max(3, self.iterations // 2)
 
         def fit(f):
             self.geometry = replace(base, scale=base.scale * float(f))
-            return (*self._lm(params, obs, self.iterations, sil), float(f))
+            fits = [self._lm(p, o, iterations, sil) for p, o, sil in views]
+            return [p for p, _ in fits], float(sum(c for _, c in fits)), float(f)
 
         fits = [fit(f) for f in factors]
         k = int(np.argmin([c for _, c, _ in fits]))
@@ -754,14 +817,32 @@ class HandTracker:
         """
         n = len(obs.points)
         if n < self.min_points:
-            self.reset()
+            self._lose()
             return HandEstimate(np.full(N_PARAMS, np.nan), True, np.inf, n)
         sil = self._allowed(obs)
         redetected = self.params is None
+        unconfirmed = False
         if redetected:
             params, cost = self._detect(obs, arm_direction, sil)
-            if self.size_search and not self._size_fitted and self._plausible(params, obs, sil):
-                params, cost, _ = self._fit_size(params, obs)
+            # a pose found in this frame's segmentation alone has nothing to agree
+            # with yet: its frame is not reported (the track goes on from it and the
+            # next frame's fit reports), unless the lost track's last pose, refitted
+            # to this frame, lands within ``recall_distance`` of it (the track
+            # recovered); the refit is kept when it explains the frame better
+            unconfirmed = True
+            if self._last_good is not None and self._lost_for <= self.recall_frames:
+                p_r, c_r = self._lm(self._last_good, obs, 3 * self.iterations, sil)
+                if c_r < cost:
+                    params, cost = p_r, c_r
+                unconfirmed = np.linalg.norm(params[:3] - p_r[:3]) > self.recall_distance
+            if self.size_search and self._size_base is None:
+                # a provisional size from the first detection, on a narrow grid (its
+                # basin may be wrong); the views below choose the size to keep
+                self._size_base = self.geometry
+                explained, outside = self._quality(params, obs, sil)
+                if explained >= self.min_explained and outside <= self.max_outside:
+                    params, cost, _ = self._fit_size(params, obs, PROVISIONAL_SIZE_FACTORS)
+                    self._size_fitted = False
             self._since_detection = 0
         else:
             seeds = self._seeds(object_motion)
@@ -782,13 +863,32 @@ class HandTracker:
             cost > self.max_rms**2 or explained < self.min_explained or outside > self.max_outside
         )
         if lost:
-            self.reset()
+            self._lose()
             return HandEstimate(
                 np.full(N_PARAMS, np.nan), True, float(cost), n, explained, outside, redetected
             )
-        self._prev = None if redetected else self.params
+        restart = False  # the motion model restarts (a new size moves the palm)
+        if self.size_search and not self._size_fitted and self._size_view_due():
+            # the size from several tracked frames, refitted together once there
+            # are ``size_views`` of them
+            self._size_views.append((params, obs, sil))
+            if len(self._size_views) >= self.size_views:
+                self.geometry = self._size_base or self.geometry
+                fitted, _, _ = self._fit_size_views(self._size_views)
+                params, self._size_views, restart = fitted[-1], [], True
+        self._prev = None if redetected or restart else self.params
         self.params = params
+        self._last_good, self._lost_for = None, 0
+        if unconfirmed:
+            return HandEstimate(
+                np.full(N_PARAMS, np.nan), True, float(cost), n, explained, outside, True, True
+            )
         return HandEstimate(params.copy(), False, float(cost), n, explained, outside, redetected)
+
+    def _size_view_due(self) -> bool:
+        """Counts a tracked frame; True when it is one of the size search's views."""
+        k = self._tracked_frames = self._tracked_frames + 1
+        return k >= self.size_start and (k - self.size_start) % self.size_every == 0
 
     def _detect(self, obs, arm_direction, sil, fingers=None, iterations: int = 3):
         """The best LM fit (params, cost) from :func:`initial_guesses`.
@@ -808,10 +908,6 @@ class HandTracker:
                 best = (p, cost)
         return best
 
-    def _plausible(self, params, obs, sil) -> bool:
-        explained, outside = self._quality(params, obs, sil)
-        return explained >= self.min_explained and outside <= self.max_outside
-
     def _quality(self, params: np.ndarray, obs: HandObservation, sil) -> tuple[float, float]:
         """(explained, outside) of :class:`HandEstimate` for a fit."""
         centres, radii = self.geometry.spheres(params[None])
@@ -822,9 +918,16 @@ class HandTracker:
             c = c[:-N_FOREARM]
         cam = obs.table.to_camera(c)
         intr = obs.intr
-        u = np.rint(intr.fx * cam[:, 0] / cam[:, 2] + intr.cx).astype(int)
-        v = np.rint(intr.fy * cam[:, 1] / cam[:, 2] + intr.cy).astype(int)
-        inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
-        dist = np.full(len(c), np.inf)
-        dist[inside] = sil[0][v[inside], u[inside]]
+        # a centre beyond the image is judged at the nearest border pixel, as the
+        # silhouette term of :meth:`_residuals` does: past a border the hand's blob
+        # reaches, the hand goes on out of view (tune7: the fingers past the image's
+        # bottom edge made 36 % of the spheres "outside", the track was dropped and
+        # the re-detection slid the hand 9 cm up the arm, into view)
+        u = np.clip(
+            np.rint(intr.fx * cam[:, 0] / cam[:, 2] + intr.cx).astype(int), 0, intr.width - 1
+        )
+        v = np.clip(
+            np.rint(intr.fy * cam[:, 1] / cam[:, 2] + intr.cy).astype(int), 0, intr.height - 1
+        )
+        dist = np.where(cam[:, 2] > 0, sil[0][v, u], np.inf)
         return explained, float(np.mean(dist > 2.0))

@@ -14,7 +14,9 @@ The settings come in two disjoint groups (DESIGN.md, "Evaluating across worlds")
 :data:`TUNING_SETTINGS`, on which every choice of the tracker may be made, and
 :data:`REPORT_SETTINGS`, never used for a decision, whose figures are the ones
 reported.  Both are drawn from the same ranges by different seeds; each has left
-and right hands at both resolutions.
+and right hands at both resolutions.  Four of the ten tuning settings are drawn at
+the near end of the camera's ranges (0.70-0.76 m, 40-48 degrees), which the other
+six left uncovered.
 
 :func:`offset_errors` scores a tracked sequence against the truth after the best
 constant offsets (issue 15): a palm-centre convention is a constant offset in the
@@ -174,8 +176,23 @@ def _group(prefix: str, role: str, seed: int, n: int) -> tuple[RenderSetting, ..
     return tuple(out)
 
 
+def _near_group(first: int, seed: int, n: int) -> tuple[RenderSetting, ...]:
+    """Tuning settings at the near end of the ranges (camera 0.70-0.76 m, elevation
+    40-48 degrees), named ``tune<first>`` on: the six drawn tuning settings came no
+    nearer than 0.80 m, and a near, low camera is where a hand leaves the view at the
+    image's bottom edge (tune7)."""
+    rng = np.random.default_rng(5)
+    out = []
+    for k, s in enumerate(_group("near", "tuning", seed, n)):
+        near = {"distance": float(rng.uniform(0.70, 0.76)), "elevation": float(rng.uniform(40, 48))}
+        out.append(replace(s, name=f"tune{first + k}", **near))
+    return tuple(out)
+
+
 #: Settings on which the tracker may be tuned.
-TUNING_SETTINGS: tuple[RenderSetting, ...] = _group("tune", "tuning", 20261217, 6)
+TUNING_SETTINGS: tuple[RenderSetting, ...] = _group("tune", "tuning", 20261217, 6) + _near_group(
+    7, 1217, 4
+)
 #: Settings never used for a decision: the reported figures.
 REPORT_SETTINGS: tuple[RenderSetting, ...] = _group("report", "report", 71122026, 8)
 #: Every setting by name.
