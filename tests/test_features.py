@@ -400,3 +400,96 @@ def test_running_extremes_by_definition_and_online():
     rows = [online.step({k: seq[k][t] for k in ("a", "b")}) for t in range(T)]
     rows = rows[online.delay :] + online.flush()
     np.testing.assert_array_equal(np.array([r["m"] for r in rows]), got)
+
+
+def _lean_sequence(rng, T=40, heading=0.0):
+    """An object tilting towards, then away from, a hand that starts 0.4 m off, in a
+    scene turned by ``heading`` about the vertical (positions and orientations)."""
+    from scipy.spatial.transform import Rotation
+
+    turn = Rotation.from_euler("z", heading)
+    obj = np.column_stack([np.full(T, 0.1), np.full(T, -0.2), np.zeros(T)])
+    hand = obj + np.array([0.4 * np.cos(0.7), 0.4 * np.sin(0.7), 0.1])
+    hand[5:] += rng.normal(scale=0.05, size=(T - 5, 3))  # only the start sets the axis
+    # tilt about the horizontal axis perpendicular to object -> hand: +/- 60 degrees
+    towards = np.array([np.cos(0.7), np.sin(0.7), 0.0])
+    hinge = np.cross([0.0, 0.0, 1.0], towards)
+    angle = np.deg2rad(60) * np.sin(np.linspace(0, 2 * np.pi, T))
+    rot = turn * Rotation.from_rotvec(angle[:, None] * hinge)
+    q = rot.as_quat()[:, [3, 0, 1, 2]]
+    q[::3] *= -1  # the sign is free
+    seq = {f"o_q{c}": q[:, i] for i, c in enumerate("wxyz")}
+    for name, pos in (("o", turn.apply(obj)), ("h", turn.apply(hand))):
+        for i, c in enumerate("xyz"):
+            seq[f"{name}_{c}"] = pos[:, i]
+    return seq, np.sin(angle)
+
+
+def _lean_node(**kw):
+    return ObservationFeatures(
+        "lean",
+        ["o_qw", "o_qx", "o_qy", "o_qz"],
+        transform="lean",
+        facing={"from": ["o_x", "o_y"], "to": ["h_x", "h_y"]},
+        **kw,
+    )
+
+
+def test_lean_is_the_sine_of_the_tilt_towards_the_hand_start_whatever_the_heading():
+    """Tilting by a towards the hand's starting place gives sin(a), away -sin(a) (a
+    closed form of the rotation), for any heading of the scene and either sign of q;
+    before the hand is first seen there is no axis (NaN)."""
+    rng = np.random.default_rng(5)
+    seq, want = _lean_sequence(rng)
+    f = _lean_node()
+    np.testing.assert_allclose(f.unscaled(seq)[:, 0], want, atol=1e-12)
+    for heading in (0.9, -2.4):
+        turned, _ = _lean_sequence(np.random.default_rng(5), heading=heading)
+        np.testing.assert_allclose(f.unscaled(turned)[:, 0], want, atol=1e-12)
+    seq["h_x"][:4] = np.nan
+    got = f.unscaled(seq)[:, 0]
+    assert np.isnan(got[:4]).all()
+    # the axis is the one of frame 4, where the hand is first seen (it has moved)
+    d = np.array([seq["h_x"][4] - seq["o_x"][4], seq["h_y"][4] - seq["o_y"][4]])
+    assert np.isfinite(got[4:]).all()
+    assert abs(np.dot(d / np.hypot(*d), [np.cos(0.7), np.sin(0.7)])) > 0.9
+
+
+def test_lean_online_equals_offline():
+    rng = np.random.default_rng(8)
+    seq, _ = _lean_sequence(rng, T=45)
+    seq["h_x"][:3] = np.nan  # the axis comes at frame 3
+    seq["o_qw"][20] = np.nan
+    pipe = FeaturePipeline([_lean_node(derive="both", lag=4, difference="central")])
+    pipe.fit([seq])
+    offline = pipe.transform(seq)["lean"]
+    online = pipe.online(30.0)
+    rows = [online.step({k: v[t] for k, v in seq.items()}) for t in range(45)]
+    rows = rows[online.delay :] + online.flush()
+    np.testing.assert_allclose(np.array([r["lean"] for r in rows]), offline, atol=1e-12)
+    assert np.isnan(offline[:3, 0]).all() and np.isfinite(offline[3:20, 0]).all()
+
+
+@pytest.mark.parametrize(
+    "options, key",
+    [
+        ({"transform": "lean"}, "transform"),
+        ({"facing": {"from": ["o_x", "o_y"], "to": ["h_x", "h_y"]}}, "facing"),
+        ({"transform": "lean", "facing": {"from": ["o_x"], "to": ["h_x", "h_y"]}}, "facing"),
+        ({"transform": "lean", "facing": ["o_x", "o_y"]}, "facing"),
+    ],
+)
+def test_lean_and_facing_need_each_other(options, key):
+    with pytest.raises(OptionError) as err:
+        ObservationFeatures("lean", ["o_qw", "o_qx", "o_qy", "o_qz"], **options)
+    assert err.value.key == key
+
+
+def test_spec_reader_names_the_facing_option():
+    spec = dbn.read_spec("specs/activity.yaml")
+    spec["observations"]["object_tilt"]["facing"] = {"from": ["object_x"], "to": ["hand_x"]}
+    spec["observations"]["object_tilt"]["transform"] = "lean"
+    from models.hhmm.model import from_spec
+
+    with pytest.raises(dbn.errors.ParameterError, match=r"observations\.object_tilt\.facing"):
+        from_spec(spec)

@@ -587,7 +587,7 @@ class Recognizer:
         for seq in seqs:
             where = seq.get("path") or seq.get("name") or "<sequence>"
             for f in self.model.features.features.values():
-                for col in tuple(f.columns) + tuple(f.relative_to or ()):
+                for col in f.input_columns:
                     if col not in seq:
                         raise dbn.errors.EvidenceError(
                             f"{where}: column {col!r} is missing (observation {f.name!r} "

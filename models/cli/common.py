@@ -286,7 +286,7 @@ LARGEST_FEATURE = 1e100
 def _check_feature_values(seq: dict[str, Any], f, where: str) -> None:
     """Refuse values whose derived features (differences, speeds, ...) overflow or are
     too large to standardise, naming the file, the row and the observation."""
-    for col in tuple(f.columns) + tuple(f.relative_to or ()):
+    for col in f.input_columns:
         with np.errstate(invalid="ignore"):
             raw = np.abs(np.asarray(seq[col], dtype=float))
         big = np.flatnonzero(raw > LARGEST_FEATURE)

@@ -39,6 +39,7 @@ _OBS_KEYS = {
     "relative_to",
     "transform",
     "origin",
+    "facing",
     "description",
 }
 
@@ -128,7 +129,8 @@ def _parse_observation(ctx: _Ctx, name: str, raw, path: str, levels: list[Level]
     if feats.get("quaternion") is not None:  # null: inferred from the column names
         feats["quaternion"] = ctx.boolean(feats["quaternion"], f"{path}.quaternion")
     if cls.discrete and (
-        {"derive", "quaternion", "standardize", "transform", "origin", "relative_to"} & set(feats)
+        {"derive", "quaternion", "standardize", "transform", "origin", "relative_to", "facing"}
+        & set(feats)
     ):
         ctx.fail(path, "derived features, quaternions and standardisation are for continuous nodes")
     if "lag" in feats and "lag_seconds" in feats:

@@ -16,6 +16,14 @@ What an HHMM spec's observation node may ask of its columns (docs/hhmm_spec.md):
   ``norm`` is the Euclidean length (a distance, 1 dim); ``planar`` maps a
   3-vector to (horizontal length, vertical component), the same whatever the azimuth
   at which the object stands.
+* ``transform: lean`` with ``facing: {from: [ax, ay], to: [bx, by]}``: how far the
+  body's z axis leans, horizontally, along the axis from point a to point b as they
+  were at the first frame both are observed (the object's place to the hand's rest:
+  towards the person), a number in [-1, 1] (NaN before that frame).  A POUR tilts the
+  container away from the person, a DRINK towards: the tilt alone cannot tell them
+  apart, nor can any direction in the scene's own frame (the heading of the scene,
+  where the person sits, is arbitrary); the lean along this axis can, whatever the
+  heading and the quaternion's sign.
 * ``origin: start``: subtract the first frame in which every column is observed
   (displacement from where the sequence started: the hand's rest, the object's place);
   NaN before that frame.
@@ -83,6 +91,7 @@ FEATURE_OPTIONS = (
     "relative_to",
     "transform",
     "origin",
+    "facing",
 )
 #: frames per second of a sequence that does not say (DATA_FORMAT.md's default)
 DEFAULT_FPS = 30.0
@@ -161,6 +170,53 @@ def quaternion_tilt(q: np.ndarray) -> np.ndarray:
     return quaternion_up(q)[:, 2:]
 
 
+def quaternion_lean(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """The horizontal lean of the body's z axis along a horizontal unit axis, (T, 1).
+
+    The body's z axis in the world frame is the third column of the rotation R of q,
+    ``(R[0, 2], R[1, 2], R[2, 2])``; its horizontal part dotted with ``axis``: 0 for
+    an upright body, sin(tilt) for a body tilted straight along ``axis``, -sin(tilt)
+    against it.  Quadratic in q (the same for -q); rotating the scene about the
+    vertical turns the z axis and ``axis`` together, so it does not change.
+
+    Parameters
+    ----------
+    q : ndarray, shape (T, 4)
+        Quaternions (w, x, y, z), not necessarily unit; NaN rows give NaN.
+    axis : ndarray, shape (T, 2)
+        Unit horizontal axis per frame (NaN rows: no axis yet, NaN).
+
+    Returns
+    -------
+    ndarray, shape (T, 1)
+    """
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q.T
+    n2 = np.einsum("ij,ij->i", q, q)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = 2.0 / n2
+    zx, zy = s * (x * z + w * y), s * (y * z - w * x)
+    return (zx * axis[:, 0] + zy * axis[:, 1])[:, None]
+
+
+def facing_axis(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The horizontal unit axis from a to b at the first frame both are observed
+    (and apart), for every frame from then on; NaN before, shape (T, 2).
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (T, 2)
+        Horizontal positions (x, y) per frame.
+    """
+    d = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+    length = np.hypot(d[:, 0], d[:, 1])
+    ok = np.flatnonzero(np.isfinite(length) & (length > 0))
+    out = np.full(d.shape, np.nan)
+    if ok.size:
+        out[ok[0] :] = d[ok[0]] / length[ok[0]]
+    return out
+
+
 def planar(v: np.ndarray) -> np.ndarray:
     """(Horizontal length, vertical component) of 3-vectors: ``(hypot(x, y), z)``.
 
@@ -192,6 +248,8 @@ TRANSFORMS: dict[str, tuple] = {
     "tilt": (quaternion_tilt, lambda d: 1, 4),
     "planar": (planar, lambda d: 2, 3),
     "norm": (norm, lambda d: 1, None),
+    # needs the node's ``facing`` axis as a second argument (ObservationFeatures)
+    "lean": (quaternion_lean, lambda d: 1, 4),
 }
 
 
@@ -309,10 +367,14 @@ class ObservationFeatures:
         For a discrete node: its states (then no transform applies).
     relative_to : sequence of str, optional
         Columns subtracted from ``columns`` (same count) before anything else.
-    transform : {'up', 'tilt', 'planar', 'norm'}, optional
+    transform : {'up', 'tilt', 'planar', 'norm', 'lean'}, optional
         A per-frame function applied before the velocities (see :data:`TRANSFORMS`).
     origin : {'start'}, optional
         Subtract the first frame in which every column is observed.
+    facing : mapping, optional
+        ``{from: [ax, ay], to: [bx, by]}``: the columns of two points whose horizontal
+        axis at the first frame both are observed ``transform: lean`` measures the lean
+        along (required by it, refused without it).
     """
 
     def __init__(
@@ -331,6 +393,7 @@ class ObservationFeatures:
         relative_to: Sequence[str] | None = None,
         transform: str | None = None,
         origin: str | None = None,
+        facing: Mapping[str, Sequence[str]] | None = None,
     ):
         self.name = name
         self.columns = tuple(columns)
@@ -376,6 +439,7 @@ class ObservationFeatures:
             detail = "origin does not apply to a quaternion"
             raise OptionError(f"observation '{name}': {detail}", "origin", detail)
         self.origin = origin
+        self.facing = self._read_facing(facing, transform)
         self.standardize = _option(name, "standardize", dbn.validate.boolean, standardize)
         self.every = _option(name, "every", dbn.validate.count, every)
         self.states = tuple(states) if states is not None else None
@@ -383,6 +447,46 @@ class ObservationFeatures:
         self.scale: np.ndarray | None = None
         if scaler is not None:
             self.mean, self.scale = self._read_scaler(scaler)
+
+    def _read_facing(self, facing: Any, transform: str | None) -> tuple[tuple, tuple] | None:
+        """``facing: {from: [ax, ay], to: [bx, by]}`` checked against ``transform``:
+        the (from, to) column pairs, or None."""
+        if facing is None:
+            if transform == "lean":
+                raise _option_error(
+                    self.name, "transform", "'lean' needs facing: {from: [x, y], to: [x, y]}"
+                )
+            return None
+        if transform != "lean":
+            raise _option_error(self.name, "facing", "applies to transform: lean only")
+        ok = isinstance(facing, Mapping) and set(facing) == {"from", "to"}
+        pairs = []
+        for key in ("from", "to"):
+            cols = facing.get(key) if ok else None
+            if not (
+                isinstance(cols, Sequence)
+                and not isinstance(cols, str)
+                and len(cols) == 2
+                and all(isinstance(c, str) for c in cols)
+            ):
+                ok = False
+                break
+            pairs.append(tuple(cols))
+        if not ok:
+            raise _option_error(
+                self.name,
+                "facing",
+                f"expected {{from: [x column, y column], to: [x column, y column]}}, got {facing!r}",
+            )
+        return pairs[0], pairs[1]
+
+    @property
+    def input_columns(self) -> tuple[str, ...]:
+        """Every data column the node reads (``columns``, ``relative_to``, ``facing``)."""
+        extra = tuple(self.relative_to or ())
+        if self.facing is not None:
+            extra += self.facing[0] + self.facing[1]
+        return tuple(self.columns) + extra
 
     def _read_scaler(self, scaler: Any) -> tuple[np.ndarray, np.ndarray]:
         """``{mean: (dim,), scale: (dim,)}`` checked: finite numbers, scales > 0."""
@@ -453,10 +557,13 @@ class ObservationFeatures:
             )
         return np.stack(cols, axis=1)
 
-    def _per_frame(self, x: np.ndarray) -> np.ndarray:
-        """``transform`` of a (T, D) block (after relative_to, origin, quaternion sign)."""
+    def _per_frame(self, x: np.ndarray, axis: np.ndarray | None = None) -> np.ndarray:
+        """``transform`` of a (T, D) block (after relative_to, origin, quaternion sign);
+        ``axis`` (T, 2): the ``facing`` axis of every frame, for ``lean``."""
         if self.transform_name is None:
             return x
+        if self.facing is not None:
+            return TRANSFORMS[self.transform_name][0](x, axis)
         return TRANSFORMS[self.transform_name][0](x)
 
     def _outputs(
@@ -525,7 +632,11 @@ class ObservationFeatures:
                 x[: valid[0] if valid.size else len(x)] = np.nan
             if self.quaternion:
                 x = quaternion_hemisphere(x)
-            out = self._outputs(self._per_frame(x), seq.get("fps"))
+            axis = None
+            if self.facing is not None:
+                a, b = (self._stack_columns(seq, cols) for cols in self.facing)
+                axis = facing_axis(a, b)
+            out = self._outputs(self._per_frame(x, axis), seq.get("fps"))
         if self.every > 1:
             out = out.copy()
             drop = np.arange(len(out)) % self.every != 0
@@ -775,6 +886,8 @@ class OnlineFeatures:
         self._last_q: dict[str, np.ndarray | None] = {n: None for n in pipeline.features}
         self._flip: dict[str, float] = {n: 1.0 for n in pipeline.features}
         self._origin: dict[str, np.ndarray | None] = {n: None for n in pipeline.features}
+        # the facing axis (transform: lean), fixed at the first frame it is defined
+        self._axis: dict[str, np.ndarray | None] = {n: None for n in pipeline.features}
         # the running extremes (derive: least / most) of the frames the window dropped
         self._before: dict[str, dict[str, np.ndarray]] = {n: {} for n in pipeline.features}
         # per frame not yet returned: the evidence that needs no look-ahead (given
@@ -831,7 +944,14 @@ class OnlineFeatures:
                 self._flip[name] = -self._flip[name]
             x = x * self._flip[name]
             self._last_q[name] = x
-        self._append(name, f._per_frame(x[None])[0])
+        axis = None
+        if f.facing is not None:
+            if self._axis[name] is None:
+                a, b = (_frame_values(frame, cols)[None] for cols in f.facing)
+                found = facing_axis(a, b)[0]
+                self._axis[name] = None if np.isnan(found).any() else found
+            axis = (self._axis[name] if self._axis[name] is not None else np.full(2, np.nan))[None]
+        self._append(name, f._per_frame(x[None], axis)[0])
 
     def _append(self, name: str, base: np.ndarray) -> None:
         hist = self._history[name]
