@@ -157,7 +157,9 @@ levels:
 #   0.981 / 0.893, 0.920 / 0.890; 0.015 0.980 / 0.892, 0.917 / 0.891; 0.005 0.975 /
 #   0.920, 0.904 / 0.876; hand 0.02 and object 0.015 0.977 / 0.893, 0.918 / 0.888;
 #   posture 0.003 0.980 / 0.928, 0.912 / 0.885.  The paper's protocol on the original
-#   world (10 seeds): task 0.966 -> 0.976, primitive 0.914 -> 0.915.
+#   world (10 seeds): task 0.966 -> 0.976, primitive 0.914 -> 0.915.  Worlds 9-16,
+#   drawn after the choice and development worlds since: task-specific 0.924 / 0.737,
+#   0.926 / 0.895; shared 0.948 / 0.833, 0.923 / 0.896.
 # * Grasp posture (hand orientation, where the hand sits on the object, how closed it
 #   is) is constant from grasp to release and depends on the grasp and the object,
 #   not on the primitive; with few training repetitions per task it otherwise decides
@@ -185,6 +187,13 @@ levels:
 #   task fell from 0.966 to 0.874 at 0.0003; a covariance prior of 1.0 (standard units)
 #   undoes both the loss and the gain, 0.1 keeps the paper's 0.966 and gains dev 0.3
 #   points.
+# * Tried, not adopted: the object's lean towards the person (`transform: lean`, `facing:
+#   {from: [object_x, object_y], to: [hand_x, hand_y]}`, given [task, primitive], like
+#   object_tilt).  It separates a world's pours from its drinks where the tilt cannot
+#   (world 13: +0.8 against -0.45 during TILT), but that world's POUR / DRINK confusion
+#   comes from the object's travel (a pour that sometimes moves the container first),
+#   and elsewhere the node adds task evidence where objects' axes differ: dev 1-16 task
+#   0.965 / 0.833 -> 0.944 / 0.833, primitive 0.918 / 0.887 -> 0.913 / 0.862.
 # * The speed's rate (`derive: speed_rate`) did not help (dev: 0.947 / 0.884 with it,
 #   0.946 / 0.884 without, weights 0.05) and is left out.
 observations:
