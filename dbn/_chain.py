@@ -543,14 +543,17 @@ class Chain:
         """(n, n_J) normalised -> (n, card) marginal of a node of ``slice_vars``."""
         return self._group((node,)).sum(a)
 
-    def marginals(self, a: np.ndarray, nodes) -> dict:
+    def marginals(self, a: np.ndarray, nodes, divisor: np.ndarray | None = None) -> dict:
         """{node: (n, card)} marginals of (n, n_J) normalised beliefs for several nodes
         of ``slice_vars``: over a full grid of states one reshaped sum each, else one
         product with their stacked 0/1 matrices (one pass over a, which is large:
-        every frame of a batch)."""
+        every frame of a batch).  With ``divisor`` (n, 1) the beliefs are a's rows divided
+        by it (a unnormalised: the marginals, narrower than a, are divided)."""
         nodes = tuple(nodes)
         if len(nodes) < 2 or all(self._group((v,)).grid is not None for v in nodes):
-            return {v: self.marginal(a, v) for v in nodes}
+            if divisor is None:
+                return {v: self.marginal(a, v) for v in nodes}
+            return {v: np.divide(self.marginal(a, v), divisor) for v in nodes}
         key = ("stacked", nodes)
         if key not in self._groups:
             cards = [self.cards[v] for v in nodes]
@@ -561,6 +564,8 @@ class Chain:
             self._groups[key] = (G, at)
         G, at = self._groups[key]
         m = a @ G
+        if divisor is not None:
+            m /= divisor
         return {v: m[:, at[k] : at[k + 1]] for k, v in enumerate(nodes)}
 
     def deferred_marginals(self, a_I: np.ndarray, D: np.ndarray, nodes) -> dict:

@@ -74,6 +74,7 @@ from ._chain import (
 )
 from ._factored import FORMS, StepOperator
 from ._layout import indicator, layout_families
+from ._rows import row_extremes, row_min_positive
 from .errors import ParameterError, ZeroProbabilityError
 from .junction_tree import JunctionTree
 
@@ -477,7 +478,11 @@ class InterfaceEngine:
             if vals is None:
                 continue
             weight = self.dbn.weights.get(node, 1.0)
-            observed = valid & ~np.all(np.isnan(vals), axis=2)
+            if vals.size and not np.isnan(np.min(vals)):
+                # no NaN anywhere (np.min propagates it, in one fast pass): every frame
+                observed = valid
+            else:
+                observed = valid & ~np.all(np.isnan(vals), axis=2)
             cpd1 = self.dbn.cpd_at(node, 1)
             cpd0 = self.dbn.cpd_at(node, 0)
             if cpd0.parent_cards != cpd1.parent_cards:  # slice 0 has fewer parents
@@ -898,23 +903,30 @@ class InterfaceEngine:
         alpha = joint if same else np.zeros((T, B, chain.n_I))
         z = np.ones((T, B))
         a = None
-        add = np.add.reduce
         step = self.step_operator(mats, B)
         dense = step.dense
+        # per-step buffers and bound ufuncs: at (B, n_J) per step the numpy calls'
+        # overhead is most of the cost (row sums as a product with ones: a BLAS call,
+        # faster than a reduction along short rows)
+        ones, col = np.ones(chain.n_J), np.empty((B, 1))
+        matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
         for t, n in enumerate(batch.active_counts()):
-            out = joint[t, :n]  # written in place: the fewest numpy calls per step
+            out = joint[t] if n == B else joint[t, :n]  # in place: the fewest calls
+            e_t = e[t] if n == B else e[t, :n]
             if t:
+                prev = a if len(a) == n else a[:n]
                 if dense is not None:
-                    np.matmul(a[:n], dense, out=out)
+                    matmul(prev, dense, out=out)
                 else:
-                    step.forward(a[:n], out)
-                out *= e[t, :n]
+                    step.forward(prev, out)
+                multiply(out, e_t, out=out)
             else:
-                np.multiply(K0, e[0, :n], out=out)
-            z[t, :n] = total = add(out, axis=1)
+                multiply(K0, e_t, out=out)
+            total = matmul(out, ones, out=z[t] if n == B else z[t, :n])
             # a zero total (impossible evidence) divides a zero row by the smallest
             # subnormal (every positive total is at least that): it stays zero
-            np.divide(out, np.maximum(total, _TINY)[:, None], out=out)
+            c = col if n == B else col[:n]
+            divide(out, maximum(total[:, None], _TINY, out=c), out=out)
             a = out if same else chain.interface_of(out)
             if not same:
                 alpha[t, :n] = a
@@ -970,13 +982,14 @@ class InterfaceEngine:
         joint = alpha if fwd.joint is None else fwd.joint
         counts = batch.active_counts()
         norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
-        add = np.add.reduce
         expand = not chain.expand_is_identity
         # beta^ = 1 at (and beyond) a sequence's last frame: those rows are set as the
         # loop reaches them, the others written by it (no pass filling the whole array)
         betas = np.empty((T, B, chain.n_I))
         # per-step buffers: at one short row per step, allocations are part of the cost
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
+        ones, col = np.ones(chain.n_I), np.empty((B, 1))
+        matmul, divide, maximum = np.matmul, np.divide, np.maximum
         for t in range(T - 1, -1, -1):
             n = counts[t]
             if n < B or t == T - 1:  # rows of sequences that end at t or before
@@ -990,7 +1003,7 @@ class InterfaceEngine:
                 px_all[t - 1, :n] = np.einsum("ni,nxi->nx", alpha[t - 1, :n], bx)
                 nb = bx.sum(axis=1)  # D is inside DK
             elif dense_T is not None:
-                nb = np.matmul(w, dense_T, out=nb_buf[:n])
+                nb = matmul(w, dense_T, out=nb_buf[:n])
             else:
                 nb = step.backward(w, nb_buf[:n])
             if stats:
@@ -1004,20 +1017,25 @@ class InterfaceEngine:
             if t:
                 if counts[t - 1] > n:  # sequences whose last frame is t - 1
                     betas[t - 1, n : counts[t - 1]] = 1.0
-                norm[t, :n] = s = add(nb, axis=1)
+                s = matmul(nb, ones, out=norm[t, :n])  # row sums: a BLAS call
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
-                np.divide(nb, np.maximum(s, _TINY)[:, None], out=betas[t - 1, :n])
+                divide(nb, maximum(s[:, None], _TINY, out=col[:n]), out=betas[t - 1, :n])
         valid = batch.valid()
         # gamma~ = joint beta^ (in beta's buffer when J is the interface), its totals
         # and what the certificate needs of beta^, in one chunked pass
         gamma, dot, top, low_beta = _posterior_rows(joint, betas, chain.j_to_i if expand else None)
+        # gamma = gamma~ / dot, applied to the (narrower) marginals read of it; a zero
+        # total (impossible evidence) divides zeros by the smallest subnormal: zeros
+        div = np.maximum(dot, _TINY).reshape(T * B, 1)
         # sum_J gamma~(J) = sum_I alpha^(I) beta^(I); and
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
         dot = np.where(valid, dot, 1.0)
         z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
         kept = [v for v in beliefs if v not in chain.deferred]
-        smoothed = self._chain_beliefs(mats, gamma, _interface(chain, gamma), kept)
         flat = gamma.reshape(T * B, -1)
+        smoothed = {
+            v: m.reshape(T, B, -1) for v, m in chain.marginals(flat, kept, divisor=div).items()
+        }
         # one array per parent scope, shared by the nodes over it (read-only for them:
         # an HHMM's observations mostly share one scope, and the arrays are large)
         posteriors, by_scope = {}, {}
@@ -1025,12 +1043,13 @@ class InterfaceEngine:
             scope = self.dbn.family_parents(node, 1)
             if scope not in by_scope:
                 m = chain.scope_marginal(flat, scope)
-                by_scope[scope] = (m.copy() if m is flat else m).reshape(T, B, -1)
+                by_scope[scope] = np.divide(m, div).reshape(T, B, -1)
             posteriors[node] = by_scope[scope]
         ends, rows = batch.lengths - 1, np.arange(B)
         last = np.zeros(chain.n_I)
         if later or (stats and chain.deferred):
-            g_last = chain.interface_of(gamma[ends, rows])  # (B, n_I)
+            at_end = ends * B + rows  # the rows of flat at each sequence's last frame
+            g_last = chain.interface_of(flat[at_end] / div[at_end])  # (B, n_I)
             if stats:
                 last = weight @ g_last
             if later:
@@ -1329,35 +1348,30 @@ def _certified(alpha, log_z, filtered, log_flush, batch, lik_scale) -> ForwardRe
     return ForwardResult(alpha, log_c, filtered, ~certified, log_flush, log_error)
 
 
-def _interface(chain, a: np.ndarray) -> np.ndarray:
-    """(T, B, n_J) -> (T, B, n_I) through the chain's interface sums."""
-    T, B = a.shape[:2]
-    return chain.interface_of(a.reshape(T * B, -1)).reshape(T, B, -1)
-
-
 def _scale_rows(ll: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A likelihood factor from log-likelihoods ll (N, P): (exp(ll - peak) (N, P),
     peak (N,), smallest finite entry (N,)), peak the row's maximum (0 where no entry is
-    finite: nothing explains the row) and the smallest 0 where none is finite.  Chunk by
-    chunk (~1 MB): each chunk is read from memory once for all three."""
+    finite: nothing explains the row) and the smallest 0 where none is finite.  The
+    rows' extremes by :func:`dbn._rows.row_extremes` (short rows), the factor chunk by
+    chunk (~1 MB, read from memory once)."""
     N, P = ll.shape
+    peak, low = row_extremes(ll)
+    peak[~np.isfinite(peak)] = 0.0
+    low = _min_finite(ll, axes=(1,), m=low)
     scaled = np.empty((N, P))
-    peak, low = np.empty(N), np.empty(N)
     rows = max(1, _CHUNK_ENTRIES // max(P, 1))
     for start in range(0, N, rows):
-        part = ll[start : start + rows]
-        top = np.max(part, axis=1, out=peak[start : start + len(part)])
-        top[~np.isfinite(top)] = 0.0
-        low[start : start + len(part)] = _min_finite(part, axes=(1,))
-        out = np.subtract(part, top[:, None], out=scaled[start : start + len(part)])
+        part = slice(start, start + rows)
+        out = np.subtract(ll[part], peak[part, None], out=scaled[part])
         np.exp(out, out=out)
     return scaled, peak, low
 
 
-def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
+def _min_finite(a: np.ndarray, axes: tuple, m: np.ndarray | None = None) -> np.ndarray:
     """Smallest finite entry over ``axes`` (0 where there is none): the plain minimum
-    where it is finite (no -inf there), the masked one over the rest only."""
-    m = a.min(axis=axes)
+    (``m`` when the caller has it) where it is finite (no -inf there), the masked one
+    over the rest only."""
+    m = a.min(axis=axes) if m is None else m
     bad = ~np.isfinite(m)
     if bad.any():
         moved = np.moveaxis(a, axes, tuple(range(a.ndim - len(axes), a.ndim)))
@@ -1367,34 +1381,28 @@ def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
 
 
 def _posterior_rows(joint: np.ndarray, betas: np.ndarray, j_to_i: np.ndarray | None):
-    """gamma = joint beta / (joint . beta) per frame, chunk by chunk (~1 MB in cache):
+    """gamma~ = joint beta per frame, unnormalised, chunk by chunk (~1 MB in cache):
     joint (T, B, n_J), betas (T, B, n_I) (read through ``j_to_i`` (n_J,) when J is not
-    the interface; else gamma takes betas' buffer).  Returns (gamma (T, B, n_J), the
+    the interface; else gamma~ takes betas' buffer).  Returns (gamma~ (T, B, n_J), the
     totals joint . beta (T, B), max beta (T, B), log of beta's smallest positive entry
-    (T, B), 0 where none)."""
+    (T, B), 0 where none).  The callers normalise what they read of gamma~ (its
+    marginals, narrower than it) by the totals."""
     T, B, n = joint.shape
     J = joint.reshape(T * B, n)
     b = betas.reshape(T * B, -1)
     g = b if j_to_i is None else np.empty((T * B, n))
     dot, top = np.empty(T * B), np.empty(T * B)
-    low = np.empty(T * B, np.uint64)
+    low = np.empty(T * B)
+    ones = np.ones(n)
     rows = max(1, _CHUNK_ENTRIES // max(n, 1))
-    bits = np.empty((min(rows, T * B), b.shape[1]), np.uint64)
-    one = np.uint64(1)
     for s in range(0, T * B, rows):
         part = slice(s, s + rows)
         bp = b[part]
-        k = len(bp)
-        np.maximum.reduce(bp, axis=1, out=top[part])
-        # the smallest positive entry as in _log_min_positive (bit patterns minus one)
-        np.minimum.reduce(np.subtract(bp.view(np.uint64), one, out=bits[:k]), axis=1, out=low[part])
+        low[part], top[part] = row_min_positive(bp, top=True)
         gp = np.multiply(J[part], bp if j_to_i is None else bp[:, j_to_i], out=g[part])
-        d = np.add.reduce(gp, axis=1, out=dot[part])
-        # evidence impossible: gamma stays zero (0 / the smallest subnormal)
-        np.divide(gp, np.maximum(d, _TINY)[:, None], out=gp)
-    low += one
+        np.matmul(gp, ones, out=dot[part])  # row sums: a BLAS call
     with np.errstate(divide="ignore"):
-        log_low = np.log(low.view(np.float64))
+        log_low = np.log(low)
     log_low[np.isinf(log_low)] = 0.0
     shape = (T, B)
     return g.reshape(T, B, n), dot.reshape(shape), top.reshape(shape), log_low.reshape(shape)
@@ -1403,28 +1411,13 @@ def _posterior_rows(joint: np.ndarray, betas: np.ndarray, j_to_i: np.ndarray | N
 def _log_min_positive(a: np.ndarray, axis: int, with_max: bool = False):
     """log of the smallest positive entry along the last axis (0 where there is none),
     for a >= 0 (no NaN, no -0.0); with ``with_max`` also the largest entry (the same
-    pass).  Non-negative floats order as their bit patterns do, and 0.0 is the pattern
-    0: one less wraps it to the largest, so an integer minimum of the patterns minus
-    one skips the zeros (no mask; an HHMM's beliefs are mostly zeros, where a masked
-    minimum costs five times as much), chunk by chunk through one small buffer."""
+    pass): :func:`dbn._rows.row_min_positive` (bit patterns, no mask: an HHMM's
+    beliefs are mostly zeros, where a masked minimum costs five times as much)."""
     if axis not in (-1, a.ndim - 1):
         raise ValueError("the smallest positive entry is taken along the last axis")
-    flat = a.reshape(-1, a.shape[-1])
-    bits = flat.view(np.uint64)
-    rows = max(1, _CHUNK_ENTRIES // max(a.shape[-1], 1))
-    buf = np.empty((min(rows, len(bits)), a.shape[-1]), np.uint64)
-    m = np.empty(len(bits), np.uint64)
-    top = np.empty(len(bits)) if with_max else None
-    one = np.uint64(1)
-    for start in range(0, len(bits), rows):
-        part = bits[start : start + rows]
-        tmp = np.subtract(part, one, out=buf[: len(part)])
-        np.min(tmp, axis=1, out=m[start : start + len(part)])
-        if with_max:  # the chunk is still in cache
-            np.max(flat[start : start + rows], axis=1, out=top[start : start + len(part)])
-    m += one
+    low, top = row_min_positive(a.reshape(-1, a.shape[-1]), top=with_max)
     with np.errstate(divide="ignore"):
-        out = np.log(m.view(np.float64))
+        out = np.log(low)
     out[np.isinf(out)] = 0.0
     out = out.reshape(a.shape[:-1])
     return (out, top.reshape(a.shape[:-1])) if with_max else out
