@@ -989,13 +989,28 @@ class InterfaceEngine:
         # per-step buffers: at one short row per step, allocations are part of the cost
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
         ones, col = np.ones(chain.n_I), np.empty((B, 1))
-        matmul, divide, maximum = np.matmul, np.divide, np.maximum
+        matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
+        # the marginals smoothing reads of gamma~_t = alpha^_t(J) beta^_t(I(J)) (the
+        # beliefs', the continuous nodes' parent scopes', and its total) formed as the
+        # loop goes: one product of the step's (n, n_J) rows, in cache, with their
+        # stacked 0/1 columns, and no (T, B, n_J) gamma
+        kept = [v for v in beliefs if v not in chain.deferred]
+        scopes = [(v,) for v in kept]
+        for node in self._posterior_arrays(batch, allocate=False) if stats else ():
+            scope = tuple(self.dbn.family_parents(node, 1))
+            if scope not in scopes:
+                scopes.append(scope)
+        G, at = chain.indicators(scopes)
+        marg = np.zeros((T, B, G.shape[1]))
+        g_buf = np.empty((B, chain.n_J))
         for t in range(T - 1, -1, -1):
             n = counts[t]
             if n < B or t == T - 1:  # rows of sequences that end at t or before
                 betas[t, n if t < T - 1 else 0 :] = 1.0
             b_t = betas[t, :n]
-            w = np.multiply(e[t, :n], chain.expand(b_t) if expand else b_t, out=w_buf[:n])
+            b_J = chain.expand(b_t) if expand else b_t
+            matmul(multiply(joint[t, :n], b_J, out=g_buf[:n]), G, out=marg[t, :n])
+            w = multiply(e[t, :n], b_J, out=w_buf[:n])
             if t == 0:
                 z[0, :n] = total = w @ K0
             elif later:
@@ -1021,35 +1036,33 @@ class InterfaceEngine:
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
                 divide(nb, maximum(s[:, None], _TINY, out=col[:n]), out=betas[t - 1, :n])
         valid = batch.valid()
-        # gamma~ = joint beta^ (in beta's buffer when J is the interface), its totals
-        # and what the certificate needs of beta^, in one chunked pass
-        gamma, dot, top, low_beta = _posterior_rows(joint, betas, chain.j_to_i if expand else None)
-        # gamma = gamma~ / dot, applied to the (narrower) marginals read of it; a zero
-        # total (impossible evidence) divides zeros by the smallest subnormal: zeros
-        div = np.maximum(dot, _TINY).reshape(T * B, 1)
-        # sum_J gamma~(J) = sum_I alpha^(I) beta^(I); and
+        # the certificate's reading of beta^: its largest and smallest positive entries
+        low_beta, top = row_min_positive(betas.reshape(T * B, -1), top=True)
+        with np.errstate(divide="ignore"):
+            low_beta = np.log(low_beta)
+        low_beta[np.isinf(low_beta)] = 0.0
+        low_beta, top = low_beta.reshape(T, B), top.reshape(T, B)
+        # sum_J gamma~(J) = sum_I alpha^(I) beta^(I) (the last column); a zero total
+        # (impossible evidence) divides zeros by the smallest subnormal: zeros
+        dot = marg[..., -1].copy()
+        marg = np.divide(marg[..., :-1], np.maximum(dot, _TINY)[..., None])
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
         dot = np.where(valid, dot, 1.0)
         z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
-        kept = [v for v in beliefs if v not in chain.deferred]
-        flat = gamma.reshape(T * B, -1)
-        smoothed = {
-            v: m.reshape(T, B, -1) for v, m in chain.marginals(flat, kept, divisor=div).items()
-        }
+        smoothed = {v: marg[..., at[k] : at[k + 1]] for k, v in enumerate(kept)}
         # one array per parent scope, shared by the nodes over it (read-only for them:
         # an HHMM's observations mostly share one scope, and the arrays are large)
-        posteriors, by_scope = {}, {}
+        posteriors = {}
         for node in self._posterior_arrays(batch, allocate=False) if stats else ():
-            scope = self.dbn.family_parents(node, 1)
-            if scope not in by_scope:
-                m = chain.scope_marginal(flat, scope)
-                by_scope[scope] = np.divide(m, div).reshape(T, B, -1)
-            posteriors[node] = by_scope[scope]
+            k = scopes.index(tuple(self.dbn.family_parents(node, 1)))
+            posteriors[node] = marg[..., at[k] : at[k + 1]]
         ends, rows = batch.lengths - 1, np.arange(B)
         last = np.zeros(chain.n_I)
         if later or (stats and chain.deferred):
-            at_end = ends * B + rows  # the rows of flat at each sequence's last frame
-            g_last = chain.interface_of(flat[at_end] / div[at_end])  # (B, n_I)
+            # gamma at each sequence's last frame, where beta^ = 1: the forward's joint
+            j_last = joint[ends, rows]
+            j_last /= np.maximum(j_last.sum(axis=1), _TINY)[:, None]
+            g_last = chain.interface_of(j_last)  # (B, n_I)
             if stats:
                 last = weight @ g_last
             if later:
@@ -1378,34 +1391,6 @@ def _min_finite(a: np.ndarray, axes: tuple, m: np.ndarray | None = None) -> np.n
         sub = moved[bad].reshape(int(bad.sum()), -1)
         m[bad] = np.where(np.isfinite(sub), sub, np.inf).min(axis=1)
     return np.where(np.isfinite(m), m, 0.0)
-
-
-def _posterior_rows(joint: np.ndarray, betas: np.ndarray, j_to_i: np.ndarray | None):
-    """gamma~ = joint beta per frame, unnormalised, chunk by chunk (~1 MB in cache):
-    joint (T, B, n_J), betas (T, B, n_I) (read through ``j_to_i`` (n_J,) when J is not
-    the interface; else gamma~ takes betas' buffer).  Returns (gamma~ (T, B, n_J), the
-    totals joint . beta (T, B), max beta (T, B), log of beta's smallest positive entry
-    (T, B), 0 where none).  The callers normalise what they read of gamma~ (its
-    marginals, narrower than it) by the totals."""
-    T, B, n = joint.shape
-    J = joint.reshape(T * B, n)
-    b = betas.reshape(T * B, -1)
-    g = b if j_to_i is None else np.empty((T * B, n))
-    dot, top = np.empty(T * B), np.empty(T * B)
-    low = np.empty(T * B)
-    ones = np.ones(n)
-    rows = max(1, _CHUNK_ENTRIES // max(n, 1))
-    for s in range(0, T * B, rows):
-        part = slice(s, s + rows)
-        bp = b[part]
-        low[part], top[part] = row_min_positive(bp, top=True)
-        gp = np.multiply(J[part], bp if j_to_i is None else bp[:, j_to_i], out=g[part])
-        np.matmul(gp, ones, out=dot[part])  # row sums: a BLAS call
-    with np.errstate(divide="ignore"):
-        log_low = np.log(low)
-    log_low[np.isinf(log_low)] = 0.0
-    shape = (T, B)
-    return g.reshape(T, B, n), dot.reshape(shape), top.reshape(shape), log_low.reshape(shape)
 
 
 def _log_min_positive(a: np.ndarray, axis: int, with_max: bool = False):
