@@ -400,3 +400,58 @@ def test_running_extremes_by_definition_and_online():
     rows = [online.step({k: seq[k][t] for k in ("a", "b")}) for t in range(T)]
     rows = rows[online.delay :] + online.flush()
     np.testing.assert_array_equal(np.array([r["m"] for r in rows]), got)
+
+
+def test_shipped_recognisers_features_online_equal_offline_with_absent_columns():
+    """specs/activity.yaml's fourteen observation nodes (origin, relative_to,
+    quaternions, every transform, central differences over lag_seconds, speeds),
+    computed online all at once (:class:`models.hhmm.features._Batched`): the offline
+    rows, with NaN holes in the data and frames that lack a node's columns entirely
+    (no evidence for it there; the frame still counts in its lags)."""
+    from pathlib import Path
+
+    from models.hhmm.model import from_spec
+
+    spec = dbn.read_spec(Path(__file__).parents[1] / "specs" / "activity.yaml")
+    pipe = from_spec(spec).features
+    names = [f.name for f in pipe.features.values() if f.states is None]
+    assert len(names) >= 10
+    columns = sorted(
+        {
+            c
+            for f in pipe.features.values()
+            if f.states is None
+            for c in (*f.columns, *(f.relative_to or ()))
+        }
+    )
+    rng = np.random.default_rng(7)
+    T = 60
+    seq = {c: np.cumsum(rng.normal(size=T)) * 0.01 for c in columns}
+    q = _random_rotation_path(rng, T)
+    for part in ("hand", "object"):
+        for i, c in enumerate("wxyz"):
+            seq[f"{part}_q{c}"] = np.where(rng.random(T) < 0.3, -1, 1) * q[:, i]
+    seq["hand_x"][[0, 20, 21]] = np.nan  # the origin is the first complete frame
+    seq["object_qw"][33] = np.nan
+    absent = {40, 41}  # frames without any object column
+    obj = [c for c in columns if c.startswith("object_")]
+    offline_seq = {c: v.copy() for c, v in seq.items()}
+    for c in obj:
+        offline_seq[c][sorted(absent)] = np.nan
+    pipe.fit([offline_seq])
+    offline = pipe.transform({**offline_seq, "fps": 30.0})
+    online = pipe.online(30.0)
+    rows = []
+    for t in range(T):
+        frame = {c: float(v[t]) for c, v in seq.items() if not (t in absent and c in obj)}
+        rows.append(online.step(frame))
+    rows = rows[online.delay :] + online.flush()
+    for name in names:
+        f = pipe.features[name]
+        uses_object = any(c in obj for c in (*f.columns, *(f.relative_to or ())))
+        only_object = all(c in obj for c in f.columns)
+        for t, row in enumerate(rows):
+            if t in absent and only_object:
+                assert name not in row  # no evidence for the node in that frame
+            elif not (t in absent and uses_object):
+                np.testing.assert_allclose(row[name], offline[name][t], atol=1e-12, err_msg=name)

@@ -506,6 +506,50 @@ class ObservationFeatures:
                 parts["speed_rate"] = difference(parts["speed"], lag, a) * per
         return np.concatenate([parts[o] for o in self.outputs], axis=1)
 
+    def _output_row(
+        self,
+        window: Sequence[np.ndarray],
+        i: int,
+        fps: Any = None,
+        before: Mapping[str, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """Row ``i`` of :meth:`_outputs` on the frames ``window`` (per-frame values
+        (base_dim,), oldest first), from the frames that row reads only: the same
+        arithmetic, without the other rows (the online step's cost per frame)."""
+        n = len(window)
+        parts = {}
+        if "raw" in self.outputs:
+            parts["raw"] = window[i]
+        for key, running in _RUNNING.items():
+            if key in self.outputs:
+                start = (before or {}).get(key)
+                acc, rest = (
+                    (window[0], window[1 : i + 1]) if start is None else (start, window[: i + 1])
+                )
+                with np.errstate(invalid="ignore"):
+                    for row in rest:
+                        acc = running(acc, row)
+                parts[key] = acc
+        if {"velocity", "speed", "speed_rate"} & set(self.outputs):
+            lag, per = self.frames_of_lag(fps)
+            a = self.ahead(lag)
+            nan = np.full(self.base_dim, np.nan)
+
+            def velocity(r: int) -> np.ndarray:  # as difference(): NaN past either end
+                if r + a - lag < 0 or r + a >= n:
+                    return nan
+                return (window[r + a] - window[r + a - lag]) / lag * per
+
+            parts["velocity"] = velocity(i)
+            parts["speed"] = norm(parts["velocity"][None])[0]
+            if "speed_rate" in self.outputs:
+                if i + a - lag < 0 or i + a >= n:
+                    parts["speed_rate"] = np.full(1, np.nan)
+                else:
+                    later, earlier = (norm(velocity(r)[None])[0] for r in (i + a, i + a - lag))
+                    parts["speed_rate"] = (later - earlier) / lag * per
+        return np.concatenate([parts[o] for o in self.outputs])
+
     def unscaled(self, seq: Mapping[str, Any]) -> np.ndarray:
         """Features before standardisation, shape (T, dim) (or (T,) state indices)."""
         if self.states is not None:
@@ -746,6 +790,163 @@ class FeaturePipeline:
         return max((f.window(fps)[1] for f in self.features.values()), default=0)
 
 
+class _Batched:
+    """The online per-frame values and outputs of several continuous observation nodes
+    at once: those whose outputs are raw values, velocities and speeds (the shipped
+    recogniser's fourteen).  Per frame: the columns read once into one vector, the
+    nodes' per-frame values side by side in one row (the transforms applied to every
+    node of a transform at once), and at the emitted frame the differences of all
+    nodes of one lag in one operation, the speeds as sums of squares over the nodes'
+    segments, every output gathered and standardised as one vector.  The arithmetic
+    of :meth:`ObservationFeatures._outputs`, row by row (tests: online equals offline).
+
+    A node whose columns are all absent from a frame (or whose evidence the frame
+    gives itself) has no evidence there, and the frame still counts in its lags."""
+
+    OUTPUTS = frozenset({"raw", "velocity", "speed"})
+
+    def __init__(self, features: list[ObservationFeatures], fps: Any, delay: int):
+        self.features = features
+        self.fps = fps
+        columns: list[str] = []
+        for f in features:
+            for c in (*f.columns, *(f.relative_to or ())):
+                if c not in columns:
+                    columns.append(c)
+        self.columns = columns
+        at = {c: k for k, c in enumerate(columns)}
+        zero = len(columns)  # the slot of the value vector that holds 0.0
+        src, rel, self._raw, self._base = [], [], [], []
+        r = b = 0
+        for f in features:
+            d = len(f.columns)
+            src += [at[c] for c in f.columns]
+            rel += [at[c] for c in f.relative_to] if f.relative_to else [zero] * d
+            self._raw.append((r, r + d))
+            self._base.append((b, b + f.base_dim))
+            r, b = r + d, b + f.base_dim
+        self.src, self.rel, self.width = np.array(src), np.array(rel), b
+        self._names = {c: [k for k, f in enumerate(features) if c in f.columns] for c in columns}
+        # the per-frame transforms, one call per (transform, input width)
+        groups: dict = {}
+        for k, f in enumerate(features):
+            groups.setdefault((f.transform_name, len(f.columns)), []).append(k)
+        self._transforms = []
+        for (name, d), ks in groups.items():
+            take = np.concatenate([np.arange(*self._raw[k]) for k in ks])
+            put = np.concatenate([np.arange(*self._base[k]) for k in ks])
+            fn = None if name is None else TRANSFORMS[name][0]
+            self._transforms.append((fn, len(ks), d, take, put))
+        self._stateful = [k for k, f in enumerate(features) if f.origin or f.quaternion]
+        self._origin: dict[int, np.ndarray | None] = {k: None for k in self._stateful}
+        self._last_q: dict[int, np.ndarray | None] = {k: None for k in self._stateful}
+        self._flip = {k: 1.0 for k in self._stateful}
+        # the differences: one per (lag, factor, look-ahead), over its nodes' columns
+        diffs: dict = {}
+        for k, f in enumerate(features):
+            if {"velocity", "speed"} & set(f.outputs):
+                lag, per = f.frames_of_lag(fps)
+                diffs.setdefault((lag, per, f.ahead(lag)), []).append(k)
+        self._diffs = [
+            (lag, per, a, np.concatenate([np.arange(*self._base[k]) for k in ks]))
+            for (lag, per, a), ks in diffs.items()
+        ]
+        # the outputs of every node side by side, as indices into the vector
+        # [per-frame values (width) | velocities (width) | speeds (one per node)]
+        gather, self.slices, o = [], [], 0
+        for k, f in enumerate(features):
+            b0, b1 = self._base[k]
+            for out in f.outputs:
+                if out == "raw":
+                    gather += range(b0, b1)
+                elif out == "velocity":
+                    gather += range(self.width + b0, self.width + b1)
+                else:
+                    gather.append(2 * self.width + k)
+            self.slices.append((o, o + f.dim))
+            o += f.dim
+        self.gather = np.array(gather)
+        self.mean = np.concatenate([f.mean if f.standardize else np.zeros(f.dim) for f in features])
+        self.scale = np.concatenate(
+            [f.scale if f.standardize else np.ones(f.dim) for f in features]
+        )
+        self._starts = np.array([b0 for b0, _ in self._base])
+        reach = max(f.window(fps)[0] for f in features)
+        self.cap = reach + delay + 1
+        self.rows: list[np.ndarray] = []
+        self._values = np.zeros(len(columns) + 1)
+
+    def push(self, frame: Mapping[str, Any]) -> list[int]:
+        """Append the newest frame's row; the nodes (indices) that have evidence in it."""
+        vals = self._values
+        present = [c in frame for c in self.columns]
+        if all(present):
+            vals[:-1] = [np.nan if frame[c] is None else float(frame[c]) for c in self.columns]
+            live = [k for k, f in enumerate(self.features) if f.name not in frame]
+        else:
+            vals[:-1] = [
+                np.nan if not p or frame[c] is None else float(frame[c])
+                for c, p in zip(self.columns, present, strict=True)
+            ]
+            live = []
+            for k, f in enumerate(self.features):
+                have = [c in frame for c in f.columns]
+                if any(have) and not all(have):  # as _frame_values: the column is needed
+                    frame[f.columns[have.index(False)]]
+                if any(have) and f.name not in frame:
+                    live.append(k)
+        x = vals[self.src] - vals[self.rel]
+        for k in self._stateful:
+            self._sign_and_origin(k, x[slice(*self._raw[k])])
+        row = np.empty(self.width)
+        for fn, count, d, take, put in self._transforms:
+            part = x[take]
+            row[put] = part if fn is None else fn(part.reshape(count, d)).reshape(-1)
+        if len(live) < len(self.features):
+            for k in set(range(len(self.features))) - set(live):
+                row[slice(*self._base[k])] = np.nan
+        self.rows.append(row)
+        if len(self.rows) > self.cap:
+            self.rows.pop(0)
+        return live
+
+    def _sign_and_origin(self, k: int, x: np.ndarray) -> None:
+        """``origin`` and the quaternion sign of node k's values x, in place (as
+        :meth:`OnlineFeatures._push`)."""
+        f = self.features[k]
+        if f.origin == "start":
+            if self._origin[k] is None and not np.isnan(x).any():
+                self._origin[k] = x.copy()
+            origin = self._origin[k]
+            x[...] = x - origin if origin is not None else np.nan
+        if f.quaternion and not np.isnan(x).any():
+            last = self._last_q[k]
+            if last is None:
+                self._flip[k] = -1.0 if x[0] < 0 else 1.0
+            elif np.dot(x * self._flip[k], last) < 0:
+                self._flip[k] = -self._flip[k]
+            x *= self._flip[k]
+            self._last_q[k] = x.copy()
+
+    def emit(self, u: int, last: int, live: list[int]) -> dict[str, np.ndarray]:
+        """The evidence of frame u of the nodes ``live``, the newest frame seen being
+        ``last``."""
+        W = self.rows
+        n, i = len(W), len(W) - 1 - (last - u)
+        vel = np.full(self.width, np.nan)
+        for lag, per, a, idx in self._diffs:
+            if i + a - lag >= 0 and i + a < n:  # as difference(): NaN past either end
+                vel[idx] = (W[i + a][idx] - W[i + a - lag][idx]) / lag * per
+        speed = np.sqrt(np.add.reduceat(vel * vel, self._starts))
+        out = (np.concatenate([W[i], vel, speed])[self.gather] - self.mean) / self.scale
+        result = {}
+        for k in live:
+            f = self.features[k]
+            feat = out[slice(*self.slices[k])]
+            result[f.name] = feat if u % f.every == 0 else np.full_like(feat, np.nan)
+        return result
+
+
 class OnlineFeatures:
     """Frame-by-frame features with a buffer of the last ``lag + delay`` frames (O(1)
     memory in the sequence's length).
@@ -778,15 +979,32 @@ class OnlineFeatures:
         # the running extremes (derive: least / most) of the frames the window dropped
         self._before: dict[str, dict[str, np.ndarray]] = {n: {} for n in pipeline.features}
         # per frame not yet returned: the evidence that needs no look-ahead (given
-        # nodes, discrete nodes) and which nodes had their columns in the frame
-        self._pending: list[tuple[dict[str, Any], set[str]]] = []
+        # nodes, discrete nodes), which nodes had their columns in the frame, and
+        # which of the batched nodes did
+        self._pending: list[tuple[dict[str, Any], set[str], list[int]]] = []
+        # the continuous nodes whose outputs are values, velocities and speeds: all
+        # at once (:class:`_Batched`); the others node by node
+        batched = [
+            f
+            for f in pipeline.features.values()
+            if f.states is None
+            and set(f.outputs) <= _Batched.OUTPUTS
+            and not (f.standardize and f.mean is None)
+        ]
+        self._batched = _Batched(batched, fps, self.delay) if batched else None
+        self._in_batch = {f.name for f in batched}
 
     def step(self, frame: Mapping[str, Any]) -> dict[str, Any] | None:
         """Evidence ``{node: value}`` of frame ``t - delay`` after frame t of data
         columns (None while ``t < delay``)."""
         ready: dict[str, Any] = {}
         computed: set[str] = set()
+        live = self._batched.push(frame) if self._batched is not None else []
         for name, f in self.pipeline.features.items():
+            if name in self._in_batch:  # batched: its value is in the frame's row
+                if name in frame:
+                    ready[name] = frame[name]
+                continue
             if name in frame:
                 ready[name] = frame[name]
                 continue
@@ -800,7 +1018,7 @@ class OnlineFeatures:
                 continue
             self._push(name, f, frame)
             computed.add(name)
-        self._pending.append((ready, computed))
+        self._pending.append((ready, computed, live))
         self.t += 1
         if len(self._pending) <= self.delay:
             return None
@@ -850,12 +1068,14 @@ class OnlineFeatures:
         per-frame values it holds (frames ``last - len + 1 .. last``), which reaches
         back as far as frame u's differences do, so frame u's row is the offline row.
         """
-        out, computed = self._pending.pop(0)
+        out, computed, live = self._pending.pop(0)
+        if live:
+            out.update(self._batched.emit(u, last, live))
         for name in computed:
             f = self.pipeline.features[name]
             hist = self._history[name]
             i = len(hist) - 1 - (last - u)  # frame u's place in the window
-            feat = f._outputs(np.asarray(hist), self.fps, self._before[name])[i]
+            feat = f._output_row(hist, i, self.fps, self._before[name])
             if f.standardize:
                 feat = (feat - f.mean) / f.scale
             if u % f.every != 0:
