@@ -790,6 +790,33 @@ class FeaturePipeline:
         return max((f.window(fps)[1] for f in self.features.values()), default=0)
 
 
+class _Causal:
+    """The causal per-node state of the online features: the origin (the first
+    complete frame, ``origin: start``) and the quaternion sign (each frame on the side
+    of the last valid one, the first with w >= 0), as offline."""
+
+    def __init__(self) -> None:
+        self.origin: np.ndarray | None = None
+        self.last_q: np.ndarray | None = None
+        self.flip = 1.0
+
+    def apply(self, f: ObservationFeatures, x: np.ndarray) -> np.ndarray:
+        """Node ``f``'s values x (after relative_to) with the origin subtracted and the
+        sign chosen (a new array; the state moves on to this frame)."""
+        if f.origin == "start":
+            if self.origin is None and not np.isnan(x).any():
+                self.origin = x
+            x = x - self.origin if self.origin is not None else x * np.nan
+        if f.quaternion and not np.isnan(x).any():
+            if self.last_q is None:
+                self.flip = -1.0 if x[0] < 0 else 1.0
+            elif np.dot(x * self.flip, self.last_q) < 0:
+                self.flip = -self.flip
+            x = x * self.flip
+            self.last_q = x
+        return x
+
+
 class _Batched:
     """The online per-frame values and outputs of several continuous observation nodes
     at once: those whose outputs are raw values, velocities and speeds (the shipped
@@ -837,10 +864,7 @@ class _Batched:
             put = np.concatenate([np.arange(*self._base[k]) for k in ks])
             fn = None if name is None else TRANSFORMS[name][0]
             self._transforms.append((fn, len(ks), d, take, put))
-        self._stateful = [k for k, f in enumerate(features) if f.origin or f.quaternion]
-        self._origin: dict[int, np.ndarray | None] = {k: None for k in self._stateful}
-        self._last_q: dict[int, np.ndarray | None] = {k: None for k in self._stateful}
-        self._flip = {k: 1.0 for k in self._stateful}
+        self._causal = {k: _Causal() for k, f in enumerate(features) if f.origin or f.quaternion}
         # the differences: one per (lag, factor, look-ahead), over its nodes' columns
         diffs: dict = {}
         for k, f in enumerate(features):
@@ -896,8 +920,9 @@ class _Batched:
                 if any(have) and f.name not in frame:
                     live.append(k)
         x = vals[self.src] - vals[self.rel]
-        for k in self._stateful:
-            self._sign_and_origin(k, x[slice(*self._raw[k])])
+        for k, state in self._causal.items():
+            seg = slice(*self._raw[k])
+            x[seg] = state.apply(self.features[k], x[seg].copy())
         row = np.empty(self.width)
         for fn, count, d, take, put in self._transforms:
             part = x[take]
@@ -909,24 +934,6 @@ class _Batched:
         if len(self.rows) > self.cap:
             self.rows.pop(0)
         return live
-
-    def _sign_and_origin(self, k: int, x: np.ndarray) -> None:
-        """``origin`` and the quaternion sign of node k's values x, in place (as
-        :meth:`OnlineFeatures._push`)."""
-        f = self.features[k]
-        if f.origin == "start":
-            if self._origin[k] is None and not np.isnan(x).any():
-                self._origin[k] = x.copy()
-            origin = self._origin[k]
-            x[...] = x - origin if origin is not None else np.nan
-        if f.quaternion and not np.isnan(x).any():
-            last = self._last_q[k]
-            if last is None:
-                self._flip[k] = -1.0 if x[0] < 0 else 1.0
-            elif np.dot(x * self._flip[k], last) < 0:
-                self._flip[k] = -self._flip[k]
-            x *= self._flip[k]
-            self._last_q[k] = x.copy()
 
     def emit(self, u: int, last: int, live: list[int]) -> dict[str, np.ndarray]:
         """The evidence of frame u of the nodes ``live``, the newest frame seen being
@@ -973,9 +980,7 @@ class OnlineFeatures:
         self.delay = pipeline.delay(fps)
         self._reach = {n: f.window(fps)[0] for n, f in pipeline.features.items()}
         self._history: dict[str, list[np.ndarray]] = {n: [] for n in pipeline.features}
-        self._last_q: dict[str, np.ndarray | None] = {n: None for n in pipeline.features}
-        self._flip: dict[str, float] = {n: 1.0 for n in pipeline.features}
-        self._origin: dict[str, np.ndarray | None] = {n: None for n in pipeline.features}
+        self._causal = {n: _Causal() for n in pipeline.features}
         # the running extremes (derive: least / most) of the frames the window dropped
         self._before: dict[str, dict[str, np.ndarray]] = {n: {} for n in pipeline.features}
         # per frame not yet returned: the evidence that needs no look-ahead (given
@@ -1037,18 +1042,7 @@ class OnlineFeatures:
         x = _frame_values(frame, f.columns)
         if f.relative_to is not None:
             x = x - _frame_values(frame, f.relative_to)
-        if f.origin == "start":
-            if self._origin[name] is None and not np.isnan(x).any():
-                self._origin[name] = x
-            x = x - self._origin[name] if self._origin[name] is not None else x * np.nan
-        if f.quaternion and not np.isnan(x).any():
-            last = self._last_q[name]
-            if last is None:
-                self._flip[name] = -1.0 if x[0] < 0 else 1.0
-            elif np.dot(x * self._flip[name], last) < 0:
-                self._flip[name] = -self._flip[name]
-            x = x * self._flip[name]
-            self._last_q[name] = x
+        x = self._causal[name].apply(f, x)
         self._append(name, f._per_frame(x[None])[0])
 
     def _append(self, name: str, base: np.ndarray) -> None:
