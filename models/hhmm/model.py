@@ -1047,11 +1047,11 @@ class OnlineHHMM:
     def _enter_sequence_values(self) -> None:
         """Restart the filter on the model with the known attributes entered and
         replay the frames seen (their beliefs were returned already)."""
-        from .sequence_obs import entry_factors, modulated_model
+        from .sequence_obs import entry_factors, modulated_dbn
 
         states = self.model.states(self.model.levels[0])
         l = entry_factors(self.sequence_observations, self.sequence_values, states)
-        self._filter = modulated_model(self.model, l).dbn.online(self.lag)
+        self._filter = modulated_dbn(self.model, l).online(self.lag)
         for ev in self._seen:
             self._filter.step(ev)
         if min(self.sequence_values) >= 0:

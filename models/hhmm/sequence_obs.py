@@ -55,6 +55,7 @@ __all__ = [
     "entry_factors",
     "modulated_cpds",
     "modulated_model",
+    "modulated_dbn",
 ]
 
 _KEYS = {"column", "states", "informs", "independent_of", "prior", "table", "description"}
@@ -342,3 +343,21 @@ def modulated_model(model, l: np.ndarray):
     top = model.structure.levels[0].name
     cpd, cpd0 = modulated_cpds(model, l)
     return model.with_cpds({top: cpd}, initial_cpds={top: cpd0})
+
+
+def modulated_dbn(model, l: np.ndarray):
+    """The compiled DBN of :func:`modulated_model` alone (what the online filter
+    runs: no copy of the model's structure and features, most of the model's cost).
+
+    Parameters
+    ----------
+    model : HHMM
+    l : ndarray, shape (K,)
+
+    Returns
+    -------
+    dbn.DynamicBayesianNetwork
+    """
+    top = model.structure.levels[0].name
+    cpd, cpd0 = modulated_cpds(model, l)
+    return model.dbn.with_cpds({top: cpd}, {top: cpd0})
