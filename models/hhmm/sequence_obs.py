@@ -346,18 +346,10 @@ def modulated_model(model, l: np.ndarray):
 
 
 def modulated_dbn(model, l: np.ndarray):
-    """The compiled DBN of :func:`modulated_model` alone (what the online filter
-    runs: no copy of the model's structure and features, most of the model's cost).
-
-    Parameters
-    ----------
-    model : HHMM
-    l : ndarray, shape (K,)
-
-    Returns
-    -------
-    dbn.DynamicBayesianNetwork
-    """
+    """The compiled DBN (a ``dbn.DynamicBayesianNetwork``) of
+    :func:`modulated_model` alone, with the same arguments: what the online filter
+    runs, without the copy of the model's structure and features that is most of
+    that model's cost."""
     top = model.structure.levels[0].name
     cpd, cpd0 = modulated_cpds(model, l)
     return model.dbn.with_cpds({top: cpd}, {top: cpd0})
