@@ -5,8 +5,10 @@ whatever the row holds), while a reduction along the leading axis of a contiguou
 array is one elementwise ufunc call per row of the result, vectorised over all N
 columns.  So the rows are copied, a chunk of about 256 kB at a time (in cache), into
 a transposed buffer (P, rows) and reduced along its first axis there: 2 to 5 times
-faster for P from 19 to 190, 50 times for P = 2 (a long sequence of a 2-state chain).
-The numbers are the same as ``a.max(axis=1)``'s (a maximum or minimum is exact).
+faster for P from 8 to 56, 50 times for P = 2 (a long sequence of a 2-state chain).
+Rows longer than 64 are reduced in place, where numpy's own per-row loop is faster than
+the copy.  The numbers are the same as ``a.max(axis=1)``'s (a maximum or minimum is
+exact).
 
 The smallest positive entry uses the bit patterns: non-negative floats order as
 their patterns do and 0.0 is the pattern 0, so the integer minimum of the patterns
@@ -23,6 +25,8 @@ __all__ = ["row_extremes", "row_min_positive"]
 _CHUNK = 1 << 15
 #: up to this many columns the columns are reduced into one row directly (no copy)
 _FEW = 8
+#: above this many columns the rows are reduced in place (measured: the copy costs more)
+_WIDE = 64
 _ONE = np.uint64(1)
 
 
@@ -36,6 +40,8 @@ def row_extremes(a: np.ndarray, top: bool = True, low: bool = True):
     """(max (N,) or None, min (N,) or None) of the rows of ``a`` (N, P), P >= 1,
     exactly as ``a.max(axis=1)`` and ``a.min(axis=1)`` (NaN propagates alike)."""
     N, P = a.shape
+    if P > _WIDE:
+        return (a.max(axis=1) if top else None), (a.min(axis=1) if low else None)
     hi = np.empty(N) if top else None
     lo = np.empty(N) if low else None
     if P <= _FEW:  # one call per column over all rows
@@ -68,6 +74,14 @@ def row_min_positive(a: np.ndarray, top: bool = False):
     bits = a.view(np.uint64)
     low = np.empty(N, np.uint64)
     hi = np.empty(N) if top else None
+    if P > _WIDE:  # row by row in place, a chunk at a time through one buffer
+        buf = np.empty((min(N, max(1, _CHUNK // P)), P), np.uint64)
+        for s, e in _chunks(N, P):
+            np.minimum.reduce(np.subtract(bits[s:e], _ONE, out=buf[: e - s]), axis=1, out=low[s:e])
+            if top:
+                np.maximum.reduce(a[s:e], axis=1, out=hi[s:e])
+        low += _ONE
+        return low.view(np.float64), hi
     buf = np.empty((P, min(N, max(1, _CHUNK // P))), np.uint64)
     for s, e in _chunks(N, P):
         b = buf[:, : e - s]

@@ -991,9 +991,10 @@ class InterfaceEngine:
         ones, col = np.ones(chain.n_I), np.empty((B, 1))
         matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
         # the marginals smoothing reads of gamma~_t = alpha^_t(J) beta^_t(I(J)) (the
-        # beliefs', the continuous nodes' parent scopes', and its total) formed as the
-        # loop goes: one product of the step's (n, n_J) rows, in cache, with their
-        # stacked 0/1 columns, and no (T, B, n_J) gamma
+        # beliefs', the continuous nodes' parent scopes', and its total): when they
+        # are narrow (an HHMM's levels over its reachable pairs), formed as the loop
+        # goes, one product of the step's (n, n_J) rows, in cache, with their stacked
+        # 0/1 columns, and no (T, B, n_J) gamma; else from gamma~ after the loop
         kept = [v for v in beliefs if v not in chain.deferred]
         scopes = [(v,) for v in kept]
         for node in self._posterior_arrays(batch, allocate=False) if stats else ():
@@ -1001,7 +1002,10 @@ class InterfaceEngine:
             if scope not in scopes:
                 scopes.append(scope)
         G, at = chain.indicators(scopes)
-        marg = np.zeros((T, B, G.shape[1]))
+        in_loop = G.shape[1] <= max(8, chain.n_J // 2) and not any(
+            chain._group(sc).identity for sc in scopes
+        )
+        marg = np.zeros((T, B, G.shape[1])) if in_loop else None
         g_buf = np.empty((B, chain.n_J))
         for t in range(T - 1, -1, -1):
             n = counts[t]
@@ -1009,7 +1013,8 @@ class InterfaceEngine:
                 betas[t, n if t < T - 1 else 0 :] = 1.0
             b_t = betas[t, :n]
             b_J = chain.expand(b_t) if expand else b_t
-            matmul(multiply(joint[t, :n], b_J, out=g_buf[:n]), G, out=marg[t, :n])
+            if in_loop:
+                matmul(multiply(joint[t, :n], b_J, out=g_buf[:n]), G, out=marg[t, :n])
             w = multiply(e[t, :n], b_J, out=w_buf[:n])
             if t == 0:
                 z[0, :n] = total = w @ K0
@@ -1042,20 +1047,37 @@ class InterfaceEngine:
             low_beta = np.log(low_beta)
         low_beta[np.isinf(low_beta)] = 0.0
         low_beta, top = low_beta.reshape(T, B), top.reshape(T, B)
-        # sum_J gamma~(J) = sum_I alpha^(I) beta^(I) (the last column); a zero total
-        # (impossible evidence) divides zeros by the smallest subnormal: zeros
-        dot = marg[..., -1].copy()
-        marg = np.divide(marg[..., :-1], np.maximum(dot, _TINY)[..., None])
+        # sum_J gamma~(J) = sum_I alpha^(I) beta^(I); a zero total (impossible
+        # evidence) divides zeros by the smallest subnormal: zeros
+        if in_loop:  # the totals in the last column
+            dot = marg[..., -1].copy()
+            marg = np.divide(marg[..., :-1], np.maximum(dot, _TINY)[..., None])
+            by_scope = {sc: marg[..., at[k] : at[k + 1]] for k, sc in enumerate(scopes)}
+        else:  # gamma~ over all frames (in beta's buffer when J is the interface)
+            if expand:
+                gamma = betas[..., chain.j_to_i]
+                gamma *= joint
+            else:
+                gamma = np.multiply(joint, betas, out=betas)
+            flat = gamma.reshape(T * B, -1)
+            dot = (flat @ np.ones(chain.n_J)).reshape(T, B)
+            div = np.maximum(dot, _TINY).reshape(T * B, 1)
+            by_scope = {
+                sc: np.divide(chain.scope_marginal(flat, sc), div).reshape(T, B, -1)
+                for sc in scopes
+            }
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
         dot = np.where(valid, dot, 1.0)
         z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
-        smoothed = {v: marg[..., at[k] : at[k + 1]] for k, v in enumerate(kept)}
+        smoothed = {v: by_scope[(v,)] for v in kept}
         # one array per parent scope, shared by the nodes over it (read-only for them:
         # an HHMM's observations mostly share one scope, and the arrays are large)
         posteriors = {}
         for node in self._posterior_arrays(batch, allocate=False) if stats else ():
-            k = scopes.index(tuple(self.dbn.family_parents(node, 1)))
-            posteriors[node] = marg[..., at[k] : at[k + 1]]
+            scope = tuple(self.dbn.family_parents(node, 1))
+            m = by_scope[scope]
+            shared = len(scope) == 1 and scope[0] in kept  # also a belief returned
+            posteriors[node] = m.copy() if shared else m
         ends, rows = batch.lengths - 1, np.arange(B)
         last = np.zeros(chain.n_I)
         if later or (stats and chain.deferred):
