@@ -22,6 +22,34 @@ from .base import DegenerateEMWarning, register_cpd
 __all__ = ["GMMCPD"]
 
 _ROW_TOL = 1e-6
+
+
+def _fastest_digest():
+    """The faster of two collision-resistant digests on this machine, timed once on
+    256 kB: SHA-256 where the CPU has instructions for it (2x BLAKE2b's speed), else
+    BLAKE2b.  The memo's key digests every row an E-step evaluates (megabytes), a
+    noticeable share of a pass; the key lives in this process only."""
+    import time
+
+    probe = bytes(1 << 18)
+    best, best_t = hashlib.blake2b, float("inf")
+    for fn in (hashlib.blake2b, hashlib.sha256):
+        t = time.perf_counter()
+        fn(probe).digest()
+        t = time.perf_counter() - t
+        if t < best_t:
+            best, best_t = fn, t
+    return best
+
+
+#: the digest of the memo's key (see :meth:`GMMCPD._log_joint`)
+_digest = _fastest_digest()
+
+
+def _rows_digest(x: np.ndarray) -> bytes:
+    return _digest(np.ascontiguousarray(x).view(np.uint8)).digest()
+
+
 #: The Gaussian prior keys plus ``weight_prior``, a Dirichlet pseudo-count added to every
 #: component's expected count in the M-step of the weights.
 GMM_PRIOR_KEYS = {**gm.GAUSSIAN_PRIOR_KEYS, "weight_prior": 0.0}
@@ -151,7 +179,7 @@ class GMMCPD(gm.GaussianFamilyCPD):
         reads a stale one)."""
         key = (
             x.shape,
-            hashlib.blake2b(np.ascontiguousarray(x).view(np.uint8)).digest(),
+            _rows_digest(x),
             None if configs is None else configs.tobytes(),
         )
         memo = self.__dict__.get("_memo")
@@ -172,7 +200,7 @@ class GMMCPD(gm.GaussianFamilyCPD):
         shape, digest, configs = memo[0]
         if shape != x.shape:
             return None
-        if digest != hashlib.blake2b(np.ascontiguousarray(x).view(np.uint8)).digest():
+        if digest != _rows_digest(x):
             return None
         return digest, None if configs is None else np.frombuffer(configs, dtype=np.int64)
 
