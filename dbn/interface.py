@@ -992,7 +992,7 @@ class InterfaceEngine:
         matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
         # the marginals smoothing reads of gamma~_t = alpha^_t(J) beta^_t(I(J)) (the
         # beliefs', the continuous nodes' parent scopes', and its total): when they
-        # are narrow (an HHMM's levels over its reachable pairs), formed as the loop
+        # are no wider than J (an HHMM's levels over its reachable pairs), formed as the loop
         # goes, one product of the step's (n, n_J) rows, in cache, with their stacked
         # 0/1 columns, and no (T, B, n_J) gamma; else from gamma~ after the loop
         kept = [v for v in beliefs if v not in chain.deferred]
@@ -1002,7 +1002,7 @@ class InterfaceEngine:
             if scope not in scopes:
                 scopes.append(scope)
         G, at = chain.indicators(scopes)
-        in_loop = G.shape[1] <= max(8, chain.n_J // 2) and not any(
+        in_loop = G.shape[1] <= max(8, chain.n_J) and not any(
             chain._group(sc).identity for sc in scopes
         )
         marg = np.zeros((T, B, G.shape[1])) if in_loop else None
@@ -1062,10 +1062,15 @@ class InterfaceEngine:
             flat = gamma.reshape(T * B, -1)
             dot = (flat @ np.ones(chain.n_J)).reshape(T, B)
             div = np.maximum(dot, _TINY).reshape(T * B, 1)
+            nodes = [sc[0] for sc in scopes if len(sc) == 1]  # one product for them all
             by_scope = {
-                sc: np.divide(chain.scope_marginal(flat, sc), div).reshape(T, B, -1)
-                for sc in scopes
+                (v,): m.reshape(T, B, -1)
+                for v, m in chain.marginals(flat, nodes, divisor=div).items()
             }
+            for sc in scopes:
+                if sc not in by_scope:
+                    m = chain.scope_marginal(flat, sc)
+                    by_scope[sc] = np.divide(m, div).reshape(T, B, -1)
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
         dot = np.where(valid, dot, 1.0)
         z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
