@@ -568,23 +568,6 @@ class Chain:
             m /= divisor
         return {v: m[:, at[k] : at[k + 1]] for k, v in enumerate(nodes)}
 
-    def indicators(self, scopes) -> tuple[np.ndarray, list[int]]:
-        """The 0/1 matrix (n_J, sum of the scopes' sizes + 1) whose product with
-        beliefs (n, n_J) gives their marginals over each scope (of ``slice_vars``
-        nodes) side by side and, in the last column, their totals; and the scopes'
-        column offsets (len(scopes) + 1 of them)."""
-        key = ("indicators", tuple(tuple(s) for s in scopes))
-        if key not in self._groups:
-            groups = [self._group(s) for s in scopes]
-            at = np.cumsum([0, *(g.size for g in groups)]).tolist()
-            G = np.zeros((self.n_J, at[-1] + 1))
-            rows = np.arange(self.n_J)
-            for g, start in zip(groups, at, strict=False):
-                G[rows, start + g.code] = 1.0
-            G[:, -1] = 1.0
-            self._groups[key] = (G, at)
-        return self._groups[key]
-
     def deferred_marginals(self, a_I: np.ndarray, D: np.ndarray, nodes) -> dict:
         """Marginals {node: (n, card)} of deferred ``nodes`` at a frame whose interface
         belief (n, n_I) is ``a_I`` and whose future adds nothing (the filter; a

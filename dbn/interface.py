@@ -990,31 +990,19 @@ class InterfaceEngine:
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
         ones, col = np.ones(chain.n_I), np.empty((B, 1))
         matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
-        # the marginals smoothing reads of gamma~_t = alpha^_t(J) beta^_t(I(J)) (the
-        # beliefs', the continuous nodes' parent scopes', and its total): when they
-        # are no wider than J (an HHMM's levels over its reachable pairs), formed as the loop
-        # goes, one product of the step's (n, n_J) rows, in cache, with their stacked
-        # 0/1 columns, and no (T, B, n_J) gamma; else from gamma~ after the loop
         kept = [v for v in beliefs if v not in chain.deferred]
+        # the parent scopes of the continuous nodes, whose posteriors EM reads
         scopes = [(v,) for v in kept]
         for node in self._posterior_arrays(batch, allocate=False) if stats else ():
             scope = tuple(self.dbn.family_parents(node, 1))
             if scope not in scopes:
                 scopes.append(scope)
-        G, at = chain.indicators(scopes)
-        in_loop = G.shape[1] <= max(8, chain.n_J) and not any(
-            chain._group(sc).identity for sc in scopes
-        )
-        marg = np.zeros((T, B, G.shape[1])) if in_loop else None
-        g_buf = np.empty((B, chain.n_J))
         for t in range(T - 1, -1, -1):
             n = counts[t]
             if n < B or t == T - 1:  # rows of sequences that end at t or before
                 betas[t, n if t < T - 1 else 0 :] = 1.0
             b_t = betas[t, :n]
             b_J = chain.expand(b_t) if expand else b_t
-            if in_loop:
-                matmul(multiply(joint[t, :n], b_J, out=g_buf[:n]), G, out=marg[t, :n])
             w = multiply(e[t, :n], b_J, out=w_buf[:n])
             if t == 0:
                 z[0, :n] = total = w @ K0
@@ -1047,30 +1035,25 @@ class InterfaceEngine:
             low_beta = np.log(low_beta)
         low_beta[np.isinf(low_beta)] = 0.0
         low_beta, top = low_beta.reshape(T, B), top.reshape(T, B)
-        # sum_J gamma~(J) = sum_I alpha^(I) beta^(I); a zero total (impossible
-        # evidence) divides zeros by the smallest subnormal: zeros
-        if in_loop:  # the totals in the last column
-            dot = marg[..., -1].copy()
-            marg = np.divide(marg[..., :-1], np.maximum(dot, _TINY)[..., None])
-            by_scope = {sc: marg[..., at[k] : at[k + 1]] for k, sc in enumerate(scopes)}
-        else:  # gamma~ over all frames (in beta's buffer when J is the interface)
-            if expand:
-                gamma = betas[..., chain.j_to_i]
-                gamma *= joint
-            else:
-                gamma = np.multiply(joint, betas, out=betas)
-            flat = gamma.reshape(T * B, -1)
-            dot = (flat @ np.ones(chain.n_J)).reshape(T, B)
-            div = np.maximum(dot, _TINY).reshape(T * B, 1)
-            nodes = [sc[0] for sc in scopes if len(sc) == 1]  # one product for them all
-            by_scope = {
-                (v,): m.reshape(T, B, -1)
-                for v, m in chain.marginals(flat, nodes, divisor=div).items()
-            }
-            for sc in scopes:
-                if sc not in by_scope:
-                    m = chain.scope_marginal(flat, sc)
-                    by_scope[sc] = np.divide(m, div).reshape(T, B, -1)
+        # gamma~ = alpha^(J) beta^(I(J)) over all frames (in beta's buffer when J is
+        # the interface), unnormalised: the marginals read of it, narrower, are
+        # divided by its totals sum_J gamma~(J) = sum_I alpha^(I) beta^(I) (a zero
+        # total, impossible evidence, divides zeros by the smallest subnormal: zeros)
+        if expand:
+            gamma = betas[..., chain.j_to_i]
+            gamma *= joint
+        else:
+            gamma = np.multiply(joint, betas, out=betas)
+        flat = gamma.reshape(T * B, -1)
+        dot = (flat @ np.ones(chain.n_J)).reshape(T, B)  # row sums: a BLAS call
+        div = np.maximum(dot, _TINY).reshape(T * B, 1)
+        nodes = [sc[0] for sc in scopes if len(sc) == 1]  # one product for them all
+        by_scope = {
+            (v,): m.reshape(T, B, -1) for v, m in chain.marginals(flat, nodes, divisor=div).items()
+        }
+        for sc in scopes:
+            if sc not in by_scope:
+                by_scope[sc] = np.divide(chain.scope_marginal(flat, sc), div).reshape(T, B, -1)
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
         dot = np.where(valid, dot, 1.0)
         z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
