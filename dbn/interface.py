@@ -906,10 +906,11 @@ class InterfaceEngine:
         step = self.step_operator(mats, B)
         dense = step.dense
         # per-step buffers and bound ufuncs: at (B, n_J) per step the numpy calls'
-        # overhead is most of the cost (row sums as a product with ones: a BLAS call,
-        # faster than a reduction along short rows)
-        ones, col = np.ones(chain.n_J), np.empty((B, 1))
+        # overhead is most of the cost.  Row sums by a reduction, not a product with
+        # ones: a row's sum must not depend on the batch it is in (BLAS's may)
+        col = np.empty((B, 1))
         matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
+        add = np.add.reduce
         for t, n in enumerate(batch.active_counts()):
             out = joint[t] if n == B else joint[t, :n]  # in place: the fewest calls
             e_t = e[t] if n == B else e[t, :n]
@@ -922,7 +923,7 @@ class InterfaceEngine:
                 multiply(out, e_t, out=out)
             else:
                 multiply(K0, e_t, out=out)
-            total = matmul(out, ones, out=z[t] if n == B else z[t, :n])
+            total = add(out, axis=1, out=z[t] if n == B else z[t, :n])
             # a zero total (impossible evidence) divides a zero row by the smallest
             # subnormal (every positive total is at least that): it stays zero
             c = col if n == B else col[:n]
@@ -988,8 +989,9 @@ class InterfaceEngine:
         betas = np.empty((T, B, chain.n_I))
         # per-step buffers: at one short row per step, allocations are part of the cost
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
-        ones, col = np.ones(chain.n_I), np.empty((B, 1))
+        col = np.empty((B, 1))
         matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
+        add = np.add.reduce
         kept = [v for v in beliefs if v not in chain.deferred]
         # the parent scopes of the continuous nodes, whose posteriors EM reads
         scopes = [(v,) for v in kept]
@@ -1025,7 +1027,7 @@ class InterfaceEngine:
             if t:
                 if counts[t - 1] > n:  # sequences whose last frame is t - 1
                     betas[t - 1, n : counts[t - 1]] = 1.0
-                s = matmul(nb, ones, out=norm[t, :n])  # row sums: a BLAS call
+                s = add(nb, axis=1, out=norm[t, :n])
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
                 divide(nb, maximum(s[:, None], _TINY, out=col[:n]), out=betas[t - 1, :n])
         valid = batch.valid()
@@ -1045,7 +1047,7 @@ class InterfaceEngine:
         else:
             gamma = np.multiply(joint, betas, out=betas)
         flat = gamma.reshape(T * B, -1)
-        dot = (flat @ np.ones(chain.n_J)).reshape(T, B)  # row sums: a BLAS call
+        dot = np.add.reduce(flat, axis=1).reshape(T, B)
         div = np.maximum(dot, _TINY).reshape(T * B, 1)
         nodes = [sc[0] for sc in scopes if len(sc) == 1]  # one product for them all
         by_scope = {
