@@ -42,19 +42,16 @@ def row_extremes(a: np.ndarray, top: bool = True, low: bool = True):
     N, P = a.shape
     if P > _WIDE:
         return (a.max(axis=1) if top else None), (a.min(axis=1) if low else None)
-    hi = np.empty(N) if top else None
-    lo = np.empty(N) if low else None
+    hi, lo = np.empty(N), np.empty(N)
     if P <= _FEW:  # one call per column over all rows
-        if top:
-            hi[...] = a[:, 0]
-        if low:
-            lo[...] = a[:, 0]
+        hi[...] = a[:, 0]
+        lo[...] = a[:, 0]
         for j in range(1, P):
             if top:
                 np.maximum(hi, a[:, j], out=hi)
             if low:
                 np.minimum(lo, a[:, j], out=lo)
-        return hi, lo
+        return (hi if top else None), (lo if low else None)
     buf = np.empty((P, min(N, max(1, _CHUNK // P))), dtype=a.dtype)
     for s, e in _chunks(N, P):
         b = buf[:, : e - s]
@@ -63,7 +60,7 @@ def row_extremes(a: np.ndarray, top: bool = True, low: bool = True):
             np.maximum.reduce(b, axis=0, out=hi[s:e])
         if low:
             np.minimum.reduce(b, axis=0, out=lo[s:e])
-    return hi, lo
+    return (hi if top else None), (lo if low else None)
 
 
 def row_min_positive(a: np.ndarray, top: bool = False):
@@ -72,8 +69,7 @@ def row_min_positive(a: np.ndarray, top: bool = False):
     None)."""
     N, P = a.shape
     bits = a.view(np.uint64)
-    low = np.empty(N, np.uint64)
-    hi = np.empty(N) if top else None
+    low, hi = np.empty(N, np.uint64), np.empty(N)
     if P > _WIDE:  # row by row in place, a chunk at a time through one buffer
         buf = np.empty((min(N, max(1, _CHUNK // P)), P), np.uint64)
         for s, e in _chunks(N, P):
@@ -81,7 +77,7 @@ def row_min_positive(a: np.ndarray, top: bool = False):
             if top:
                 np.maximum.reduce(a[s:e], axis=1, out=hi[s:e])
         low += _ONE
-        return low.view(np.float64), hi
+        return low.view(np.float64), (hi if top else None)
     buf = np.empty((P, min(N, max(1, _CHUNK // P))), np.uint64)
     for s, e in _chunks(N, P):
         b = buf[:, : e - s]
@@ -91,4 +87,4 @@ def row_min_positive(a: np.ndarray, top: bool = False):
         b -= _ONE
         np.minimum.reduce(b, axis=0, out=low[s:e])
     low += _ONE
-    return low.view(np.float64), hi
+    return low.view(np.float64), (hi if top else None)
