@@ -8,7 +8,6 @@ the CPD (log-sum-exp) for inference, and recovered as responsibilities in
 
 from __future__ import annotations
 
-import hashlib
 import warnings
 from collections.abc import Mapping, Sequence
 
@@ -24,30 +23,13 @@ __all__ = ["GMMCPD"]
 _ROW_TOL = 1e-6
 
 
-def _fastest_digest():
-    """The faster of two collision-resistant digests on this machine, timed once on
-    256 kB: SHA-256 where the CPU has instructions for it (2x BLAKE2b's speed), else
-    BLAKE2b.  The memo's key digests every row an E-step evaluates (megabytes), a
-    noticeable share of a pass; the key lives in this process only."""
-    import time
-
-    probe = bytes(1 << 18)
-    best, best_t = hashlib.blake2b, float("inf")
-    for fn in (hashlib.blake2b, hashlib.sha256):
-        t = time.perf_counter()
-        fn(probe).digest()
-        t = time.perf_counter() - t
-        if t < best_t:
-            best, best_t = fn, t
-    return best
-
-
-#: the digest of the memo's key (see :meth:`GMMCPD._log_joint`)
-_digest = _fastest_digest()
-
-
-def _rows_digest(x: np.ndarray) -> bytes:
-    return _digest(np.ascontiguousarray(x).view(np.uint8)).digest()
+def _same_rows(x: np.ndarray, kept: np.ndarray) -> bool:
+    """Whether the rows x are bit for bit the memo's (NaN included): one comparison
+    pass, several times cheaper than a digest of the rows, and exact."""
+    if x.shape != kept.shape:
+        return False
+    a = np.ascontiguousarray(x).view(np.uint64)
+    return bool(np.array_equal(a, kept.view(np.uint64)))
 
 
 #: The Gaussian prior keys plus ``weight_prior``, a Dirichlet pseudo-count added to every
@@ -173,36 +155,37 @@ class GMMCPD(gm.GaussianFamilyCPD):
         The last result is remembered: an E-step evaluates the same rows twice (the
         likelihood factors of inference, then the responsibilities of
         :meth:`accumulate`), and the component log-densities are most of its cost.
-        The memo is keyed by a digest of the rows and the configurations, and holds
-        the very parameter objects it was computed with (so a CPD from
+        The memo holds a copy of the rows (compared bit for bit), the configurations,
+        and the very parameter objects it was computed with (so a CPD from
         :meth:`maximize`, which copies the attributes but not those objects, never
         reads a stale one)."""
-        key = (
-            x.shape,
-            _rows_digest(x),
-            None if configs is None else configs.tobytes(),
-        )
+        key = None if configs is None else configs.tobytes()
         memo = self.__dict__.get("_memo")
-        if memo is not None and memo[0] == key and memo[1] is self._g and memo[2] is self.weights:
+        if (
+            memo is not None
+            and memo[0] == key
+            and memo[1] is self._g
+            and memo[2] is self.weights
+            and _same_rows(x, memo[5])
+        ):
             return memo[3], memo[4]
         joint, total = self._compute_log_joint(x, configs)
         joint.flags.writeable = False
         total.flags.writeable = False
-        self.__dict__["_memo"] = (key, self._g, self.weights, joint, total)
+        rows = np.array(x, dtype=float, order="C")  # the caller may change its array
+        rows.flags.writeable = False
+        self.__dict__["_memo"] = (key, self._g, self.weights, joint, total, rows)
         return joint, total
 
-    def _memo_configs(self, x: np.ndarray) -> tuple[bytes, np.ndarray | None] | None:
-        """(digest, configurations) of the memo when it holds the rows ``x`` under the
-        current parameters (None: it does not)."""
+    def _memo_configs(self, x: np.ndarray) -> np.ndarray | None | bool:
+        """The memo's configurations (None: all) when it holds the rows ``x`` under
+        the current parameters; False when it does not."""
         memo = self.__dict__.get("_memo")
         if memo is None or memo[1] is not self._g or memo[2] is not self.weights:
-            return None
-        shape, digest, configs = memo[0]
-        if shape != x.shape:
-            return None
-        if digest != _rows_digest(x):
-            return None
-        return digest, None if configs is None else np.frombuffer(configs, dtype=np.int64)
+            return False
+        if not _same_rows(x, memo[5]):
+            return False
+        return None if memo[0] is None else np.frombuffer(memo[0], dtype=np.int64)
 
     def _components(self, configs: np.ndarray) -> np.ndarray:
         """Flat indices (C M,) of the Gaussians of the parent configurations ``configs``."""
@@ -325,8 +308,8 @@ class GMMCPD(gm.GaussianFamilyCPD):
         q = gm.row_weights(family_marginal, len(x), self.n_parent_configs, weight, self.child)
         configs = np.flatnonzero(q.any(axis=0))
         memo = self._memo_configs(x)
-        if memo is not None and (memo[1] is None or np.isin(configs, memo[1]).all()):
-            configs = memo[1]
+        if memo is not False and (memo is None or np.isin(configs, memo).all()):
+            configs = memo
         elif len(configs) == self.n_parent_configs:
             configs = None
         if configs is None:
