@@ -171,3 +171,28 @@ def test_log_likelihood_over_a_subset_is_the_full_one_sliced():
     np.testing.assert_allclose(
         cpd.log_likelihood(x, configs), cpd.log_likelihood(x)[:, configs], rtol=1e-13
     )
+
+
+def test_memo_sees_rows_changed_in_place_and_nan_rows_hit(monkeypatch):
+    """The memo keeps its own copy of the rows: the caller's array changed in place
+    is a miss (the new rows' densities), the same rows with NaN holes a hit."""
+    cpd = _model().cpds["O"]
+    x = np.random.default_rng(1).normal(size=(8, 3))
+    x[2, 1] = np.nan
+    first = cpd.log_likelihood(x)
+    calls = []
+    real = GMMCPD._compute_log_joint
+
+    def counting(self, rows, configs=None):
+        calls.append(len(rows))
+        return real(self, rows, configs)
+
+    monkeypatch.setattr(GMMCPD, "_compute_log_joint", counting)
+    np.testing.assert_array_equal(cpd.log_likelihood(x.copy()), first)  # NaN: still a hit
+    assert calls == []
+    x[0, 0] += 1.0
+    changed = cpd.log_likelihood(x)
+    assert calls == [8]
+    fresh = _model().cpds["O"]
+    np.testing.assert_allclose(changed, fresh.log_likelihood(x), rtol=1e-12)
+    assert not np.allclose(changed[0], first[0])
