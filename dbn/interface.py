@@ -75,6 +75,7 @@ from ._chain import (
 )
 from ._factored import FORMS, StepOperator
 from ._layout import indicator, layout_families
+from ._rows import row_extremes, row_min_positive
 from .errors import ParameterError, ZeroProbabilityError
 from .junction_tree import JunctionTree
 
@@ -478,7 +479,11 @@ class InterfaceEngine:
             if vals is None:
                 continue
             weight = self.dbn.weights.get(node, 1.0)
-            observed = valid & ~np.all(np.isnan(vals), axis=2)
+            if vals.size and not np.isnan(np.min(vals)):
+                # no NaN anywhere (np.min propagates it, in one fast pass): every frame
+                observed = valid
+            else:
+                observed = valid & ~np.all(np.isnan(vals), axis=2)
             cpd1 = self.dbn.cpd_at(node, 1)
             cpd0 = self.dbn.cpd_at(node, 0)
             if cpd0.parent_cards != cpd1.parent_cards:  # slice 0 has fewer parents
@@ -899,23 +904,31 @@ class InterfaceEngine:
         alpha = joint if same else np.zeros((T, B, chain.n_I))
         z = np.ones((T, B))
         a = None
-        add = np.add.reduce
         step = self.step_operator(mats, B)
         dense = step.dense
+        # per-step buffers and bound ufuncs: at (B, n_J) per step the numpy calls'
+        # overhead is most of the cost.  Row sums by a reduction, not a product with
+        # ones: a row's sum must not depend on the batch it is in (BLAS's may)
+        col = np.empty((B, 1))
+        matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
+        add = np.add.reduce
         for t, n in enumerate(batch.active_counts()):
-            out = joint[t, :n]  # written in place: the fewest numpy calls per step
+            out = joint[t] if n == B else joint[t, :n]  # in place: the fewest calls
+            e_t = e[t] if n == B else e[t, :n]
             if t:
+                prev = a if len(a) == n else a[:n]
                 if dense is not None:
-                    np.matmul(a[:n], dense, out=out)
+                    matmul(prev, dense, out=out)
                 else:
-                    step.forward(a[:n], out)
-                out *= e[t, :n]
+                    step.forward(prev, out)
+                multiply(out, e_t, out=out)
             else:
-                np.multiply(K0, e[0, :n], out=out)
-            z[t, :n] = total = add(out, axis=1)
+                multiply(K0, e_t, out=out)
+            total = add(out, axis=1, out=z[t] if n == B else z[t, :n])
             # a zero total (impossible evidence) divides a zero row by the smallest
             # subnormal (every positive total is at least that): it stays zero
-            np.divide(out, np.maximum(total, _TINY)[:, None], out=out)
+            c = col if n == B else col[:n]
+            divide(out, maximum(total[:, None], _TINY, out=c), out=out)
             a = out if same else chain.interface_of(out)
             if not same:
                 alpha[t, :n] = a
@@ -971,19 +984,29 @@ class InterfaceEngine:
         joint = alpha if fwd.joint is None else fwd.joint
         counts = batch.active_counts()
         norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
-        add = np.add.reduce
         expand = not chain.expand_is_identity
         # beta^ = 1 at (and beyond) a sequence's last frame: those rows are set as the
         # loop reaches them, the others written by it (no pass filling the whole array)
         betas = np.empty((T, B, chain.n_I))
         # per-step buffers: at one short row per step, allocations are part of the cost
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
+        col = np.empty((B, 1))
+        matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
+        add = np.add.reduce
+        kept = [v for v in beliefs if v not in chain.deferred]
+        # the parent scopes of the continuous nodes, whose posteriors EM reads
+        scopes = [(v,) for v in kept]
+        for node in self._posterior_arrays(batch, allocate=False) if stats else ():
+            scope = tuple(self.dbn.family_parents(node, 1))
+            if scope not in scopes:
+                scopes.append(scope)
         for t in range(T - 1, -1, -1):
             n = counts[t]
             if n < B or t == T - 1:  # rows of sequences that end at t or before
                 betas[t, n if t < T - 1 else 0 :] = 1.0
             b_t = betas[t, :n]
-            w = np.multiply(e[t, :n], chain.expand(b_t) if expand else b_t, out=w_buf[:n])
+            b_J = chain.expand(b_t) if expand else b_t
+            w = multiply(e[t, :n], b_J, out=w_buf[:n])
             if t == 0:
                 z[0, :n] = total = w @ K0
             elif later:
@@ -991,7 +1014,7 @@ class InterfaceEngine:
                 px_all[t - 1, :n] = np.einsum("ni,nxi->nx", alpha[t - 1, :n], bx)
                 nb = bx.sum(axis=1)  # D is inside DK
             elif dense_T is not None:
-                nb = np.matmul(w, dense_T, out=nb_buf[:n])
+                nb = matmul(w, dense_T, out=nb_buf[:n])
             else:
                 nb = step.backward(w, nb_buf[:n])
             if stats:
@@ -1005,33 +1028,54 @@ class InterfaceEngine:
             if t:
                 if counts[t - 1] > n:  # sequences whose last frame is t - 1
                     betas[t - 1, n : counts[t - 1]] = 1.0
-                norm[t, :n] = s = add(nb, axis=1)
+                s = add(nb, axis=1, out=norm[t, :n])
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
-                np.divide(nb, np.maximum(s, _TINY)[:, None], out=betas[t - 1, :n])
+                divide(nb, maximum(s[:, None], _TINY, out=col[:n]), out=betas[t - 1, :n])
         valid = batch.valid()
-        # gamma~ = joint beta^ (in beta's buffer when J is the interface), its totals
-        # and what the certificate needs of beta^, in one chunked pass
-        gamma, dot, top, low_beta = _posterior_rows(joint, betas, chain.j_to_i if expand else None)
-        # sum_J gamma~(J) = sum_I alpha^(I) beta^(I); and
+        # the certificate's reading of beta^: its largest and smallest positive entries
+        low_beta, top = row_min_positive(betas.reshape(T * B, -1), top=True)
+        with np.errstate(divide="ignore"):
+            low_beta = np.log(low_beta)
+        low_beta[np.isinf(low_beta)] = 0.0
+        low_beta, top = low_beta.reshape(T, B), top.reshape(T, B)
+        # gamma~ = alpha^(J) beta^(I(J)) over all frames (in beta's buffer when J is
+        # the interface), unnormalised: the marginals read of it, narrower, are
+        # divided by its totals sum_J gamma~(J) = sum_I alpha^(I) beta^(I) (a zero
+        # total, impossible evidence, divides zeros by the smallest subnormal: zeros)
+        if expand:
+            gamma = betas[..., chain.j_to_i]
+            gamma *= joint
+        else:
+            gamma = np.multiply(joint, betas, out=betas)
+        flat = gamma.reshape(T * B, -1)
+        dot = np.add.reduce(flat, axis=1).reshape(T, B)
+        div = np.maximum(dot, _TINY).reshape(T * B, 1)
+        nodes = [sc[0] for sc in scopes if len(sc) == 1]  # one product for them all
+        by_scope = {
+            (v,): m.reshape(T, B, -1) for v, m in chain.marginals(flat, nodes, divisor=div).items()
+        }
+        for sc in scopes:
+            if sc not in by_scope:
+                by_scope[sc] = np.divide(chain.scope_marginal(flat, sc), div).reshape(T, B, -1)
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
         dot = np.where(valid, dot, 1.0)
         z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
-        kept = [v for v in beliefs if v not in chain.deferred]
-        smoothed = self._chain_beliefs(mats, gamma, _interface(chain, gamma), kept)
-        flat = gamma.reshape(T * B, -1)
+        smoothed = {v: by_scope[(v,)] for v in kept}
         # one array per parent scope, shared by the nodes over it (read-only for them:
         # an HHMM's observations mostly share one scope, and the arrays are large)
-        posteriors, by_scope = {}, {}
+        posteriors = {}
         for node in self._posterior_arrays(batch, allocate=False) if stats else ():
-            scope = self.dbn.family_parents(node, 1)
-            if scope not in by_scope:
-                m = chain.scope_marginal(flat, scope)
-                by_scope[scope] = (m.copy() if m is flat else m).reshape(T, B, -1)
-            posteriors[node] = by_scope[scope]
+            scope = tuple(self.dbn.family_parents(node, 1))
+            m = by_scope[scope]
+            shared = len(scope) == 1 and scope[0] in kept  # also a belief returned
+            posteriors[node] = m.copy() if shared else m
         ends, rows = batch.lengths - 1, np.arange(B)
         last = np.zeros(chain.n_I)
         if later or (stats and chain.deferred):
-            g_last = chain.interface_of(gamma[ends, rows])  # (B, n_I)
+            # gamma at each sequence's last frame, where beta^ = 1: the forward's joint
+            j_last = joint[ends, rows]
+            j_last /= np.maximum(j_last.sum(axis=1), _TINY)[:, None]
+            g_last = chain.interface_of(j_last)  # (B, n_I)
             if stats:
                 last = weight @ g_last
             if later:
@@ -1336,35 +1380,30 @@ def _certified(alpha, log_z, filtered, log_flush, batch, lik_scale) -> ForwardRe
     return ForwardResult(alpha, log_c, filtered, ~certified, log_flush, log_error)
 
 
-def _interface(chain, a: np.ndarray) -> np.ndarray:
-    """(T, B, n_J) -> (T, B, n_I) through the chain's interface sums."""
-    T, B = a.shape[:2]
-    return chain.interface_of(a.reshape(T * B, -1)).reshape(T, B, -1)
-
-
 def _scale_rows(ll: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A likelihood factor from log-likelihoods ll (N, P): (exp(ll - peak) (N, P),
     peak (N,), smallest finite entry (N,)), peak the row's maximum (0 where no entry is
-    finite: nothing explains the row) and the smallest 0 where none is finite.  Chunk by
-    chunk (~1 MB): each chunk is read from memory once for all three."""
+    finite: nothing explains the row) and the smallest 0 where none is finite.  The
+    rows' extremes by :func:`dbn._rows.row_extremes` (short rows), the factor chunk by
+    chunk (~1 MB, read from memory once)."""
     N, P = ll.shape
+    peak, low = row_extremes(ll)
+    peak[~np.isfinite(peak)] = 0.0
+    low = _min_finite(ll, axes=(1,), m=low)
     scaled = np.empty((N, P))
-    peak, low = np.empty(N), np.empty(N)
     rows = max(1, _CHUNK_ENTRIES // max(P, 1))
     for start in range(0, N, rows):
-        part = ll[start : start + rows]
-        top = np.max(part, axis=1, out=peak[start : start + len(part)])
-        top[~np.isfinite(top)] = 0.0
-        low[start : start + len(part)] = _min_finite(part, axes=(1,))
-        out = np.subtract(part, top[:, None], out=scaled[start : start + len(part)])
+        part = slice(start, start + rows)
+        out = np.subtract(ll[part], peak[part, None], out=scaled[part])
         np.exp(out, out=out)
     return scaled, peak, low
 
 
-def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
+def _min_finite(a: np.ndarray, axes: tuple, m: np.ndarray | None = None) -> np.ndarray:
     """Smallest finite entry over ``axes`` (0 where there is none): the plain minimum
-    where it is finite (no -inf there), the masked one over the rest only."""
-    m = a.min(axis=axes)
+    (``m`` when the caller has it) where it is finite (no -inf there), the masked one
+    over the rest only."""
+    m = a.min(axis=axes) if m is None else m
     bad = ~np.isfinite(m)
     if bad.any():
         moved = np.moveaxis(a, axes, tuple(range(a.ndim - len(axes), a.ndim)))
@@ -1373,65 +1412,16 @@ def _min_finite(a: np.ndarray, axes: tuple) -> np.ndarray:
     return np.where(np.isfinite(m), m, 0.0)
 
 
-def _posterior_rows(joint: np.ndarray, betas: np.ndarray, j_to_i: np.ndarray | None):
-    """gamma = joint beta / (joint . beta) per frame, chunk by chunk (~1 MB in cache):
-    joint (T, B, n_J), betas (T, B, n_I) (read through ``j_to_i`` (n_J,) when J is not
-    the interface; else gamma takes betas' buffer).  Returns (gamma (T, B, n_J), the
-    totals joint . beta (T, B), max beta (T, B), log of beta's smallest positive entry
-    (T, B), 0 where none)."""
-    T, B, n = joint.shape
-    J = joint.reshape(T * B, n)
-    b = betas.reshape(T * B, -1)
-    g = b if j_to_i is None else np.empty((T * B, n))
-    dot, top = np.empty(T * B), np.empty(T * B)
-    low = np.empty(T * B, np.uint64)
-    rows = max(1, _CHUNK_ENTRIES // max(n, 1))
-    bits = np.empty((min(rows, T * B), b.shape[1]), np.uint64)
-    one = np.uint64(1)
-    for s in range(0, T * B, rows):
-        part = slice(s, s + rows)
-        bp = b[part]
-        k = len(bp)
-        np.maximum.reduce(bp, axis=1, out=top[part])
-        # the smallest positive entry as in _log_min_positive (bit patterns minus one)
-        np.minimum.reduce(np.subtract(bp.view(np.uint64), one, out=bits[:k]), axis=1, out=low[part])
-        gp = np.multiply(J[part], bp if j_to_i is None else bp[:, j_to_i], out=g[part])
-        d = np.add.reduce(gp, axis=1, out=dot[part])
-        # evidence impossible: gamma stays zero (0 / the smallest subnormal)
-        np.divide(gp, np.maximum(d, _TINY)[:, None], out=gp)
-    low += one
-    with np.errstate(divide="ignore"):
-        log_low = np.log(low.view(np.float64))
-    log_low[np.isinf(log_low)] = 0.0
-    shape = (T, B)
-    return g.reshape(T, B, n), dot.reshape(shape), top.reshape(shape), log_low.reshape(shape)
-
-
 def _log_min_positive(a: np.ndarray, axis: int, with_max: bool = False):
     """log of the smallest positive entry along the last axis (0 where there is none),
     for a >= 0 (no NaN, no -0.0); with ``with_max`` also the largest entry (the same
-    pass).  Non-negative floats order as their bit patterns do, and 0.0 is the pattern
-    0: one less wraps it to the largest, so an integer minimum of the patterns minus
-    one skips the zeros (no mask; an HHMM's beliefs are mostly zeros, where a masked
-    minimum costs five times as much), chunk by chunk through one small buffer."""
+    pass): :func:`dbn._rows.row_min_positive` (bit patterns, no mask: an HHMM's
+    beliefs are mostly zeros, where a masked minimum costs five times as much)."""
     if axis not in (-1, a.ndim - 1):
         raise ValueError("the smallest positive entry is taken along the last axis")
-    flat = a.reshape(-1, a.shape[-1])
-    bits = flat.view(np.uint64)
-    rows = max(1, _CHUNK_ENTRIES // max(a.shape[-1], 1))
-    buf = np.empty((min(rows, len(bits)), a.shape[-1]), np.uint64)
-    m = np.empty(len(bits), np.uint64)
-    top = np.empty(len(bits)) if with_max else None
-    one = np.uint64(1)
-    for start in range(0, len(bits), rows):
-        part = bits[start : start + rows]
-        tmp = np.subtract(part, one, out=buf[: len(part)])
-        np.min(tmp, axis=1, out=m[start : start + len(part)])
-        if with_max:  # the chunk is still in cache
-            np.max(flat[start : start + rows], axis=1, out=top[start : start + len(part)])
-    m += one
+    low, top = row_min_positive(a.reshape(-1, a.shape[-1]), top=with_max)
     with np.errstate(divide="ignore"):
-        out = np.log(m.view(np.float64))
+        out = np.log(low)
     out[np.isinf(out)] = 0.0
     out = out.reshape(a.shape[:-1])
     return (out, top.reshape(a.shape[:-1])) if with_max else out

@@ -55,6 +55,7 @@ __all__ = [
     "entry_factors",
     "modulated_cpds",
     "modulated_model",
+    "modulated_dbn",
 ]
 
 _KEYS = {"column", "states", "informs", "independent_of", "prior", "table", "description"}
@@ -342,3 +343,13 @@ def modulated_model(model, l: np.ndarray):
     top = model.structure.levels[0].name
     cpd, cpd0 = modulated_cpds(model, l)
     return model.with_cpds({top: cpd}, initial_cpds={top: cpd0})
+
+
+def modulated_dbn(model, l: np.ndarray):
+    """The compiled DBN (a ``dbn.DynamicBayesianNetwork``) of
+    :func:`modulated_model` alone, with the same arguments: what the online filter
+    runs, without the copy of the model's structure and features that is most of
+    that model's cost."""
+    top = model.structure.levels[0].name
+    cpd, cpd0 = modulated_cpds(model, l)
+    return model.dbn.with_cpds({top: cpd}, {top: cpd0})
