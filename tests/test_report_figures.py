@@ -217,14 +217,18 @@ def test_the_paper_s_dbn_drawing_is_readable(tmp_path, monkeypatch):
     members = " ".join(v["detail"] for k, v in boxes.items() if k.endswith("@1"))
     for name in model.observations:
         assert name in members
-    assert "given task, primitive" in boxes["O_1@1"]["label"]
+    # the object's motion given task and primitive, the hand's and the posture given
+    # the primitive: one box each
+    by_parents = {v["label"].split("given ")[-1]: k for k, v in boxes.items() if k.endswith("@1")}
+    assert sorted(by_parents) == ["primitive", "task, primitive"]
+    specific, shared = by_parents["task, primitive"], by_parents["primitive"]
     assert [c for _, c in layout.rows][:2] == [
         "d = 1: task\n(the paper's level 2)",
         "d = 2: primitive\n(the paper's level 1)",
     ]
     # one arc per parent into each box, in each slice
-    assert sorted(a for a, b in layout.intra if b == "O_1@1") == ["primitive@1", "task@1"]
-    assert [a for a, b in layout.intra if b == "O_2@1"] == ["primitive@1"]
+    assert sorted(a for a, b in layout.intra if b == specific) == ["primitive@1", "task@1"]
+    assert [a for a, b in layout.intra if b == shared] == ["primitive@1"]
 
     sizes = []
     save = Figure.savefig
