@@ -16,7 +16,7 @@ The settings come in two disjoint groups (DESIGN.md, "Evaluating across worlds")
 reported.  Both are drawn from the same ranges by different seeds; each has left
 and right hands at both resolutions.  Four of the ten tuning settings are drawn at
 the near end of the camera's ranges (0.70-0.76 m, 40-48 degrees), which the other
-six left uncovered.
+six left uncovered, and six more (tune11-16) at the corners the ten left thin.
 
 :func:`offset_errors` scores a tracked sequence against the truth after the best
 constant offsets (issue 15): a palm-centre convention is a constant offset in the
@@ -189,9 +189,45 @@ def _near_group(first: int, seed: int, n: int) -> tuple[RenderSetting, ...]:
     return tuple(out)
 
 
+#: The corners of the ranges the first ten tuning settings left thin (tune11-16): the
+#: DRINK task (the mug held before the fingers) which none drew, left hands behind a
+#: held object, 320 x 240 at the far end and at high elevation, 640 x 480 near and
+#: low, light and dark skin at the light's ends.  Each row fixes task, side, width,
+#: distance (m), elevation (deg), hand size, skin tone and light gain; the rest is
+#: drawn as for the other settings.
+_CORNERS = (
+    ("DRINK", "left", 640, 0.71, 41.0, 0.97, 0.9, 0.85),
+    ("POUR", "left", 320, 1.10, 64.0, 1.03, 0.1, 1.10),
+    ("DRINK", "right", 320, 0.72, 63.0, 1.04, 0.5, 0.95),
+    ("HNDOVR", "right", 320, 1.08, 41.0, 0.96, 1.0, 0.80),
+    ("SPRINKLE", "left", 640, 0.98, 65.0, 0.96, 0.3, 1.15),
+    ("DSHWSH", "left", 320, 0.86, 55.0, 1.04, 0.0, 1.15),
+)
+
+
+def _corner_group(first: int, seed: int) -> tuple[RenderSetting, ...]:
+    """Tuning settings ``tune<first>`` on at the ranges' corners (:data:`_CORNERS`)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k, (task, side, width, dist, elev, scale, skin, gain) in enumerate(_CORNERS):
+        s = _draw(f"tune{first + k}", "tuning", rng, width, side)
+        out.append(
+            replace(
+                s,
+                task=task,
+                distance=dist,
+                elevation=elev,
+                hand_scale=scale,
+                skin=skin,
+                lighting=replace(s.lighting, gain=gain),
+            )
+        )
+    return tuple(out)
+
+
 #: Settings on which the tracker may be tuned.
-TUNING_SETTINGS: tuple[RenderSetting, ...] = _group("tune", "tuning", 20261217, 6) + _near_group(
-    7, 1217, 4
+TUNING_SETTINGS: tuple[RenderSetting, ...] = (
+    _group("tune", "tuning", 20261217, 6) + _near_group(7, 1217, 4) + _corner_group(11, 1612)
 )
 #: Settings never used for a decision: the reported figures.
 REPORT_SETTINGS: tuple[RenderSetting, ...] = _group("report", "report", 71122026, 8)
