@@ -265,3 +265,42 @@ def test_size_search_keeps_the_size_of_several_tracked_frames():
     assert 0.95 <= scales[0] <= 1.05
     assert len(set(scales[:35])) == 1  # unchanged until the 36th frame completes the views
     assert 1.06 <= scales[-1] <= 1.15 and scales[-1] != scales[0]
+
+
+def _cut_view(o, traj_params, trk):
+    """``o`` seen by a camera whose image ends at the row through the palm's centre:
+    the blob reaches the bottom edge and the points below it are gone."""
+    from dataclasses import replace
+
+    centres, _ = trk.geometry.spheres(traj_params[None])
+    cam = TABLE.to_camera(centres[0])
+    cut = int(np.median(KINECT_QVGA.fy * cam[:, 1] / cam[:, 2] + KINECT_QVGA.cy))
+    intr = replace(KINECT_QVGA, height=cut)
+    pc = TABLE.to_camera(o.points)
+    keep = KINECT_QVGA.fy * pc[:, 1] / pc[:, 2] + KINECT_QVGA.cy < cut - 0.5
+    skin = o.skin[:cut]
+    assert skin[-1].sum() >= 3 and keep.sum() >= 40  # the edge runs through the hand
+    return type(o)(o.points[keep], o.depth[:cut], skin, o.occluder[:cut], intr, TABLE)
+
+
+def test_no_track_starts_from_a_blob_the_border_cuts(motion):
+    """A detection from a hand the image's edge cuts fits the whole model to the part
+    in view: it starts no track (the frame is lost and unconfirmed, the next frame
+    detects afresh, so a hand back in view is found); a lost track's last pose that explains such a frame is kept."""
+    traj, obs = motion
+    trk = HandTracker(HandGeometry(scale=1.06))
+    cut = _cut_view(obs[0], traj.hand[0], trk)
+    e = trk.update(cut)
+    assert e.lost and np.isnan(e.params).all() and trk.params is None
+    # the whole hand in view: the track starts (as test_initialises_without_known_pose)
+    assert trk.update(obs[0]).unconfirmed and trk.params is not None
+    # a track lost for a frame, recalled from its last pose on a cut frame
+    trk = HandTracker(HandGeometry(scale=1.06))
+    trk.reset(traj.hand[0])
+    assert not trk.update(obs[1]).lost
+    o = obs[2]
+    assert trk.update(
+        type(o)(o.points[:5], o.depth, o.skin & False, o.occluder, o.intr, TABLE)
+    ).lost
+    e = trk.update(_cut_view(obs[2], traj.hand[2], trk))
+    assert not e.unconfirmed and trk.params is not None

@@ -516,6 +516,10 @@ class HandTracker:
         # many frames (a fit dropped by the checks is often right, or nearly)
         self.recall_frames = 5
         self.recall_distance = 0.015  # metres (palm to palm)
+        # a detection (no recalled track) from a blob with this many pixels within
+        # ``border_margin`` pixels of the image's edge starts no track
+        self.border_margin = 2
+        self.border_pixels = 3
         self._last_good: np.ndarray | None = None
         self._lost_for = 0
         self._size_base: HandGeometry | None = None  # the geometry before any size fit
@@ -822,6 +826,14 @@ class HandTracker:
         sil = self._allowed(obs)
         redetected = self.params is None
         unconfirmed = False
+        recall = self._last_good is not None and self._lost_for <= self.recall_frames
+        if redetected and not recall and self._cut_by_border(obs):
+            # the image's border cuts the blob: part of the hand is out of view, and a
+            # detection fits the whole model to the part in view (tune13: the hand
+            # back from above the image fitted onto the wrist and forearm, 9-11 cm
+            # off for 24 frames, every check passed).  No track starts here
+            self._lose()
+            return HandEstimate(np.full(N_PARAMS, np.nan), True, np.inf, n)
         if redetected:
             params, cost = self._detect(obs, arm_direction, sil)
             # a pose found in this frame's segmentation alone has nothing to agree
@@ -830,11 +842,18 @@ class HandTracker:
             # to this frame, lands within ``recall_distance`` of it (the track
             # recovered); the refit is kept when it explains the frame better
             unconfirmed = True
-            if self._last_good is not None and self._lost_for <= self.recall_frames:
+            if recall:
                 p_r, c_r = self._lm(self._last_good, obs, 3 * self.iterations, sil)
                 if c_r < cost:
                     params, cost = p_r, c_r
                 unconfirmed = np.linalg.norm(params[:3] - p_r[:3]) > self.recall_distance
+            if unconfirmed and self._cut_by_border(obs):
+                # nor from a detection the recalled pose did not confirm
+                explained, outside = self._quality(params, obs, sil)
+                self._lose()
+                return HandEstimate(
+                    np.full(N_PARAMS, np.nan), True, float(cost), n, explained, outside, True, True
+                )
             if self.size_search and self._size_base is None:
                 # a provisional size from the first detection, on a narrow grid (its
                 # basin may be wrong); the views below choose the size to keep
@@ -907,6 +926,13 @@ class HandTracker:
             if best is None or cost < best[1]:
                 best = (p, cost)
         return best
+
+    def _cut_by_border(self, obs: HandObservation) -> bool:
+        """The hand's blob reaches the image's border: at least :attr:`border_pixels`
+        of its pixels lie within :attr:`border_margin` pixels of an edge."""
+        m, sk = self.border_margin, obs.skin
+        n = sk[:m].sum() + sk[-m:].sum() + sk[m:-m, :m].sum() + sk[m:-m, -m:].sum()
+        return bool(n >= self.border_pixels)
 
     def _quality(self, params: np.ndarray, obs: HandObservation, sil) -> tuple[float, float]:
         """(explained, outside) of :class:`HandEstimate` for a fit."""
