@@ -24,9 +24,11 @@ Prints, on one core:
   tracker does not share, left and right, varied camera, light and Kinect-like depth):
   one table per group, the tuning settings (used for the tracker's choices) and the
   report settings (never used for a decision), medians after the best constant
-  offsets, % lost, % reported > 30 mm off, frames per CPU second.
+  offsets, % lost (and, from the truth, % of frames whose palm centre is out of the
+  image), % reported > 30 mm off, frames per CPU second.
 
 Usage: python benchmarks/bench_tracking.py [--quick] [--settings-only] [--frames N]
+       [--group tuning|report|both] [--settings NAME,NAME,...]
 """
 
 from __future__ import annotations
@@ -350,7 +352,7 @@ def bench_tasks(width: int, max_frames: int | None) -> None:
         )
 
 
-def bench_settings(max_frames: int | None, groups=("tuning", "report")) -> None:
+def bench_settings(max_frames: int | None, groups=("tuning", "report"), names=None) -> None:
     import warnings
 
     from tracking.testbed import REPORT_SETTINGS, TUNING_SETTINGS, run_setting
@@ -366,11 +368,15 @@ def bench_settings(max_frames: int | None, groups=("tuning", "report")) -> None:
     print("  " + targets)
     header = (
         "  setting   task     hand  res  dist  elev  calib  frames  palm mm  palm deg  "
-        "finger deg  obj mm  obj deg  lost %  >30mm %  max mm  hand fps  obj fps"
+        "finger deg  obj mm  obj deg  lost %  (out %)  >30mm %  max mm  hand fps  obj fps"
     )
     for role, group in (("tuning", TUNING_SETTINGS), ("report", REPORT_SETTINGS)):
         if role not in groups:
             continue
+        if names is not None:
+            group = tuple(s for s in group if s.name in names)
+            if not group:
+                continue
         label = "used for tuning" if role == "tuning" else "never used for a decision"
         print(f" {role} settings ({label}): {', '.join(s.name for s in group)}")
         print(header)
@@ -386,7 +392,7 @@ def bench_settings(max_frames: int | None, groups=("tuning", "report")) -> None:
                 f"  {setting.distance:4.2f}  {setting.elevation:4.0f}  "
                 f"{'yes' if res.calibrated else 'NO':5s}  {res.frames:6d}  {row['palm_mm']:7.1f}"
                 f"  {row['palm_deg']:8.1f}  {row['finger_deg']:10.1f}  {row['object_mm']:6.1f}"
-                f"  {row['object_deg']:7.1f}  {row['lost'] * 100:6.1f}  {row['wrong'] * 100:7.1f}"
+                f"  {row['object_deg']:7.1f}  {row['lost'] * 100:6.1f}  {row['out_of_view'] * 100:7.1f}  {row['wrong'] * 100:7.1f}"
                 f"  {row['max_palm_mm']:6.0f}  {row['hand_fps']:8.1f}  {row['object_fps']:7.1f}",
                 flush=True,
             )
@@ -418,10 +424,25 @@ def main() -> None:
         default="both",
         help="which render settings the table covers (both)",
     )
+    ap.add_argument(
+        "--settings",
+        default=None,
+        help="comma-separated setting names: only these rows (to split the table over processes)",
+    )
     args = ap.parse_args()
     groups = ("tuning", "report") if args.group == "both" else (args.group,)
+    names = None
+    if args.settings is not None:
+        from tracking.testbed import SETTINGS
+
+        names = set(args.settings.split(","))
+        unknown = sorted(names - set(SETTINGS))
+        if unknown:
+            ap.error(
+                f"--settings: unknown setting(s) {', '.join(unknown)}; known: {', '.join(SETTINGS)}"
+            )
     if args.settings_only:
-        bench_settings(args.frames or (60 if args.quick else None), groups)
+        bench_settings(args.frames or (60 if args.quick else None), groups, names)
         return
     bench_chessboard()
     bench_small_boards()
@@ -434,7 +455,7 @@ def main() -> None:
     bench_hand(16 if args.quick else 40)
     if not args.no_tasks:
         bench_tasks(args.task_width, 60 if args.quick else None)
-    bench_settings(args.frames or (60 if args.quick else None), groups)
+    bench_settings(args.frames or (60 if args.quick else None), groups, names)
 
 
 if __name__ == "__main__":

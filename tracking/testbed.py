@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ._geom import matrix_to_quat, quat_to_matrix
-from .camera import KINECT, CameraPose
+from .camera import KINECT, CameraPose, project
 from .drawn_hand import DrawnHand
 from .hand_model import REPORTED_COLUMNS
 from .render import KinectSensor, Lighting, RenderedFrame, Renderer, default_camera
@@ -429,6 +429,9 @@ class SettingResult:
         Share of frames whose hand is marked lost (NaN).
     wrong : float
         Share of frames reported (not lost) more than 30 mm off (palm, after the offset).
+    out_of_view : float
+        Share of frames whose true palm centre projects outside the image (from the
+        truth, for reading ``lost``: such a hand is lost by right).
     """
 
     setting: RenderSetting
@@ -439,6 +442,7 @@ class SettingResult:
     object_fps: float
     lost: float
     wrong: float
+    out_of_view: float = 0.0
 
     def row(self) -> dict[str, float]:
         """The table row: medians over frames (fingers: over frames and joints)."""
@@ -451,6 +455,7 @@ class SettingResult:
             "object_deg": float(np.nanmedian(e["object_deg"])),
             "lost": self.lost,
             "wrong": self.wrong,
+            "out_of_view": self.out_of_view,
             "max_palm_mm": float(np.nanmax(e["palm_mm"]))
             if np.isfinite(e["palm_mm"]).any()
             else np.nan,
@@ -500,6 +505,9 @@ def run_setting(
     n = len(traj)
     total = trk.cpu["object"] + trk.cpu["hand"]
     lost = ~np.isfinite(hand[:, 0])
+    uv, z = project(setting.camera.to_camera(traj.hand[:, :3]), intr)
+    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.width)
+    inside &= (uv[:, 1] >= 0) & (uv[:, 1] < intr.height)
     return SettingResult(
         setting,
         n,
@@ -509,4 +517,5 @@ def run_setting(
         n / max(trk.cpu["object"], 1e-9),
         float(lost.mean()),
         float(np.mean(errors["palm_mm"][~lost] > 30.0) * (~lost).mean()) if (~lost).any() else 0.0,
+        float(1.0 - inside.mean()),
     )
