@@ -16,7 +16,7 @@ The settings come in two disjoint groups (DESIGN.md, "Evaluating across worlds")
 reported.  Both are drawn from the same ranges by different seeds; each has left
 and right hands at both resolutions.  Four of the ten tuning settings are drawn at
 the near end of the camera's ranges (0.70-0.76 m, 40-48 degrees), which the other
-six left uncovered.
+six left uncovered, and six more (tune11-16) at the corners the ten left thin.
 
 :func:`offset_errors` scores a tracked sequence against the truth after the best
 constant offsets (issue 15): a palm-centre convention is a constant offset in the
@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ._geom import matrix_to_quat, quat_to_matrix
-from .camera import KINECT, CameraPose
+from .camera import KINECT, CameraPose, project
 from .drawn_hand import DrawnHand
 from .hand_model import REPORTED_COLUMNS
 from .render import KinectSensor, Lighting, RenderedFrame, Renderer, default_camera
@@ -189,9 +189,45 @@ def _near_group(first: int, seed: int, n: int) -> tuple[RenderSetting, ...]:
     return tuple(out)
 
 
+#: The corners of the ranges the first ten tuning settings left thin (tune11-16): the
+#: DRINK task (the mug held before the fingers) which none drew, left hands behind a
+#: held object, 320 x 240 at the far end and at high elevation, 640 x 480 near and
+#: low, light and dark skin at the light's ends.  Each row fixes task, side, width,
+#: distance (m), elevation (deg), hand size, skin tone and light gain; the rest is
+#: drawn as for the other settings.
+_CORNERS = (
+    ("DRINK", "left", 640, 0.71, 41.0, 0.97, 0.9, 0.85),
+    ("POUR", "left", 320, 1.10, 64.0, 1.03, 0.1, 1.10),
+    ("DRINK", "right", 320, 0.72, 63.0, 1.04, 0.5, 0.95),
+    ("HNDOVR", "right", 320, 1.08, 41.0, 0.96, 1.0, 0.80),
+    ("SPRINKLE", "left", 640, 0.98, 65.0, 0.96, 0.3, 1.15),
+    ("DSHWSH", "left", 320, 0.86, 55.0, 1.04, 0.0, 1.15),
+)
+
+
+def _corner_group(first: int, seed: int) -> tuple[RenderSetting, ...]:
+    """Tuning settings ``tune<first>`` on at the ranges' corners (:data:`_CORNERS`)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k, (task, side, width, dist, elev, scale, skin, gain) in enumerate(_CORNERS):
+        s = _draw(f"tune{first + k}", "tuning", rng, width, side)
+        out.append(
+            replace(
+                s,
+                task=task,
+                distance=dist,
+                elevation=elev,
+                hand_scale=scale,
+                skin=skin,
+                lighting=replace(s.lighting, gain=gain),
+            )
+        )
+    return tuple(out)
+
+
 #: Settings on which the tracker may be tuned.
-TUNING_SETTINGS: tuple[RenderSetting, ...] = _group("tune", "tuning", 20261217, 6) + _near_group(
-    7, 1217, 4
+TUNING_SETTINGS: tuple[RenderSetting, ...] = (
+    _group("tune", "tuning", 20261217, 6) + _near_group(7, 1217, 4) + _corner_group(11, 1612)
 )
 #: Settings never used for a decision: the reported figures.
 REPORT_SETTINGS: tuple[RenderSetting, ...] = _group("report", "report", 71122026, 8)
@@ -393,6 +429,9 @@ class SettingResult:
         Share of frames whose hand is marked lost (NaN).
     wrong : float
         Share of frames reported (not lost) more than 30 mm off (palm, after the offset).
+    out_of_view : float
+        Share of frames whose true palm centre projects outside the image (from the
+        truth, for reading ``lost``: such a hand is lost by right).
     """
 
     setting: RenderSetting
@@ -403,6 +442,7 @@ class SettingResult:
     object_fps: float
     lost: float
     wrong: float
+    out_of_view: float = 0.0
 
     def row(self) -> dict[str, float]:
         """The table row: medians over frames (fingers: over frames and joints)."""
@@ -415,6 +455,7 @@ class SettingResult:
             "object_deg": float(np.nanmedian(e["object_deg"])),
             "lost": self.lost,
             "wrong": self.wrong,
+            "out_of_view": self.out_of_view,
             "max_palm_mm": float(np.nanmax(e["palm_mm"]))
             if np.isfinite(e["palm_mm"]).any()
             else np.nan,
@@ -464,6 +505,9 @@ def run_setting(
     n = len(traj)
     total = trk.cpu["object"] + trk.cpu["hand"]
     lost = ~np.isfinite(hand[:, 0])
+    uv, z = project(setting.camera.to_camera(traj.hand[:, :3]), intr)
+    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.width)
+    inside &= (uv[:, 1] >= 0) & (uv[:, 1] < intr.height)
     return SettingResult(
         setting,
         n,
@@ -473,4 +517,5 @@ def run_setting(
         n / max(trk.cpu["object"], 1e-9),
         float(lost.mean()),
         float(np.mean(errors["palm_mm"][~lost] > 30.0) * (~lost).mean()) if (~lost).any() else 0.0,
+        float(1.0 - inside.mean()),
     )
