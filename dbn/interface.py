@@ -1032,31 +1032,10 @@ class InterfaceEngine:
                 # evidence impossible: beta~ is zero (as is alpha), and stays so
                 divide(nb, maximum(s[:, None], _TINY, out=col[:n]), out=betas[t - 1, :n])
         valid = batch.valid()
-        # the certificate's reading of beta^: its largest and smallest positive entries
-        low_beta, top = row_min_positive(betas.reshape(T * B, -1), top=True)
+        low_beta, top, dot, by_scope = _chain_gamma(chain, joint, betas, scopes)
         with np.errstate(divide="ignore"):
             low_beta = np.log(low_beta)
         low_beta[np.isinf(low_beta)] = 0.0
-        low_beta, top = low_beta.reshape(T, B), top.reshape(T, B)
-        # gamma~ = alpha^(J) beta^(I(J)) over all frames (in beta's buffer when J is
-        # the interface), unnormalised: the marginals read of it, narrower, are
-        # divided by its totals sum_J gamma~(J) = sum_I alpha^(I) beta^(I) (a zero
-        # total, impossible evidence, divides zeros by the smallest subnormal: zeros)
-        if expand:
-            gamma = betas[..., chain.j_to_i]
-            gamma *= joint
-        else:
-            gamma = np.multiply(joint, betas, out=betas)
-        flat = gamma.reshape(T * B, -1)
-        dot = np.add.reduce(flat, axis=1).reshape(T, B)
-        div = np.maximum(dot, _TINY).reshape(T * B, 1)
-        nodes = [sc[0] for sc in scopes if len(sc) == 1]  # one product for them all
-        by_scope = {
-            (v,): m.reshape(T, B, -1) for v, m in chain.marginals(flat, nodes, divisor=div).items()
-        }
-        for sc in scopes:
-            if sc not in by_scope:
-                by_scope[sc] = np.divide(chain.scope_marginal(flat, sc), div).reshape(T, B, -1)
         # z^b_t = alpha^_{t-1} . beta~_{t-1} = norm_t (alpha^_{t-1} . beta^_{t-1})
         dot = np.where(valid, dot, 1.0)
         z[1:] = np.where(valid[1:], norm[1:] * dot[:-1], 1.0)
@@ -1364,6 +1343,64 @@ class TreeStepper:
             if j > first:
                 log_beta = cal.belief(sl.I_prev, exclude=(sl.alpha_index,))
         return out[::-1]
+
+
+def _chain_gamma(chain, joint, betas, scopes):
+    """The reads of the smoothed beliefs after the chain's backward loop, in one pass
+    over the frames a chunk of rows at a time (each chunk read from memory once and
+    worked on in cache, where separate passes over all frames read every array
+    several times; at 190 states that was about a tenth of smoothing).
+
+    ``joint`` (T, B, n_J) is the forward's normalised alpha^ over the slice states,
+    ``betas`` (T, B, n_I) the normalised beta^ (overwritten: gamma~ is formed in its
+    buffer when J is the interface).  gamma~(J) = alpha^(J) beta^(I(J)) is
+    unnormalised; the marginals read of it, narrower, are divided by its totals
+    sum_J gamma~(J) = alpha^ . beta^ (a zero total, impossible evidence, divides
+    zeros by the smallest subnormal: zeros).
+
+    Returns (min positive beta^ (T, B) (0 where none), max beta^ (T, B), alpha^ .
+    beta^ (T, B), {scope: (T, B, P) marginals}) for every parent scope in ``scopes``:
+    the certificate's reading of beta^ (see :class:`BackwardTotals`) and the
+    smoothed beliefs.  A lone scope whose marginal is gamma itself (an HMM's state)
+    is divided in place and returned as betas' buffer (no copy)."""
+    T, B, n_I = betas.shape
+    N, n_J = T * B, chain.n_J
+    flat_b, flat_j = betas.reshape(N, n_I), joint.reshape(N, n_J)
+    expand = not chain.expand_is_identity
+    nodes = [sc[0] for sc in scopes if len(sc) == 1]  # one product for them all
+    others = [sc for sc in scopes if len(sc) > 1]
+    in_place = not expand and not others and len(nodes) == 1
+    in_place = in_place and chain._group((nodes[0],)).identity
+    low, top, dot = np.empty(N), np.empty(N), np.empty(N)
+    rows = max(1, _CHUNK_ENTRIES // max(n_J, 1))
+    out: dict = {}
+    if not in_place:
+        for sc in scopes:
+            size = int(np.prod([chain.cards[v] for v in sc], dtype=np.int64))
+            out[sc] = np.empty((N, size))
+        buf = np.empty((min(rows, N), n_J)) if expand else None
+    for s in range(0, N, rows):
+        e = min(s + rows, N)
+        lb, tp = row_min_positive(flat_b[s:e], top=True)
+        low[s:e], top[s:e] = lb, tp
+        if expand:
+            g = np.take(flat_b[s:e], chain.j_to_i, axis=1, out=buf[: e - s])
+            g *= flat_j[s:e]
+        else:
+            g = np.multiply(flat_j[s:e], flat_b[s:e], out=flat_b[s:e])
+        d = np.add.reduce(g, axis=1, out=dot[s:e])
+        div = np.maximum(d, _TINY)[:, None]
+        if in_place:
+            np.divide(g, div, out=g)
+            continue
+        for v, m in chain.marginals(g, nodes, divisor=div).items():
+            out[(v,)][s:e] = m
+        for sc in others:
+            np.divide(chain.scope_marginal(g, sc), div, out=out[sc][s:e])
+    if in_place:
+        out[(nodes[0],)] = betas
+    by_scope = {sc: m.reshape(T, B, -1) for sc, m in out.items()}
+    return low.reshape(T, B), top.reshape(T, B), dot.reshape(T, B), by_scope
 
 
 def _certified(alpha, log_z, filtered, log_flush, batch, lik_scale) -> ForwardResult:
