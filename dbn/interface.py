@@ -1420,18 +1420,21 @@ def _certified(alpha, log_z, filtered, log_flush, batch, lik_scale) -> ForwardRe
 def _scale_rows(ll: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A likelihood factor from log-likelihoods ll (N, P): (exp(ll - peak) (N, P),
     peak (N,), smallest finite entry (N,)), peak the row's maximum (0 where no entry is
-    finite: nothing explains the row) and the smallest 0 where none is finite.  The
-    rows' extremes by :func:`dbn._rows.row_extremes` (short rows), the factor chunk by
-    chunk (~1 MB, read from memory once)."""
+    finite: nothing explains the row) and the smallest 0 where none is finite.  One
+    pass a chunk of rows (~1 MB) at a time: the chunk's extremes
+    (:func:`dbn._rows.row_extremes`, short rows) and its factor are taken while it is
+    in cache (ll read from memory once, not once per reduction)."""
     N, P = ll.shape
-    peak, low = row_extremes(ll)
-    peak[~np.isfinite(peak)] = 0.0
-    low = _min_finite(ll, axes=(1,), m=low)
     scaled = np.empty((N, P))
+    peak, low = np.empty(N), np.empty(N)
     rows = max(1, _CHUNK_ENTRIES // max(P, 1))
     for start in range(0, N, rows):
         part = slice(start, start + rows)
-        out = np.subtract(ll[part], peak[part, None], out=scaled[part])
+        src = ll[part]
+        hi, lo = row_extremes(src)
+        hi[~np.isfinite(hi)] = 0.0
+        peak[part], low[part] = hi, _min_finite(src, axes=(1,), m=lo)
+        out = np.subtract(src, hi[:, None], out=scaled[part])
         np.exp(out, out=out)
     return scaled, peak, low
 
