@@ -545,14 +545,16 @@ class Chain:
         """(n, n_J) normalised -> (n, card) marginal of a node of ``slice_vars``."""
         return self._group((node,)).sum(a)
 
-    def marginals(self, a: np.ndarray, nodes, divisor: np.ndarray | None = None) -> dict:
+    def marginals(self, a: np.ndarray, nodes, divisor: np.ndarray | None = None, out=None) -> dict:
         """{node: (n, card)} marginals of (n, n_J) normalised beliefs for several nodes
         of ``slice_vars``: over a full grid of states one reshaped sum each, else one
         product with their stacked 0/1 matrices (one pass over a, which is large:
         every frame of a batch).  With ``divisor`` (n, 1) the beliefs are a's rows divided
-        by it (a unnormalised: the marginals, narrower than a, are divided)."""
+        by it (a unnormalised: the marginals, narrower than a, are divided).  ``out``
+        (n, sum of the cards), used when the product is taken (:meth:`stacks`), receives
+        it: the marginals are then its columns, in the order of ``nodes``."""
         nodes = tuple(nodes)
-        if len(nodes) < 2 or all(self._group((v,)).grid is not None for v in nodes):
+        if not self.stacks(nodes):
             if divisor is None:
                 return {v: self.marginal(a, v) for v in nodes}
             return {v: np.divide(self.marginal(a, v), divisor) for v in nodes}
@@ -565,10 +567,14 @@ class Chain:
                 G[np.arange(self.n_J), start + self._codes[v]] = 1.0
             self._groups[key] = (G, at)
         G, at = self._groups[key]
-        m = a @ G
+        m = np.matmul(a, G, out=out)
         if divisor is not None:
             m /= divisor
         return {v: m[:, at[k] : at[k + 1]] for k, v in enumerate(nodes)}
+
+    def stacks(self, nodes) -> bool:
+        """Whether :meth:`marginals` takes ``nodes``' marginals as one product."""
+        return len(nodes) >= 2 and any(self._group((v,)).grid is None for v in nodes)
 
     def deferred_marginals(self, a_I: np.ndarray, D: np.ndarray, nodes) -> dict:
         """Marginals {node: (n, card)} of deferred ``nodes`` at a frame whose interface

@@ -1374,8 +1374,14 @@ def _chain_gamma(chain, joint, betas, scopes):
     low, top, dot = np.empty(N), np.empty(N), np.empty(N)
     rows = max(1, _CHUNK_ENTRIES // max(n_J, 1))
     out: dict = {}
+    # several nodes' marginals as one product: its rows written in place, a chunk at a
+    # time (the marginals are its columns)
+    stacked = not in_place and chain.stacks(nodes)
+    if stacked:
+        at = np.cumsum([0, *(chain.cards[v] for v in nodes)]).tolist()
+        M = np.empty((N, at[-1]))
     if not in_place:
-        for sc in scopes:
+        for sc in scopes if not stacked else others:
             size = int(np.prod([chain.cards[v] for v in sc], dtype=np.int64))
             out[sc] = np.empty((N, size))
         buf = np.empty((min(rows, N), n_J)) if expand else None
@@ -1393,12 +1399,17 @@ def _chain_gamma(chain, joint, betas, scopes):
         if in_place:
             np.divide(g, div, out=g)
             continue
-        for v, m in chain.marginals(g, nodes, divisor=div).items():
-            out[(v,)][s:e] = m
+        if stacked:
+            chain.marginals(g, nodes, divisor=div, out=M[s:e])
+        else:
+            for v, m in chain.marginals(g, nodes, divisor=div).items():
+                out[(v,)][s:e] = m
         for sc in others:
             np.divide(chain.scope_marginal(g, sc), div, out=out[sc][s:e])
     if in_place:
         out[(nodes[0],)] = betas
+    if stacked:
+        out.update({(v,): M[:, at[k] : at[k + 1]] for k, v in enumerate(nodes)})
     by_scope = {sc: m.reshape(T, B, -1) for sc, m in out.items()}
     return low.reshape(T, B), top.reshape(T, B), dot.reshape(T, B), by_scope
 
