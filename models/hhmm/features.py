@@ -133,6 +133,17 @@ def quaternion_hemisphere(q: np.ndarray) -> np.ndarray:
     return q
 
 
+def _rotation_terms(q: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(w, x, y, z, s) of quaternions (T, 4), s = 2 / |q|^2: the rotation matrix's
+    entries are quadratic in q times s (so q need not be unit; NaN rows give NaN)."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q.T
+    n2 = np.einsum("ij,ij->i", q, q)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = 2.0 / n2
+    return w, x, y, z, s
+
+
 def quaternion_up(q: np.ndarray) -> np.ndarray:
     """The world's up axis in the body frame: the third row of the rotation matrix.
 
@@ -152,11 +163,7 @@ def quaternion_up(q: np.ndarray) -> np.ndarray:
     ndarray, shape (T, 3)
         ``(R[2, 0], R[2, 1], R[2, 2])`` of the rotation R of each q.
     """
-    q = np.asarray(q, dtype=float)
-    w, x, y, z = q.T
-    n2 = np.einsum("ij,ij->i", q, q)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = 2.0 / n2
+    w, x, y, z, s = _rotation_terms(q)
     return np.column_stack([s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)])
 
 
@@ -190,11 +197,7 @@ def quaternion_lean(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
     -------
     ndarray, shape (T, 1)
     """
-    q = np.asarray(q, dtype=float)
-    w, x, y, z = q.T
-    n2 = np.einsum("ij,ij->i", q, q)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = 2.0 / n2
+    w, x, y, z, s = _rotation_terms(q)
     zx, zy = s * (x * z + w * y), s * (y * z - w * x)
     return (zx * axis[:, 0] + zy * axis[:, 1])[:, None]
 
@@ -910,6 +913,7 @@ class _Causal:
         self.origin: np.ndarray | None = None
         self.last_q: np.ndarray | None = None
         self.flip = 1.0
+        self.axis: np.ndarray | None = None
 
     def apply(self, f: ObservationFeatures, x: np.ndarray) -> np.ndarray:
         """Node ``f``'s values x (after relative_to) with the origin subtracted and the
@@ -926,6 +930,16 @@ class _Causal:
             x = x * self.flip
             self.last_q = x
         return x
+
+    def facing(self, f: ObservationFeatures, frame: Mapping[str, Any]) -> np.ndarray:
+        """Node ``f``'s ``facing`` axis for this frame, shape (1, 2): the first frame's
+        in which both points are observed, kept from then on (NaN before), as
+        :func:`facing_axis` offline."""
+        if self.axis is None:
+            a, b = (_frame_values(frame, cols)[None] for cols in f.facing)
+            found = facing_axis(a, b)[0]
+            self.axis = None if np.isnan(found).any() else found
+        return (self.axis if self.axis is not None else np.full(2, np.nan))[None]
 
 
 class _Batched:
@@ -948,7 +962,7 @@ class _Batched:
         self.fps = fps
         columns: list[str] = []
         for f in features:
-            for c in (*f.columns, *(f.relative_to or ())):
+            for c in f.input_columns:
                 if c not in columns:
                     columns.append(c)
         self.columns = columns
@@ -1092,8 +1106,6 @@ class OnlineFeatures:
         self._reach = {n: f.window(fps)[0] for n, f in pipeline.features.items()}
         self._history: dict[str, list[np.ndarray]] = {n: [] for n in pipeline.features}
         self._causal = {n: _Causal() for n in pipeline.features}
-        # the facing axis (transform: lean), fixed at the first frame it is defined
-        self._axis: dict[str, np.ndarray | None] = {n: None for n in pipeline.features}
         # the running extremes (derive: least / most) of the frames the window dropped
         self._before: dict[str, dict[str, np.ndarray]] = {n: {} for n in pipeline.features}
         # per frame not yet returned: the evidence that needs no look-ahead (given
@@ -1156,14 +1168,9 @@ class OnlineFeatures:
         x = _frame_values(frame, f.columns)
         if f.relative_to is not None:
             x = x - _frame_values(frame, f.relative_to)
-        x = self._causal[name].apply(f, x)
-        axis = None
-        if f.facing is not None:
-            if self._axis[name] is None:
-                a, b = (_frame_values(frame, cols)[None] for cols in f.facing)
-                found = facing_axis(a, b)[0]
-                self._axis[name] = None if np.isnan(found).any() else found
-            axis = (self._axis[name] if self._axis[name] is not None else np.full(2, np.nan))[None]
+        causal = self._causal[name]
+        x = causal.apply(f, x)
+        axis = causal.facing(f, frame) if f.facing is not None else None
         self._append(name, f._per_frame(x[None], axis)[0])
 
     def _append(self, name: str, base: np.ndarray) -> None:
