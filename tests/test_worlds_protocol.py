@@ -118,6 +118,26 @@ def test_json_records_the_world_sets_and_parameters(tmp_path, monkeypatch, capsy
     assert "report worlds: 11, 13" in printed
 
 
+def test_top_chooses_whether_the_task_labels_reach_em(tmp_path, monkeypatch, capsys):
+    """By default the HHMM trains on both levels' labels (the worlds' data carry them);
+    ``--top unsupervised`` hides the task level as the paper does, and the JSON says
+    which was used."""
+    seen = []
+
+    def spy(world, *a, top=wp.TOP):
+        seen.append(top)
+        return _stub(world, *a)
+
+    monkeypatch.setattr(wp, "evaluate_world", spy)
+    out = tmp_path / "r.json"
+    assert wp.main(["--dev", "1", "--out", str(out)]) == 0
+    assert seen == ["supervised"] and json.loads(out.read_text())["top"] == "supervised"
+    assert "task and primitive labels given in training" in capsys.readouterr().out
+    assert wp.main(["--dev", "1", "--top", "unsupervised", "--out", str(out)]) == 0
+    assert seen[-1] == "unsupervised" and json.loads(out.read_text())["top"] == "unsupervised"
+    assert "task level hidden in training" in capsys.readouterr().out
+
+
 def test_a_failed_world_is_named_and_left_out_of_the_summary(monkeypatch, capsys):
     def half(world, *a):
         r = _stub(world, *a)

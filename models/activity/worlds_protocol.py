@@ -1,13 +1,16 @@
 """The cross-world protocol: the shipped recogniser and both baselines, world by world.
 
     python -m models.activity.worlds_protocol --dev 1-5 --report 11-20 [--jobs 2] [--out results.json] [--live]
+        [--top supervised|unsupervised]
 
 Seeds of one world share its grammars, habits, sensor and frame rate, so a choice
 tuned on one seed and measured on another was tuned on the world it is measured on
 (DESIGN.md, "Evaluating across worlds").  This script therefore works with whole
 worlds (:mod:`tracking.worlds`): every world's dataset (8 tasks x 8 repetitions) is
-simulated in memory; the spec (``specs/activity.yaml`` as shipped, the task level
-hidden in training as in the paper, the CLI's EM iterations) and the two baselines
+simulated in memory; the spec (``specs/activity.yaml`` as shipped, trained with
+every level's labels the world's data carry, ``--top supervised``; ``--top
+unsupervised`` hides the task level from EM as the paper does; the CLI's EM
+iterations) and the two baselines
 (:mod:`models.activity.baselines`) are trained on repetitions 1-4 of every task and
 tested on 5-8; a table per world and the mean and worst over the report worlds are
 printed.
@@ -61,6 +64,13 @@ __all__ = [
 #: EM iterations of ``hhmm train`` (models.cli.common.EM_ITERATIONS, not imported so
 #: that this script does not pull in the command line)
 EM_ITERATIONS = 10
+#: the task labels of the training split given to EM (``supervised``) or hidden from it
+#: (``unsupervised``, the paper).  Every world's dataset labels both levels, as the
+#: baselines use them (the per-task HMMs train on each task's sequences), and with the
+#: task hidden EM lets tasks whose grammars coincide absorb each other's training
+#: sequences: dev worlds 1-16, task mean / worst 0.965 / 0.833 hidden, 0.974 / 0.883
+#: given (world 13, whose pours and drinks share every primitive, 0.833 -> 0.993).
+TOP = "supervised"
 #: repetitions per task of a world's dataset (train on the first half, test on the rest)
 REPS = 8
 #: the figures of a world, in table order: (key, method label, accuracy attribute)
@@ -188,12 +198,16 @@ def evaluate_world(
     seed: int = 0,
     keep: bool = False,
     live: bool = False,
+    top: str = TOP,
 ) -> dict[str, Any]:
     """Simulate world ``world_id``, train on the first half of the repetitions of every
-    task, test on the rest: the HHMM (top level hidden) and both baselines.
+    task, test on the rest: the HHMM and both baselines.
 
     Parameters
     ----------
+    top : {'supervised', 'unsupervised'}
+        The HHMM's training: the task labels given to EM, or hidden (the paper's
+        semi-supervised EM; :class:`~models.activity.recognizer.Recognizer`).
     keep : bool
         Also return the test sequences (``test``), the HHMM's per-frame predictions
         (``predictions``) and the evaluations (``evaluations``), which are not JSON.
@@ -233,7 +247,7 @@ def evaluate_world(
         warnings.simplefilter("always", dbn.cpds.DegenerateEMWarning)
         try:
             t = time.perf_counter()
-            rec = Recognizer(copy.deepcopy(spec), top="unsupervised")
+            rec = Recognizer(copy.deepcopy(spec), top=top)
             rec.fit(train, max_iter=max_iter, seed=seed)
             out["seconds"]["hhmm_fit"] = time.perf_counter() - t
             out["em_iterations"] = len(rec.model.history_) - 1
@@ -369,15 +383,21 @@ def _progress(msg: str) -> None:
     print(f"[worlds_protocol {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
 
+_TRAINING = {
+    "supervised": "task and primitive labels given in training",
+    "unsupervised": "task level hidden in training",
+}
+
+
 def _run(args: tuple) -> dict[str, Any]:
-    world, spec, reps, max_iter, seed, live = args
+    world, spec, reps, max_iter, seed, live, top = args
     _progress(f"world {world}: simulating and training (pid {os.getpid()})")
     start = time.perf_counter()
+    options = {"live": True} if live else {}
+    if top != TOP:
+        options["top"] = top
     try:
-        if live:
-            r = evaluate_world(world, spec, reps, max_iter, seed, live=True)
-        else:
-            r = evaluate_world(world, spec, reps, max_iter, seed)
+        r = evaluate_world(world, spec, reps, max_iter, seed, **options)
     except Exception as exc:  # a bug, not bad data: still name it, keep the other worlds
         from tracking.worlds import draw_world
 
@@ -431,6 +451,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="worlds evaluated in parallel (1)")
     parser.add_argument("--out", help="JSON results file")
     parser.add_argument(
+        "--top",
+        choices=("supervised", "unsupervised"),
+        default=TOP,
+        help=f"the HHMM's task labels given to EM or hidden from it as in the paper ({TOP})",
+    )
+    parser.add_argument(
         "--live",
         action="store_true",
         help="also the HHMM's live table on the test split (filtered, lag 0.25 / 0.5 / 1 s "
@@ -459,7 +485,7 @@ def main(argv: list[str] | None = None) -> int:
         f"EM {args.max_iter} iterations; {args.jobs} job(s)"
     )
     start = time.perf_counter()
-    jobs = [(w, spec, args.reps, args.max_iter, args.seed, args.live) for w in worlds]
+    jobs = [(w, spec, args.reps, args.max_iter, args.seed, args.live, args.top) for w in worlds]
     if args.jobs > 1:
         with cf.ProcessPoolExecutor(min(args.jobs, len(jobs))) as pool:
             results = list(pool.map(_run, jobs))
@@ -468,14 +494,14 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - start
     by_id = {r["world"]: r for r in results}
     print(
-        f"cross-world protocol: {args.spec}, task level hidden in training, EM "
+        f"cross-world protocol: {args.spec}, {_TRAINING[args.top]}, EM "
         f"{args.max_iter} iterations; per world 8 tasks x {args.reps} repetitions, train on "
         f"repetitions 1-{args.reps // 2}, test on {args.reps // 2 + 1}-{args.reps}"
     )
     print(f"development worlds: {_ids(dev)}\nreport worlds: {_ids(report)}\n")
     record: dict[str, Any] = {
         "spec": args.spec,
-        "top": "unsupervised",
+        "top": args.top,
         "max_iter": args.max_iter,
         "reps": args.reps,
         "train_repetitions": list(range(1, args.reps // 2 + 1)),
