@@ -380,11 +380,16 @@ observations:
 # task the sequence performs (models.hhmm.sequence_obs: an exact h-transform of the top
 # level), with P(object | task) learned from one count per training sequence; an
 # unseen task/object pair (a HANDOVER of the BOX) costs a bounded factor.  Entered in
-# every frame it multiplied its evidence by the sequence length (DESIGN.md).
+# every frame it multiplied its evidence by the sequence length (DESIGN.md).  The
+# pseudo-count 0.1 (an unseen pair costs ln(4.1 / 0.1) = 3.7 nats against a pair seen
+# in all 4 training sequences): with 0.5 (ln 9 = 2.2 nats) a salt shaker turned over was
+# read as a dishwasher's mug (dev worlds 1-16, task labels given in training: task
+# 0.974 / 0.883 with 0.5, 0.976 / 0.883 with 0.1, primitive 0.919 / 0.887 and 0.918 /
+# 0.885; on dev 1-8 with the task hidden, the two were identical).
 sequence_observations:
   object_class:
     column: object
     states: [MUG, BOTTLE, HAMMER, SPRAY_BOTTLE, SALT_SHAKER, BOX]
     informs: task
     independent_of: [APPRH, RETRT]
-    prior: 0.5          # Dirichlet pseudo-count per (task, object) entry
+    prior: 0.1          # Dirichlet pseudo-count per (task, object) entry
