@@ -75,7 +75,7 @@ TOP = "supervised"
 REPS = 8
 #: the figures of a world, in table order: (key, method label, accuracy attribute)
 FIGURES = (
-    ("hhmm", "HHMM (task level hidden)", ("task", "primitive")),
+    ("hhmm", "HHMM", ("task", "primitive")),  # the training (--top) is in the header
     ("gmm", "frame-wise GMM per primitive", ("primitive",)),
     ("hmm", "one flat HMM per task", ("task",)),
 )
