@@ -108,6 +108,36 @@ _TINY = 5e-324
 _CHUNK_ENTRIES = 1 << 17
 
 
+#: work buffers larger than this (bytes) are not kept between calls (:class:`_Scratch`)
+_SCRATCH_BYTES = 64 << 20
+
+
+class _Scratch:
+    """Work buffers an engine keeps between its calls, by name: the passes' large
+    arrays that no result refers to (the forward's alphas inside smoothing, the
+    backward's betas).  A fresh array of a few MB is a fresh mapping from the system
+    (glibc returns large blocks), and its first write faults in every page: some 2,500
+    faults per smoothing call of 40 x 300 frames over 56 states, about a tenth of its
+    time.  A kept buffer is mapped once.
+
+    The contents are whatever the last call left (``np.empty``'s contract).  An
+    engine is not to be run from two threads at once (nor is the rest of it)."""
+
+    def __init__(self) -> None:
+        self._bufs: dict[str, np.ndarray] = {}
+
+    def get(self, name: str, shape: tuple) -> np.ndarray:
+        """An uninitialised float array of ``shape``, the same memory as the last call's
+        ``name`` when it was as large (a fresh one above :data:`_SCRATCH_BYTES`)."""
+        size = int(np.prod(shape, dtype=np.int64))
+        if 8 * size > _SCRATCH_BYTES:
+            return np.empty(shape)
+        buf = self._bufs.get(name)
+        if buf is None or buf.size < size:
+            buf = self._bufs[name] = np.empty(size)
+        return buf[:size].reshape(shape)
+
+
 def prev_name(node: str) -> str:
     """Name of a node's copy in the previous slice inside the 1.5-slice network."""
     return f"{node}[t-1]"
@@ -384,6 +414,7 @@ class InterfaceEngine:
         #: how the chain's step is applied: "auto" (the cost model of
         #: :class:`dbn._factored.StepOperator`), "dense" or "factored" (tests run all)
         self.step_form = "auto"
+        self._scratch = _Scratch()
         chain = self._chain_for(True) if path != "tree" and Chain.eligible(self) else None
         if path == "chain" and chain is None:
             raise ParameterError("this network cannot be flattened into a chain (see dbn._chain)")
@@ -761,10 +792,12 @@ class InterfaceEngine:
                 res.filtered[v][:T, rows] = filtered[v]
         return res
 
-    def _scaled_forward(self, batch, inputs, beliefs=()) -> ForwardResult:
-        """The scaled pass with its error bound (see the module docstring)."""
+    def _scaled_forward(self, batch, inputs, beliefs=(), scratch=False) -> ForwardResult:
+        """The scaled pass with its error bound (see the module docstring); with
+        ``scratch`` the chain's alphas are in the engine's work buffers (the caller reads
+        them before its next call and hands them to no one)."""
         if inputs.chain is not None:
-            return self._chain_forward(batch, inputs, beliefs)
+            return self._chain_forward(batch, inputs, beliefs, scratch)
         T, B = batch.T, batch.B
         alpha = np.zeros((T, B, *self.I_shape))
         log_z = np.zeros((T, B))
@@ -859,7 +892,7 @@ class InterfaceEngine:
         bound, or disagreement of log P(y) across time steps) recomputed in the log
         domain.  Returns a :class:`SmoothResult`."""
         inputs = self.inputs(batch)
-        fwd = self._scaled_forward(batch, inputs)
+        fwd = self._scaled_forward(batch, inputs, scratch=True)
         # the certificate of smoothing is the agreement of log P(y) through every step
         # (see the module docstring); the forward bound alone is too loose for it
         dead = ~np.isfinite(fwd.log_c).all(axis=0)
@@ -889,7 +922,7 @@ class InterfaceEngine:
         return SmoothResult(log_lik, smoothed, counts, posteriors)
 
     # -------------------------------------------------------------- the chain
-    def _chain_forward(self, batch, inputs, beliefs) -> ForwardResult:
+    def _chain_forward(self, batch, inputs, beliefs, scratch=False) -> ForwardResult:
         """The scaled pass over the flattened chain (see :mod:`dbn._chain`); ``alpha``
         is over the chain's reachable interface states (T, B, n_I), ``joint`` over its
         reachable slice states (T, B, n_J) when they differ.  The loop over time does
@@ -900,19 +933,29 @@ class InterfaceEngine:
         T, B = batch.T, batch.B
         e = chain.frame_factors(inputs, batch, log=False)
         same = chain.n_J == chain.n_I  # J is the interface: one array serves both
-        joint = np.zeros((T, B, chain.n_J))
-        alpha = joint if same else np.zeros((T, B, chain.n_I))
+        counts = batch.active_counts()
+        if scratch:  # the rows of ended sequences zeroed here, the others all written
+            joint = self._scratch.get("joint", (T, B, chain.n_J))
+            alpha = joint if same else self._scratch.get("alpha", (T, B, chain.n_I))
+            for arr in {id(joint): joint, id(alpha): alpha}.values():
+                for t in np.flatnonzero(np.asarray(counts) < B):
+                    arr[t, counts[t] :] = 0.0
+        else:
+            joint = np.zeros((T, B, chain.n_J))
+            alpha = joint if same else np.zeros((T, B, chain.n_I))
         z = np.ones((T, B))
         a = None
         step = self.step_operator(mats, B)
         dense = step.dense
         # per-step buffers and bound ufuncs: at (B, n_J) per step the numpy calls'
-        # overhead is most of the cost.  Row sums by a reduction, not a product with
-        # ones: a row's sum must not depend on the batch it is in (BLAS's may)
+        # overhead is most of the cost (np.dot: the same BLAS product as np.matmul for
+        # C-contiguous 2-D operands, with a microsecond less of dispatch).  Row sums by
+        # a reduction, not a product with ones: a row's sum must not depend on the
+        # batch it is in (BLAS's may)
         col = np.empty((B, 1))
-        matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
+        matmul, multiply, divide, maximum = np.dot, np.multiply, np.divide, np.maximum
         add = np.add.reduce
-        for t, n in enumerate(batch.active_counts()):
+        for t, n in enumerate(counts):
             out = joint[t] if n == B else joint[t, :n]  # in place: the fewest calls
             e_t = e[t] if n == B else e[t, :n]
             if t:
@@ -985,13 +1028,10 @@ class InterfaceEngine:
         counts = batch.active_counts()
         norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
         expand = not chain.expand_is_identity
-        # beta^ = 1 at (and beyond) a sequence's last frame: those rows are set as the
-        # loop reaches them, the others written by it (no pass filling the whole array)
-        betas = np.empty((T, B, chain.n_I))
         # per-step buffers: at one short row per step, allocations are part of the cost
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
         col = np.empty((B, 1))
-        matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
+        matmul, multiply, divide, maximum = np.dot, np.multiply, np.divide, np.maximum
         add = np.add.reduce
         kept = [v for v in beliefs if v not in chain.deferred]
         # the parent scopes of the continuous nodes, whose posteriors EM reads
@@ -1000,7 +1040,24 @@ class InterfaceEngine:
             scope = tuple(self.dbn.family_parents(node, 1))
             if scope not in scopes:
                 scopes.append(scope)
-        for t in range(T - 1, -1, -1):
+        # beta^ = 1 at (and beyond) a sequence's last frame: those rows are set as the
+        # loop reaches them, the others written by it (no pass filling the whole array)
+        if _gamma_in_place(chain, scopes):
+            betas = np.empty((T, B, chain.n_I))  # becomes the smoothed beliefs
+        else:
+            betas = self._scratch.get("betas", (T, B, chain.n_I))
+        # the common case (every sequence as long as the batch, nothing summed inside
+        # the loop, the dense product): the same steps without the slicing
+        tight = counts[-1] == B and not stats and not later and dense_T is not None
+        if tight and not expand:
+            betas[T - 1] = 1.0
+            for t in range(T - 1, 0, -1):
+                multiply(e[t], betas[t], out=w_buf)
+                matmul(w_buf, dense_T, out=nb_buf)
+                s = add(nb_buf, axis=1, out=norm[t])
+                divide(nb_buf, maximum(s[:, None], _TINY, out=col), out=betas[t - 1])
+            z[0] = multiply(e[0], betas[0], out=w_buf) @ K0
+        for t in range(T - 1, -1, -1) if not (tight and not expand) else ():
             n = counts[t]
             if n < B or t == T - 1:  # rows of sequences that end at t or before
                 betas[t, n if t < T - 1 else 0 :] = 1.0
@@ -1369,8 +1426,7 @@ def _chain_gamma(chain, joint, betas, scopes):
     expand = not chain.expand_is_identity
     nodes = [sc[0] for sc in scopes if len(sc) == 1]  # one product for them all
     others = [sc for sc in scopes if len(sc) > 1]
-    in_place = not expand and not others and len(nodes) == 1
-    in_place = in_place and chain._group((nodes[0],)).identity
+    in_place = _gamma_in_place(chain, scopes)
     low, top, dot = np.empty(N), np.empty(N), np.empty(N)
     rows = max(1, _CHUNK_ENTRIES // max(n_J, 1))
     out: dict = {}
@@ -1412,6 +1468,14 @@ def _chain_gamma(chain, joint, betas, scopes):
         out.update({(v,): M[:, at[k] : at[k + 1]] for k, v in enumerate(nodes)})
     by_scope = {sc: m.reshape(T, B, -1) for sc, m in out.items()}
     return low.reshape(T, B), top.reshape(T, B), dot.reshape(T, B), by_scope
+
+
+def _gamma_in_place(chain, scopes) -> bool:
+    """Whether :func:`_chain_gamma` returns the betas' buffer as the one marginal asked
+    for (a lone scope whose marginal is gamma itself: an HMM's state)."""
+    if not chain.expand_is_identity or len(scopes) != 1 or len(scopes[0]) != 1:
+        return False
+    return chain._group(scopes[0]).identity
 
 
 def _certified(alpha, log_z, filtered, log_flush, batch, lik_scale) -> ForwardResult:
