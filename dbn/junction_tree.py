@@ -165,6 +165,11 @@ class Calibration:
         """
         return self.tree._belief(self, tuple(variables), frozenset(exclude))
 
+    def node_beliefs(self, nodes: Sequence[str]) -> list[np.ndarray]:
+        """Normalised marginals (B, card) of single ``nodes``, as :meth:`belief` gives
+        them one at a time (see :meth:`JunctionTree.node_beliefs`)."""
+        return self.tree.node_beliefs(self, tuple(nodes))
+
 
 @dataclass(frozen=True)
 class LogCalibration:
@@ -447,9 +452,11 @@ class JunctionTree:
         messages: dict = {}
         log_total = np.zeros(batch)  # sum of the upward normalisers, then log Z
         for key, plan, upward in steps:
-            msg, log_norm = _normalise(plan(factors, messages, batch))
             if upward:
+                msg, log_norm = _normalise(plan(factors, messages, batch))
                 log_total += log_norm
+            else:  # the downward messages' scales are not part of log Z
+                msg = _scaled(plan(factors, messages, batch))
             messages[key] = msg
         if log_z:
             total = root(factors, messages, batch)
@@ -467,6 +474,40 @@ class JunctionTree:
             plan = self._plan(refs, variables)
             self._belief_plans[key] = plan
         return _normalise(plan(cal.factors, cal.messages, len(cal.log_z)))[0]
+
+    def node_beliefs(self, cal: Calibration, nodes: tuple) -> list[np.ndarray]:
+        """The normalised marginals (B, card) of single ``nodes`` after a full pass.
+
+        The plan is compiled once per pattern of present factors and node list (one
+        lookup per call, not one per node): the nodes are grouped by the smallest
+        clique holding each, one contraction per clique gives the joint of its nodes,
+        and each node's marginal is a sum over that joint's other axes (a clique's
+        product is formed once, not once per node)."""
+        present = tuple(f is not None for f in cal.factors)
+        key = ("nodes", present, nodes, frozenset(cal.messages))
+        program = self._belief_plans.get(key)
+        if program is None:
+            groups: dict = {}
+            for v in nodes:
+                groups.setdefault(self.clique_of((v,)), []).append(v)
+            program = []
+            for clique, vs in groups.items():
+                refs = self._refs(clique, present, cal.messages)
+                target = tuple(vs)
+                sums = [
+                    tuple(j for j in range(1, len(vs) + 1) if j != i + 1) for i in range(len(vs))
+                ]
+                program.append((self._plan(refs, target), [nodes.index(v) for v in vs], sums))
+            self._belief_plans[key] = program
+        batch = len(cal.log_z)
+        out: list = [None] * len(nodes)
+        for plan, at, sums in program:
+            joint = plan(cal.factors, cal.messages, batch)
+            for k, axes in zip(at, sums, strict=True):
+                m = joint.sum(axis=axes) if axes else joint
+                total = m.sum(axis=1, keepdims=True)
+                out[k] = m / (total + (total == 0))
+        return out
 
     # -------------------------------------------------------------- log domain
     def calibrate_log(
@@ -693,6 +734,15 @@ def _normalise(msg: np.ndarray, reduce=np.add.reduce) -> tuple[np.ndarray, np.nd
     scaled = msg / safe.reshape((-1,) + (1,) * (msg.ndim - 1))
     with np.errstate(divide="ignore"):
         return scaled, np.log(total)
+
+
+def _scaled(msg: np.ndarray) -> np.ndarray:
+    """``msg`` with each batch row scaled to total 1 (:func:`_normalise` without the
+    log scales)."""
+    if msg.ndim == 1:
+        return np.ones_like(msg)
+    total = np.add.reduce(msg.reshape(len(msg), -1), axis=1)
+    return msg / (total + (total == 0)).reshape((-1,) + (1,) * (msg.ndim - 1))
 
 
 def _logsumexp(a: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:

@@ -349,7 +349,8 @@ class BayesianNetwork:
         evidence = data.evidence
         single = isinstance(evidence, Mapping) or evidence is None
         cal, _, _, n = self._calibrate(evidence, soft)
-        out = {node: cal.belief((node,)) for node in self.layout.table_of}
+        nodes = tuple(self.layout.table_of)
+        out = dict(zip(nodes, cal.node_beliefs(nodes), strict=True))
         if single:
             result = {k: v[0] for k, v in out.items()}
         else:
