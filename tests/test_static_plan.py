@@ -27,4 +27,3 @@ def test_node_beliefs_equal_one_at_a_time_and_the_plan_is_reused():
     plans = len(bn.tree._belief_plans)
     bn.marginals([{"HRBP": "NORMAL", "CO": "NORMAL"}, {}])  # same pattern: no new plan
     assert len(bn.tree._belief_plans) == plans
-
