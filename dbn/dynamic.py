@@ -11,7 +11,6 @@ interface algorithm of :mod:`dbn.interface`.
 from __future__ import annotations
 
 import copy
-import os
 from collections import deque
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
@@ -19,9 +18,9 @@ from typing import Any, NamedTuple
 import networkx as nx
 import numpy as np
 
+from ._base import NetworkBase
 from ._frames import SequenceInput
 from .cpds import CPD
-from .em import run_em
 from .errors import EvidenceError, ParameterError, SpecError
 from .interface import InterfaceEngine, encode_batch
 from .variables import Variable
@@ -37,7 +36,7 @@ class StatsKey(NamedTuple):
     node: str
 
 
-class DynamicBayesianNetwork:
+class DynamicBayesianNetwork(NetworkBase):
     """A two-slice temporal Bayesian network.
 
     Parameters
@@ -64,20 +63,8 @@ class DynamicBayesianNetwork:
         name: str | None = None,
         spec_extra: Mapping | None = None,
     ):
-        self.variables = {v.name: v for v in variables}
-        self.parents = {n: tuple(parents.get(n, ())) for n in self.variables}
+        self._set_nodes(variables, parents, name, spec_extra, extra_parents=previous)
         self.previous = {n: tuple(previous.get(n, ())) for n in self.variables}
-        self.name = name
-        self._spec_extra = dict(spec_extra or {})
-        self._decls = None
-        for n in self.variables:
-            for p in (*self.parents[n], *self.previous[n]):
-                if p not in self.variables:
-                    raise ParameterError(f"parent '{p}' of '{n}' is not a node")
-                if not self.variables[p].discrete:
-                    raise ParameterError(
-                        f"parent '{p}' of '{n}' is continuous; parents must be discrete"
-                    )
         graph = nx.DiGraph()
         graph.add_nodes_from(self.variables)
         graph.add_edges_from((p, n) for n in self.variables for p in self.parents[n])
@@ -133,26 +120,12 @@ class DynamicBayesianNetwork:
         return self.previous[node] + self.parents[node]
 
     def _check(self, node: str, cpd: CPD | None, part: int) -> CPD | None:
-        if cpd is None:
-            return None
-        var = self.variables[node]
         pa = (
             self.family_parents(node, part)
             if (part == 1 or self.previous[node])
             else self.parents[node]
         )
-        cards = tuple(self.variables[p].card for p in pa)
-        which = "initial" if part == 0 else "cpd"
-        if tuple(cpd.parent_cards) != cards:
-            raise ParameterError(
-                f"{which} of '{node}' has parent cardinalities {list(cpd.parent_cards)}, expected "
-                f"{list(cards)} for parents {list(pa)}"
-            )
-        if cpd.discrete != var.discrete:
-            raise ParameterError(f"{which} of '{node}' does not match the node's type")
-        if var.discrete and cpd.card != var.card:
-            raise ParameterError(f"{which} of '{node}' has {cpd.card} states, the node {var.card}")
-        return cpd
+        return self._check_family(node, cpd, pa, "initial" if part == 0 else "cpd")
 
     def with_cpds(
         self,
@@ -312,21 +285,19 @@ class DynamicBayesianNetwork:
                     "only nodes with previous-slice parents take 'initial' (the cpd serves slice 0)",
                     source,
                 )
-        try:
-            model = cls(
+        model = cls._from_parts(
+            lambda: cls(
                 [d.var for d in decls.values()],
                 {n: d.parents for n, d in decls.items()},
                 {n: d.previous for n, d in decls.items()},
                 cpds,
                 initial,
                 name=spec.get("name"),
-                spec_extra={k: v for k, v in spec.items() if k not in ("kind", "nodes", "name")},
-            )
-        except SpecError:
-            raise
-        except ParameterError as exc:
-            raise SpecError("nodes", str(exc), source) from None
-        model._decls = decls
+                spec_extra=cls._extra_keys(spec),
+            ),
+            decls,
+            source,
+        )
         for n, d in decls.items():
             if "weight" in d.extra:
                 w = d.extra["weight"]
@@ -341,16 +312,10 @@ class DynamicBayesianNetwork:
                 model.weights[n] = float(w)
         return model
 
-    def to_spec(self) -> dict[str, Any]:
-        """The network as a ``kind: dbn`` spec dict including current parameters.
-
-        Returns
-        -------
-        dict
-            Plain data that :meth:`from_spec` rebuilds this network from (emission
-            weights included).
-        """
-        from .spec import model_spec, node_spec
+    def _node_specs(self) -> dict:
+        """The ``nodes`` of :meth:`to_spec` (emission weights and initial CPDs
+        included)."""
+        from .spec import node_spec
 
         nodes = {}
         for n in self.order:
@@ -365,19 +330,7 @@ class DynamicBayesianNetwork:
                 self.previous[n],
                 self.initial_cpds.get(n) if self.previous[n] else None,
             )
-        return model_spec(self.kind, self.name, self._spec_extra, nodes)
-
-    def save(self, path: str | os.PathLike) -> None:
-        """Write a safe model file (``.npz`` + JSON header, no pickle).
-
-        Parameters
-        ----------
-        path : str or path-like
-            As in :meth:`BayesianNetwork.save`.
-        """
-        from .modelfile import save_model
-
-        save_model(self, path)
+        return nodes
 
     # -------------------------------------------------------------- batches
     @staticmethod
@@ -682,21 +635,12 @@ class DynamicBayesianNetwork:
             node in batch.codes and np.all(batch.codes[node][valid] >= 0)
             for node in self.hidden_nodes
         ) and not any(c is not None and c.has_latent for c in self.cpds.values())
-        if complete:  # fully observed: one M-step is the closed-form maximum likelihood
-            max_iter = min(max_iter, 1)
         best = None
         for _ in range(max(1, restarts if uninitialised else 1)):
             start = (dict(self.cpds), dict(self.initial_cpds))
             if uninitialised:
                 self._initialise(batch, rng)
-            monotone = all(
-                c.em_monotone
-                for c in (*self.cpds.values(), *self.initial_cpds.values())
-                if c is not None
-            )
-            monitor = run_em(
-                self, chunks, max_iter, tol, n_jobs, executor, progress, "EM", monotone
-            )
+            monitor = self._run_em(chunks, complete, max_iter, tol, n_jobs, executor, progress)
             if best is None or monitor.history[-1] > best[0]:
                 best = (
                     monitor.history[-1],
@@ -708,18 +652,17 @@ class DynamicBayesianNetwork:
         _, self.cpds, self.initial_cpds, self.history_ = best
         return self
 
+    def _all_cpds(self):
+        return (*self.cpds.values(), *self.initial_cpds.values())
+
     def _initialise(self, batch, rng) -> None:
-        from .spec import NodeDecl, initial_cpd
+        from .spec import initial_cpd
 
         for part, store in ((1, self.cpds), (0, self.initial_cpds)):
             for node in list(store):
                 if store[node] is not None:
                     continue
-                decl = (
-                    self._decls[node]
-                    if self._decls
-                    else NodeDecl(self.variables[node], list(self.parents[node]))
-                )
+                decl = self._decl(node)
                 pa = self.family_parents(node, part)
                 cards = [self.variables[p].card for p in pa]
                 values = None
@@ -728,9 +671,6 @@ class DynamicBayesianNetwork:
                     v = v[~np.all(np.isnan(v), axis=1)]
                     values = v if len(v) else None
                 store[node] = initial_cpd(decl, list(pa), cards, rng, values)
-
-    def _spec_for_workers(self) -> dict:
-        return self.to_spec()
 
     def _e_step(self, sequences) -> tuple[dict, float]:
         """Expected sufficient statistics of every CPD over a list of sequences."""

@@ -482,7 +482,21 @@ class JunctionTree:
         lookup per call, not one per node): the nodes are grouped by the smallest
         clique holding each, one contraction per clique gives the joint of its nodes,
         and each node's marginal is a sum over that joint's other axes (a clique's
-        product is formed once, not once per node)."""
+        product is formed once, not once per node).
+
+        Parameters
+        ----------
+        cal : Calibration
+            A full pass (:meth:`calibrate` with ``full=True``).
+        nodes : tuple of str
+            Single variables of the tree.
+
+        Returns
+        -------
+        list of ndarray, shape (B, card)
+            The marginals in the order of ``nodes``, each row summing to 1 (a zero
+            row, impossible evidence, stays zero).
+        """
         present = tuple(f is not None for f in cal.factors)
         key = ("nodes", present, nodes, frozenset(cal.messages))
         program = self._belief_plans.get(key)

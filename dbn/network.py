@@ -8,25 +8,23 @@ Every query is computed for a whole batch of records at once.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 import networkx as nx
 import numpy as np
 
+from ._base import NetworkBase
 from ._frames import StaticInput
 from ._layout import FamilyLayout, indicator, layout_families, scaled_likelihood
 from .cpds import CPD
-from .em import run_em
-from .errors import EvidenceError, ParameterError, SpecError, ZeroProbabilityError
+from .errors import EvidenceError, ParameterError, ZeroProbabilityError
 from .junction_tree import JunctionTree
 from .variables import Variable, check_names, encode_column
 
 __all__ = ["BayesianNetwork", "FamilyLayout"]
 
 
-class BayesianNetwork:
+class BayesianNetwork(NetworkBase):
     """A static Bayesian network of discrete and continuous (leaf) nodes.
 
     Parameters
@@ -55,22 +53,10 @@ class BayesianNetwork:
         name: str | None = None,
         spec_extra: Mapping | None = None,
     ):
-        self.variables = {v.name: v for v in variables}
-        self.parents = {n: tuple(parents.get(n, ())) for n in self.variables}
-        self.name = name
-        self._spec_extra = dict(spec_extra or {})
-        self._decls = None
+        self._set_nodes(variables, parents, name, spec_extra)
         self.graph = nx.DiGraph()
         self.graph.add_nodes_from(self.variables)
-        for child, pa in self.parents.items():
-            for p in pa:
-                if p not in self.variables:
-                    raise ParameterError(f"parent '{p}' of '{child}' is not a node")
-                if not self.variables[p].discrete:
-                    raise ParameterError(
-                        f"parent '{p}' of '{child}' is continuous; parents must be discrete"
-                    )
-                self.graph.add_edge(p, child)
+        self.graph.add_edges_from((p, n) for n, pa in self.parents.items() for p in pa)
         if not nx.is_directed_acyclic_graph(self.graph):
             cycle = nx.find_cycle(self.graph)
             raise ParameterError(
@@ -84,24 +70,15 @@ class BayesianNetwork:
 
     # -------------------------------------------------------------- construction
     def _check_cpd(self, node: str, cpd: CPD | None) -> CPD | None:
-        if cpd is None:
-            return None
+        cpd = self._check_family(node, cpd, self.parents[node], "CPD")
         var = self.variables[node]
-        cards = tuple(self.variables[p].card for p in self.parents[node])
-        if tuple(cpd.parent_cards) != cards:
-            raise ParameterError(
-                f"CPD of '{node}' has parent cardinalities {list(cpd.parent_cards)}, expected "
-                f"{list(cards)} for parents {list(self.parents[node])}"
-            )
-        if cpd.discrete != var.discrete:
-            raise ParameterError(
-                f"CPD of '{node}' is {'discrete' if cpd.discrete else 'continuous'} but the node is not"
-            )
-        if var.discrete and cpd.card != var.card:
-            raise ParameterError(f"CPD of '{node}' has {cpd.card} states, the node {var.card}")
-        if not var.discrete and getattr(cpd, "dim", var.dim) != var.dim:
+        if cpd is not None and not var.discrete and getattr(cpd, "dim", var.dim) != var.dim:
             raise ParameterError(f"CPD of '{node}' has dimension {cpd.dim}, the node {var.dim}")
         return cpd
+
+    @staticmethod
+    def _type_mismatch(which: str, node: str, cpd: CPD) -> str:
+        return f"{which} of '{node}' is {'discrete' if cpd.discrete else 'continuous'} but the node is not"
 
     def _compile(self) -> None:
         discrete = [n for n in self.order if self.variables[n].discrete]
@@ -146,27 +123,17 @@ class BayesianNetwork:
         for n, d in decls.items():
             cards = [decls[p].var.card for p in d.parents]
             cpds[n] = build_cpd(d, d.parents, cards, d.cpd, f"nodes.{n}.cpd", source)
-        try:
-            bn = cls(variables, parents, cpds, name=spec.get("name"), spec_extra=_extra_keys(spec))
-        except ParameterError as exc:
-            if isinstance(exc, SpecError):
-                raise
-            raise SpecError("nodes", str(exc), source) from None
-        bn._decls = decls
-        return bn
+        extra = cls._extra_keys(spec)
+        return cls._from_parts(
+            lambda: cls(variables, parents, cpds, name=spec.get("name"), spec_extra=extra),
+            decls,
+            source,
+        )
 
-    def to_spec(self) -> dict[str, Any]:
-        """The network as a spec dict (plain data; includes learned parameters).
+    def _node_specs(self) -> dict:
+        from .spec import node_spec
 
-        Returns
-        -------
-        dict
-            A ``kind: bayesian_network`` spec that :meth:`from_spec` rebuilds this
-            network from (nodes in topological order; CPDs None are left out).
-        """
-        from .spec import model_spec, node_spec
-
-        nodes = {
+        return {
             n: node_spec(
                 self.variables[n],
                 self.parents[n],
@@ -175,19 +142,6 @@ class BayesianNetwork:
             )
             for n in self.order
         }
-        return model_spec(self.kind, self.name, self._spec_extra, nodes)
-
-    def save(self, path: str | os.PathLike) -> None:
-        """Write a safe model file (``.npz`` + JSON header, no pickle).
-
-        Parameters
-        ----------
-        path : str or path-like
-            The file to write (read back with :func:`dbn.load_model`).
-        """
-        from .modelfile import save_model
-
-        save_model(self, path)
 
     # -------------------------------------------------------------- evidence
     def _encode_records(self, records: Sequence[Mapping]) -> tuple[dict[str, np.ndarray], int]:
@@ -553,21 +507,17 @@ class BayesianNetwork:
         complete = all(
             k in cols and np.all(cols[k] >= 0) for k in self.variables if self.variables[k].discrete
         ) and not any(c.has_latent for c in self.cpds.values())
-        if complete:
-            max_iter = min(max_iter, 1)  # the likelihood surface is concave per CPD: one M-step
-        monotone = all(c.em_monotone for c in self.cpds.values() if c is not None)
-        monitor = run_em(self, chunks, max_iter, tol, n_jobs, executor, progress, "EM", monotone)
+        monitor = self._run_em(chunks, complete, max_iter, tol, n_jobs, executor, progress)
         self.history_ = monitor.history
         return self
 
-    def _initialise(self, node, values, rng) -> None:
-        from .spec import NodeDecl, initial_cpd
+    def _all_cpds(self):
+        return self.cpds.values()
 
-        decl = (
-            self._decls[node]
-            if self._decls
-            else NodeDecl(self.variables[node], list(self.parents[node]))
-        )
+    def _initialise(self, node, values, rng) -> None:
+        from .spec import initial_cpd
+
+        decl = self._decl(node)
         cards = [self.variables[p].card for p in self.parents[node]]
         if values is not None and not self.variables[node].discrete:
             values = values[~np.all(np.isnan(values), axis=1)]
@@ -578,9 +528,6 @@ class BayesianNetwork:
             rng,
             values if values is not None and len(values) else None,
         )
-
-    def _spec_for_workers(self) -> dict:
-        return self.to_spec()
 
     def _e_step(self, chunks) -> tuple[dict, float]:
         """Expected sufficient statistics of every CPD over ``chunks`` (encoded columns)."""
@@ -619,7 +566,3 @@ class BayesianNetwork:
         return (
             f"BayesianNetwork({len(self.variables)} nodes{', ' + self.name if self.name else ''})"
         )
-
-
-def _extra_keys(spec: Mapping) -> dict:
-    return {k: v for k, v in spec.items() if k not in ("kind", "nodes", "name")}

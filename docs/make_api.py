@@ -99,7 +99,12 @@ def public_entries() -> list[Entry]:
         out.append(Entry(name, obj, "class"))
         if issubclass(obj, BaseException):
             continue
-        for attr, raw in vars(obj).items():
+        members = dict(vars(obj))
+        for base in obj.__mro__[1:]:  # the networks' shared base's public methods
+            if base.__module__ == "dbn._base":
+                for attr, raw in vars(base).items():
+                    members.setdefault(attr, raw)
+        for attr, raw in members.items():
             if attr.startswith("_"):
                 continue
             if isinstance(raw, property):
