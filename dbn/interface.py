@@ -59,7 +59,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -106,6 +106,22 @@ _TINY = 5e-324
 #: entries per chunk of the passes over every frame that run chunk by chunk
 #: (:func:`_log_min_positive`, :func:`_scale_rows`): about 1 MB, in cache
 _CHUNK_ENTRIES = 1 << 17
+
+
+class _Factor(NamedTuple):
+    """A likelihood factor of :meth:`InterfaceEngine.likelihoods` being formed: the
+    node it is kept under and its log-likelihoods (T, B, P)."""
+
+    node: str
+    ll: np.ndarray
+
+
+class _Part(NamedTuple):
+    """The frames ``mask`` (T, B) a node's ``cpd`` evaluates (slice 0's, or the
+    others')."""
+
+    mask: np.ndarray
+    cpd: Any
 
 
 #: work buffers larger than this (bytes) are not kept between calls (:class:`_Scratch`)
@@ -531,11 +547,11 @@ class InterfaceEngine:
                 observed = observed.copy()
                 observed[0] = False
             if cpd0 is cpd1:  # one CPD for every slice: one evaluation over all frames
-                parts = ((observed, cpd1),)
+                parts = (_Part(observed, cpd1),)
             else:
                 first, later = observed.copy(), observed.copy()
                 first[1:], later[0] = False, False
-                parts = ((first, cpd0), (later, cpd1))
+                parts = (_Part(first, cpd0), _Part(later, cpd1))
             scope = self.dbn.family_parents(node, 1)
             P = cpd1.n_parent_configs
             reached = None
@@ -552,14 +568,14 @@ class InterfaceEngine:
                 ll = np.zeros((T, B, P))
                 alone.append((node, ll))
             elif scope in groups:
-                ll = groups[scope][1]
-            elif len(parts) == 1 and not subsets and parts[0][0].all() and parts[0][0].size:
+                ll = groups[scope].ll
+            elif len(parts) == 1 and not subsets and parts[0].mask.all() and parts[0].mask.size:
                 # the first node over this scope, every frame observed: its own
                 # evaluation becomes the group's array (no zeros to add it into)
                 ll = None
             else:
                 ll = np.zeros((T, B, P))
-                groups[scope] = (node, ll)
+                groups[scope] = _Factor(node, ll)
             flat = None if ll is None else ll.reshape(T * B, P)
             if reached is not None and node not in log0:
                 reached_of.setdefault(scope, reached)
@@ -585,7 +601,7 @@ class InterfaceEngine:
                         own = ll_rows
                     else:
                         own = np.array(ll_rows, dtype=float)
-                    groups[scope] = (node, own.reshape(T, B, P))
+                    groups[scope] = _Factor(node, own.reshape(T, B, P))
                     continue
                 if weight != 1.0:  # a new array: a CPD may hand out one it keeps
                     ll_rows = weight * ll_rows
@@ -594,7 +610,7 @@ class InterfaceEngine:
                 else:
                     flat[np.flatnonzero(mask.reshape(-1))] += ll_rows
         for scope, reached in reached_of.items():  # never read by the chain: -inf (bounds)
-            flat = groups[scope][1].reshape(T * B, -1)
+            flat = groups[scope].ll.reshape(T * B, -1)
             if scope in compact:
                 flat[:, reached] += compact[scope]
             cols = np.ones(flat.shape[1], bool)
@@ -620,14 +636,14 @@ class InterfaceEngine:
             if not bigger:
                 continue
             big = max(bigger, key=len)
-            _, ll = groups.pop(small)
+            ll = groups.pop(small).ll
             T, B = ll.shape[:2]
             src = ll.reshape((T, B) + tuple(cards[v] for v in small))
             # the small scope's axes in the big scope's order, size 1 on the others
             order = sorted(range(len(small)), key=lambda i: big.index(small[i]))
             src = src.transpose((0, 1) + tuple(2 + i for i in order))
             shape = (T, B) + tuple(cards[v] if v in small else 1 for v in big)
-            target = groups[big][1].reshape((T, B) + tuple(cards[v] for v in big))
+            target = groups[big].ll.reshape((T, B) + tuple(cards[v] for v in big))
             target += src.reshape(shape)
 
     def inputs(self, batch: EncodedBatch) -> StepInputs:
