@@ -545,26 +545,32 @@ class Chain:
         """(n, n_J) normalised -> (n, card) marginal of a node of ``slice_vars``."""
         return self._group((node,)).sum(a)
 
-    def marginals(self, a: np.ndarray, nodes, divisor: np.ndarray | None = None, out=None) -> dict:
+    def marginals(
+        self, a: np.ndarray, nodes, divisor: np.ndarray | None = None, out=None, total=False
+    ) -> dict:
         """{node: (n, card)} marginals of (n, n_J) normalised beliefs for several nodes
         of ``slice_vars``: over a full grid of states one reshaped sum each, else one
         product with their stacked 0/1 matrices (one pass over a, which is large:
         every frame of a batch).  With ``divisor`` (n, 1) the beliefs are a's rows divided
         by it (a unnormalised: the marginals, narrower than a, are divided).  ``out``
         (n, sum of the cards), used when the product is taken (:meth:`stacks`), receives
-        it: the marginals are then its columns, in the order of ``nodes``."""
+        it: the marginals are then its columns, in the order of ``nodes``; with ``total``
+        it has one column more, the rows' sums (the same product: one more column of
+        ones)."""
         nodes = tuple(nodes)
         if not self.stacks(nodes):
             if divisor is None:
                 return {v: self.marginal(a, v) for v in nodes}
             return {v: np.divide(self.marginal(a, v), divisor) for v in nodes}
-        key = ("stacked", nodes)
+        key = ("stacked", nodes, total)
         if key not in self._groups:
             cards = [self.cards[v] for v in nodes]
             at = np.cumsum([0, *cards]).tolist()
-            G = np.zeros((self.n_J, at[-1]))
+            G = np.zeros((self.n_J, at[-1] + total))
             for v, start in zip(nodes, at, strict=False):
                 G[np.arange(self.n_J), start + self._codes[v]] = 1.0
+            if total:
+                G[:, -1] = 1.0
             self._groups[key] = (G, at)
         G, at = self._groups[key]
         m = np.matmul(a, G, out=out)

@@ -1449,9 +1449,9 @@ def _chain_gamma(chain, joint, betas, scopes):
     # several nodes' marginals as one product: its rows written in place, a chunk at a
     # time (the marginals are its columns)
     stacked = not in_place and chain.stacks(nodes)
-    if stacked:
+    if stacked:  # and a last column: the rows' totals, from the same product
         at = np.cumsum([0, *(chain.cards[v] for v in nodes)]).tolist()
-        M = np.empty((N, at[-1]))
+        M = np.empty((N, at[-1] + 1))
     if not in_place:
         for sc in scopes if not stacked else others:
             size = int(np.prod([chain.cards[v] for v in sc], dtype=np.int64))
@@ -1461,18 +1461,23 @@ def _chain_gamma(chain, joint, betas, scopes):
         e = min(s + rows, N)
         lb, tp = row_min_positive(flat_b[s:e], top=True)
         low[s:e], top[s:e] = lb, tp
-        if expand:
-            g = np.take(flat_b[s:e], chain.j_to_i, axis=1, out=buf[: e - s])
+        if expand:  # (mode "clip": the indices are valid; "raise" with out= copies)
+            g = np.take(flat_b[s:e], chain.j_to_i, axis=1, out=buf[: e - s], mode="clip")
             g *= flat_j[s:e]
         else:
             g = np.multiply(flat_j[s:e], flat_b[s:e], out=flat_b[s:e])
-        d = np.add.reduce(g, axis=1, out=dot[s:e])
+        if stacked:  # the marginals and the totals in one product, then divided
+            chain.marginals(g, nodes, out=M[s:e], total=True)
+            d = dot[s:e]
+            d[...] = M[s:e, -1]
+        else:
+            d = np.add.reduce(g, axis=1, out=dot[s:e])
         div = np.maximum(d, _TINY)[:, None]
         if in_place:
             np.divide(g, div, out=g)
             continue
         if stacked:
-            chain.marginals(g, nodes, divisor=div, out=M[s:e])
+            np.divide(M[s:e], div, out=M[s:e])
         else:
             for v, m in chain.marginals(g, nodes, divisor=div).items():
                 out[(v,)][s:e] = m
