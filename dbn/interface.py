@@ -59,7 +59,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -106,6 +106,52 @@ _TINY = 5e-324
 #: entries per chunk of the passes over every frame that run chunk by chunk
 #: (:func:`_log_min_positive`, :func:`_scale_rows`): about 1 MB, in cache
 _CHUNK_ENTRIES = 1 << 17
+
+
+class _Factor(NamedTuple):
+    """A likelihood factor of :meth:`InterfaceEngine.likelihoods` being formed: the
+    node it is kept under and its log-likelihoods (T, B, P)."""
+
+    node: str
+    ll: np.ndarray
+
+
+class _Part(NamedTuple):
+    """The frames ``mask`` (T, B) a node's ``cpd`` evaluates (slice 0's, or the
+    others')."""
+
+    mask: np.ndarray
+    cpd: Any
+
+
+#: work buffers larger than this (bytes) are not kept between calls (:class:`_Scratch`)
+_SCRATCH_BYTES = 64 << 20
+
+
+class _Scratch:
+    """Work buffers an engine keeps between its calls, by name: the passes' large
+    arrays that no result refers to (the forward's alphas inside smoothing, the
+    backward's betas).  A fresh array of a few MB is a fresh mapping from the system
+    (glibc returns large blocks), and its first write faults in every page: some 2,500
+    faults per smoothing call of 40 x 300 frames over 56 states, about a tenth of its
+    time.  A kept buffer is mapped once.
+
+    The contents are whatever the last call left (``np.empty``'s contract).  An
+    engine is not to be run from two threads at once (nor is the rest of it)."""
+
+    def __init__(self) -> None:
+        self._bufs: dict[str, np.ndarray] = {}
+
+    def get(self, name: str, shape: tuple) -> np.ndarray:
+        """An uninitialised float array of ``shape``, the same memory as the last call's
+        ``name`` when it was as large (a fresh one above :data:`_SCRATCH_BYTES`)."""
+        size = int(np.prod(shape, dtype=np.int64))
+        if 8 * size > _SCRATCH_BYTES:
+            return np.empty(shape)
+        buf = self._bufs.get(name)
+        if buf is None or buf.size < size:
+            buf = self._bufs[name] = np.empty(size)
+        return buf[:size].reshape(shape)
 
 
 def prev_name(node: str) -> str:
@@ -384,6 +430,7 @@ class InterfaceEngine:
         #: how the chain's step is applied: "auto" (the cost model of
         #: :class:`dbn._factored.StepOperator`), "dense" or "factored" (tests run all)
         self.step_form = "auto"
+        self._scratch = _Scratch()
         chain = self._chain_for(True) if path != "tree" and Chain.eligible(self) else None
         if path == "chain" and chain is None:
             raise ParameterError("this network cannot be flattened into a chain (see dbn._chain)")
@@ -500,11 +547,11 @@ class InterfaceEngine:
                 observed = observed.copy()
                 observed[0] = False
             if cpd0 is cpd1:  # one CPD for every slice: one evaluation over all frames
-                parts = ((observed, cpd1),)
+                parts = (_Part(observed, cpd1),)
             else:
                 first, later = observed.copy(), observed.copy()
                 first[1:], later[0] = False, False
-                parts = ((first, cpd0), (later, cpd1))
+                parts = (_Part(first, cpd0), _Part(later, cpd1))
             scope = self.dbn.family_parents(node, 1)
             P = cpd1.n_parent_configs
             reached = None
@@ -521,14 +568,14 @@ class InterfaceEngine:
                 ll = np.zeros((T, B, P))
                 alone.append((node, ll))
             elif scope in groups:
-                ll = groups[scope][1]
-            elif len(parts) == 1 and not subsets and parts[0][0].all() and parts[0][0].size:
+                ll = groups[scope].ll
+            elif len(parts) == 1 and not subsets and parts[0].mask.all() and parts[0].mask.size:
                 # the first node over this scope, every frame observed: its own
                 # evaluation becomes the group's array (no zeros to add it into)
                 ll = None
             else:
                 ll = np.zeros((T, B, P))
-                groups[scope] = (node, ll)
+                groups[scope] = _Factor(node, ll)
             flat = None if ll is None else ll.reshape(T * B, P)
             if reached is not None and node not in log0:
                 reached_of.setdefault(scope, reached)
@@ -554,7 +601,7 @@ class InterfaceEngine:
                         own = ll_rows
                     else:
                         own = np.array(ll_rows, dtype=float)
-                    groups[scope] = (node, own.reshape(T, B, P))
+                    groups[scope] = _Factor(node, own.reshape(T, B, P))
                     continue
                 if weight != 1.0:  # a new array: a CPD may hand out one it keeps
                     ll_rows = weight * ll_rows
@@ -563,7 +610,7 @@ class InterfaceEngine:
                 else:
                     flat[np.flatnonzero(mask.reshape(-1))] += ll_rows
         for scope, reached in reached_of.items():  # never read by the chain: -inf (bounds)
-            flat = groups[scope][1].reshape(T * B, -1)
+            flat = groups[scope].ll.reshape(T * B, -1)
             if scope in compact:
                 flat[:, reached] += compact[scope]
             cols = np.ones(flat.shape[1], bool)
@@ -589,14 +636,14 @@ class InterfaceEngine:
             if not bigger:
                 continue
             big = max(bigger, key=len)
-            _, ll = groups.pop(small)
+            ll = groups.pop(small).ll
             T, B = ll.shape[:2]
             src = ll.reshape((T, B) + tuple(cards[v] for v in small))
             # the small scope's axes in the big scope's order, size 1 on the others
             order = sorted(range(len(small)), key=lambda i: big.index(small[i]))
             src = src.transpose((0, 1) + tuple(2 + i for i in order))
             shape = (T, B) + tuple(cards[v] if v in small else 1 for v in big)
-            target = groups[big][1].reshape((T, B) + tuple(cards[v] for v in big))
+            target = groups[big].ll.reshape((T, B) + tuple(cards[v] for v in big))
             target += src.reshape(shape)
 
     def inputs(self, batch: EncodedBatch) -> StepInputs:
@@ -761,10 +808,12 @@ class InterfaceEngine:
                 res.filtered[v][:T, rows] = filtered[v]
         return res
 
-    def _scaled_forward(self, batch, inputs, beliefs=()) -> ForwardResult:
-        """The scaled pass with its error bound (see the module docstring)."""
+    def _scaled_forward(self, batch, inputs, beliefs=(), scratch=False) -> ForwardResult:
+        """The scaled pass with its error bound (see the module docstring); with
+        ``scratch`` the chain's alphas are in the engine's work buffers (the caller reads
+        them before its next call and hands them to no one)."""
         if inputs.chain is not None:
-            return self._chain_forward(batch, inputs, beliefs)
+            return self._chain_forward(batch, inputs, beliefs, scratch)
         T, B = batch.T, batch.B
         alpha = np.zeros((T, B, *self.I_shape))
         log_z = np.zeros((T, B))
@@ -859,7 +908,7 @@ class InterfaceEngine:
         bound, or disagreement of log P(y) across time steps) recomputed in the log
         domain.  Returns a :class:`SmoothResult`."""
         inputs = self.inputs(batch)
-        fwd = self._scaled_forward(batch, inputs)
+        fwd = self._scaled_forward(batch, inputs, scratch=True)
         # the certificate of smoothing is the agreement of log P(y) through every step
         # (see the module docstring); the forward bound alone is too loose for it
         dead = ~np.isfinite(fwd.log_c).all(axis=0)
@@ -889,7 +938,7 @@ class InterfaceEngine:
         return SmoothResult(log_lik, smoothed, counts, posteriors)
 
     # -------------------------------------------------------------- the chain
-    def _chain_forward(self, batch, inputs, beliefs) -> ForwardResult:
+    def _chain_forward(self, batch, inputs, beliefs, scratch=False) -> ForwardResult:
         """The scaled pass over the flattened chain (see :mod:`dbn._chain`); ``alpha``
         is over the chain's reachable interface states (T, B, n_I), ``joint`` over its
         reachable slice states (T, B, n_J) when they differ.  The loop over time does
@@ -900,19 +949,29 @@ class InterfaceEngine:
         T, B = batch.T, batch.B
         e = chain.frame_factors(inputs, batch, log=False)
         same = chain.n_J == chain.n_I  # J is the interface: one array serves both
-        joint = np.zeros((T, B, chain.n_J))
-        alpha = joint if same else np.zeros((T, B, chain.n_I))
+        counts = batch.active_counts()
+        if scratch:  # the rows of ended sequences zeroed here, the others all written
+            joint = self._scratch.get("joint", (T, B, chain.n_J))
+            alpha = joint if same else self._scratch.get("alpha", (T, B, chain.n_I))
+            for arr in {id(joint): joint, id(alpha): alpha}.values():
+                for t in np.flatnonzero(np.asarray(counts) < B):
+                    arr[t, counts[t] :] = 0.0
+        else:
+            joint = np.zeros((T, B, chain.n_J))
+            alpha = joint if same else np.zeros((T, B, chain.n_I))
         z = np.ones((T, B))
         a = None
         step = self.step_operator(mats, B)
         dense = step.dense
         # per-step buffers and bound ufuncs: at (B, n_J) per step the numpy calls'
-        # overhead is most of the cost.  Row sums by a reduction, not a product with
-        # ones: a row's sum must not depend on the batch it is in (BLAS's may)
+        # overhead is most of the cost (np.dot: the same BLAS product as np.matmul for
+        # C-contiguous 2-D operands, with a microsecond less of dispatch).  Row sums by
+        # a reduction, not a product with ones: a row's sum must not depend on the
+        # batch it is in (BLAS's may)
         col = np.empty((B, 1))
-        matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
+        matmul, multiply, divide, maximum = np.dot, np.multiply, np.divide, np.maximum
         add = np.add.reduce
-        for t, n in enumerate(batch.active_counts()):
+        for t, n in enumerate(counts):
             out = joint[t] if n == B else joint[t, :n]  # in place: the fewest calls
             e_t = e[t] if n == B else e[t, :n]
             if t:
@@ -985,13 +1044,10 @@ class InterfaceEngine:
         counts = batch.active_counts()
         norm = np.zeros((T, B))  # sum of beta~_{t-1} before normalisation, at t
         expand = not chain.expand_is_identity
-        # beta^ = 1 at (and beyond) a sequence's last frame: those rows are set as the
-        # loop reaches them, the others written by it (no pass filling the whole array)
-        betas = np.empty((T, B, chain.n_I))
         # per-step buffers: at one short row per step, allocations are part of the cost
         w_buf, nb_buf = np.empty((B, chain.n_J)), np.empty((B, chain.n_I))
         col = np.empty((B, 1))
-        matmul, multiply, divide, maximum = np.matmul, np.multiply, np.divide, np.maximum
+        matmul, multiply, divide, maximum = np.dot, np.multiply, np.divide, np.maximum
         add = np.add.reduce
         kept = [v for v in beliefs if v not in chain.deferred]
         # the parent scopes of the continuous nodes, whose posteriors EM reads
@@ -1000,7 +1056,24 @@ class InterfaceEngine:
             scope = tuple(self.dbn.family_parents(node, 1))
             if scope not in scopes:
                 scopes.append(scope)
-        for t in range(T - 1, -1, -1):
+        # beta^ = 1 at (and beyond) a sequence's last frame: those rows are set as the
+        # loop reaches them, the others written by it (no pass filling the whole array)
+        if _gamma_in_place(chain, scopes):
+            betas = np.empty((T, B, chain.n_I))  # becomes the smoothed beliefs
+        else:
+            betas = self._scratch.get("betas", (T, B, chain.n_I))
+        # the common case (every sequence as long as the batch, nothing summed inside
+        # the loop, the dense product): the same steps without the slicing
+        tight = counts[-1] == B and not stats and not later and dense_T is not None
+        if tight and not expand:
+            betas[T - 1] = 1.0
+            for t in range(T - 1, 0, -1):
+                multiply(e[t], betas[t], out=w_buf)
+                matmul(w_buf, dense_T, out=nb_buf)
+                s = add(nb_buf, axis=1, out=norm[t])
+                divide(nb_buf, maximum(s[:, None], _TINY, out=col), out=betas[t - 1])
+            z[0] = multiply(e[0], betas[0], out=w_buf) @ K0
+        for t in range(T - 1, -1, -1) if not (tight and not expand) else ():
             n = counts[t]
             if n < B or t == T - 1:  # rows of sequences that end at t or before
                 betas[t, n if t < T - 1 else 0 :] = 1.0
@@ -1369,17 +1442,16 @@ def _chain_gamma(chain, joint, betas, scopes):
     expand = not chain.expand_is_identity
     nodes = [sc[0] for sc in scopes if len(sc) == 1]  # one product for them all
     others = [sc for sc in scopes if len(sc) > 1]
-    in_place = not expand and not others and len(nodes) == 1
-    in_place = in_place and chain._group((nodes[0],)).identity
+    in_place = _gamma_in_place(chain, scopes)
     low, top, dot = np.empty(N), np.empty(N), np.empty(N)
     rows = max(1, _CHUNK_ENTRIES // max(n_J, 1))
     out: dict = {}
     # several nodes' marginals as one product: its rows written in place, a chunk at a
     # time (the marginals are its columns)
     stacked = not in_place and chain.stacks(nodes)
-    if stacked:
+    if stacked:  # and a last column: the rows' totals, from the same product
         at = np.cumsum([0, *(chain.cards[v] for v in nodes)]).tolist()
-        M = np.empty((N, at[-1]))
+        M = np.empty((N, at[-1] + 1))
     if not in_place:
         for sc in scopes if not stacked else others:
             size = int(np.prod([chain.cards[v] for v in sc], dtype=np.int64))
@@ -1389,18 +1461,23 @@ def _chain_gamma(chain, joint, betas, scopes):
         e = min(s + rows, N)
         lb, tp = row_min_positive(flat_b[s:e], top=True)
         low[s:e], top[s:e] = lb, tp
-        if expand:
-            g = np.take(flat_b[s:e], chain.j_to_i, axis=1, out=buf[: e - s])
+        if expand:  # (mode "clip": the indices are valid; "raise" with out= copies)
+            g = np.take(flat_b[s:e], chain.j_to_i, axis=1, out=buf[: e - s], mode="clip")
             g *= flat_j[s:e]
         else:
             g = np.multiply(flat_j[s:e], flat_b[s:e], out=flat_b[s:e])
-        d = np.add.reduce(g, axis=1, out=dot[s:e])
+        if stacked:  # the marginals and the totals in one product, then divided
+            chain.marginals(g, nodes, out=M[s:e], total=True)
+            d = dot[s:e]
+            d[...] = M[s:e, -1]
+        else:
+            d = np.add.reduce(g, axis=1, out=dot[s:e])
         div = np.maximum(d, _TINY)[:, None]
         if in_place:
             np.divide(g, div, out=g)
             continue
         if stacked:
-            chain.marginals(g, nodes, divisor=div, out=M[s:e])
+            np.divide(M[s:e], div, out=M[s:e])
         else:
             for v, m in chain.marginals(g, nodes, divisor=div).items():
                 out[(v,)][s:e] = m
@@ -1412,6 +1489,14 @@ def _chain_gamma(chain, joint, betas, scopes):
         out.update({(v,): M[:, at[k] : at[k + 1]] for k, v in enumerate(nodes)})
     by_scope = {sc: m.reshape(T, B, -1) for sc, m in out.items()}
     return low.reshape(T, B), top.reshape(T, B), dot.reshape(T, B), by_scope
+
+
+def _gamma_in_place(chain, scopes) -> bool:
+    """Whether :func:`_chain_gamma` returns the betas' buffer as the one marginal asked
+    for (a lone scope whose marginal is gamma itself: an HMM's state)."""
+    if not chain.expand_is_identity or len(scopes) != 1 or len(scopes[0]) != 1:
+        return False
+    return chain._group(scopes[0]).identity
 
 
 def _certified(alpha, log_z, filtered, log_flush, batch, lik_scale) -> ForwardResult:
