@@ -22,13 +22,15 @@ Prints, on one core:
 
 - the tracker on the named render settings of tracking.testbed (a drawn hand the
   tracker does not share, left and right, varied camera, light and Kinect-like depth):
-  one table per group, the tuning settings (used for the tracker's choices) and the
-  report settings (never used for a decision), medians after the best constant
+  one table per group: the tuning settings (used for the tracker's choices), the
+  fresh report settings (never used for a decision) and, with ``--group used_report``
+  or ``all``, the first report group (its camera distances chose tuning settings, so
+  it is no longer independent), medians after the best constant
   offsets, % lost (and, from the truth, % of frames whose palm centre is out of the
   image), % reported > 30 mm off, frames per CPU second.
 
 Usage: python benchmarks/bench_tracking.py [--quick] [--settings-only] [--frames N]
-       [--group tuning|report|both] [--settings NAME,NAME,...]
+       [--group tuning|fresh|used_report|both|all] [--settings NAME,NAME,...]
 """
 
 from __future__ import annotations
@@ -352,10 +354,10 @@ def bench_tasks(width: int, max_frames: int | None) -> None:
         )
 
 
-def bench_settings(max_frames: int | None, groups=("tuning", "report"), names=None) -> None:
+def bench_settings(max_frames: int | None, groups=("tuning", "fresh"), names=None) -> None:
     import warnings
 
-    from tracking.testbed import REPORT_SETTINGS, TUNING_SETTINGS, run_setting
+    from tracking.testbed import GROUPS, run_setting
 
     targets = (
         "targets: palm <= 8 mm, fingers <= 8 deg, object <= 2 mm / 2 deg, lost <= 5 %, "
@@ -370,15 +372,18 @@ def bench_settings(max_frames: int | None, groups=("tuning", "report"), names=No
         "  setting   task     hand  res  dist  elev  calib  frames  palm mm  palm deg  "
         "finger deg  obj mm  obj deg  lost %  (out %)  >30mm %  max mm  hand fps  obj fps"
     )
-    for role, group in (("tuning", TUNING_SETTINGS), ("report", REPORT_SETTINGS)):
-        if role not in groups:
-            continue
+    labels = {
+        "tuning": "used for tuning",
+        "fresh": "never used for a decision",
+        "used_report": "the first report group: its camera distances chose tuning settings",
+    }
+    for role in groups:
+        group = GROUPS[role]
         if names is not None:
             group = tuple(s for s in group if s.name in names)
             if not group:
                 continue
-        label = "used for tuning" if role == "tuning" else "never used for a decision"
-        print(f" {role} settings ({label}): {', '.join(s.name for s in group)}")
+        print(f" {role} settings ({labels[role]}): {', '.join(s.name for s in group)}")
         print(header)
         rows = []
         for setting in group:
@@ -420,9 +425,10 @@ def main() -> None:
     )
     ap.add_argument(
         "--group",
-        choices=("tuning", "report", "both"),
+        choices=("tuning", "fresh", "used_report", "both", "all"),
         default="both",
-        help="which render settings the table covers (both)",
+        help="which render settings the table covers: both = tuning and fresh (default), "
+        "all = the three groups",
     )
     ap.add_argument(
         "--settings",
@@ -430,7 +436,9 @@ def main() -> None:
         help="comma-separated setting names: only these rows (to split the table over processes)",
     )
     args = ap.parse_args()
-    groups = ("tuning", "report") if args.group == "both" else (args.group,)
+    groups = {"both": ("tuning", "fresh"), "all": ("tuning", "fresh", "used_report")}.get(
+        args.group, (args.group,)
+    )
     names = None
     if args.settings is not None:
         from tracking.testbed import SETTINGS

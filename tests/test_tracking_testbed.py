@@ -17,8 +17,11 @@ from tracking.render import (
     _hit_ellipsoid,
 )
 from tracking.testbed import (
+    GROUPS,
     REPORT_SETTINGS,
+    SETTINGS,
     TUNING_SETTINGS,
+    USED_REPORT_SETTINGS,
     mirror_trajectory,
     offset_errors,
     setting_trajectory,
@@ -145,7 +148,8 @@ def test_kinect_sensor_quantisation_shadow_and_missing_share():
 
 
 def test_settings_are_named_disjoint_and_cover_both_hands_and_resolutions():
-    for group, role in ((TUNING_SETTINGS, "tuning"), (REPORT_SETTINGS, "report")):
+    groups = ((TUNING_SETTINGS, "tuning"), (REPORT_SETTINGS, "report"))
+    for group, role in groups + ((USED_REPORT_SETTINGS, "used"),):
         assert {s.role for s in group} == {role}
         assert {(s.side, s.width) for s in group} == {
             ("left", 320),
@@ -156,10 +160,14 @@ def test_settings_are_named_disjoint_and_cover_both_hands_and_resolutions():
         for s in group:
             assert 0.7 <= s.distance <= 1.1 and 40 <= s.elevation <= 65
             assert 0.92 <= s.hand_scale <= 1.08 and 0.03 <= s.sensor.missing <= 0.09
-    names = [s.name for s in TUNING_SETTINGS + REPORT_SETTINGS]
-    assert len(set(names)) == len(names)
-    seeds = {s.seed for s in TUNING_SETTINGS} & {s.seed for s in REPORT_SETTINGS}
-    assert not seeds
+    # the reported group: the hand sizes, and no seed shared with any other
+    assert all(0.96 <= s.hand_scale <= 1.04 for s in REPORT_SETTINGS)
+    everything = TUNING_SETTINGS + REPORT_SETTINGS + USED_REPORT_SETTINGS
+    names = [s.name for s in everything]
+    assert len(set(names)) == len(names) and set(names) == set(SETTINGS)
+    assert set(GROUPS) == {"tuning", "fresh", "used_report"}
+    seeds = [s.seed for s in everything]
+    assert len(set(seeds)) == len(seeds)
 
 
 def test_mirror_keeps_the_grasp_and_is_an_involution():

@@ -10,10 +10,12 @@ sensor (:class:`tracking.render.KinectSensor`: disparity noise and quantisation,
 projector shadows, 3-9 % missing depth).  The held object occludes the fingers
 wherever the task puts it in front of them.
 
-The settings come in two disjoint groups (DESIGN.md, "Evaluating across worlds"):
+The settings come in disjoint groups (DESIGN.md, "Evaluating across worlds"):
 :data:`TUNING_SETTINGS`, on which every choice of the tracker may be made, and
-:data:`REPORT_SETTINGS`, never used for a decision, whose figures are the ones
-reported.  Both are drawn from the same ranges by different seeds; each has left
+:data:`REPORT_SETTINGS` (``fresh1``-``fresh8``), never used for a decision, whose
+figures are the ones reported; :data:`USED_REPORT_SETTINGS` is the first report
+group, which stopped being independent when its camera distances chose tuning
+settings.  All are drawn from the same ranges by different seeds; each has left
 and right hands at both resolutions.  Four of the ten tuning settings are drawn at
 the near end of the camera's ranges (0.70-0.76 m, 40-48 degrees), which the other
 six left uncovered, and six more (tune11-16) at the corners the ten left thin.
@@ -41,6 +43,8 @@ __all__ = [
     "RenderSetting",
     "TUNING_SETTINGS",
     "REPORT_SETTINGS",
+    "USED_REPORT_SETTINGS",
+    "GROUPS",
     "SETTINGS",
     "mirror_trajectory",
     "setting_trajectory",
@@ -66,7 +70,9 @@ class RenderSetting:
     Attributes
     ----------
     name : str
-    role : {"tuning", "report"}
+    role : {"tuning", "report", "used"}
+        ``"used"``: a former report group that informed a decision
+        (:data:`USED_REPORT_SETTINGS`).
     task : str
     task_seed : int
         Seed of :func:`tracking.world.simulate_task`.
@@ -127,8 +133,16 @@ class RenderSetting:
         )
 
 
-def _draw(name: str, role: str, rng: np.random.Generator, width: int, side: str) -> RenderSetting:
-    """A setting with every free parameter drawn from the study's ranges."""
+def _draw(
+    name: str,
+    role: str,
+    rng: np.random.Generator,
+    width: int,
+    side: str,
+    scale: tuple[float, float] = (0.92, 1.08),
+) -> RenderSetting:
+    """A setting with every free parameter drawn from the study's ranges (the hand's
+    size from ``scale``)."""
     warm = rng.uniform(-1, 1)
     tilt = np.radians(rng.uniform(0, 40))
     turn = rng.uniform(0, 2 * np.pi)
@@ -150,7 +164,7 @@ def _draw(name: str, role: str, rng: np.random.Generator, width: int, side: str)
         task=str(rng.choice(TASKS)),
         task_seed=int(rng.integers(1000)),
         side=side,
-        hand_scale=float(rng.uniform(0.92, 1.08)),
+        hand_scale=float(rng.uniform(*scale)),
         skin=float(rng.uniform(0.0, 1.0)),
         width=width,
         distance=float(rng.uniform(0.7, 1.1)),
@@ -163,7 +177,9 @@ def _draw(name: str, role: str, rng: np.random.Generator, width: int, side: str)
     )
 
 
-def _group(prefix: str, role: str, seed: int, n: int) -> tuple[RenderSetting, ...]:
+def _group(
+    prefix: str, role: str, seed: int, n: int, scale: tuple[float, float] = (0.92, 1.08)
+) -> tuple[RenderSetting, ...]:
     rng = np.random.default_rng(seed)
     # alternate both resolutions and both hands so that every group has each pair,
     # and go through the tasks in a shuffled order so that a group repeats none early
@@ -171,7 +187,7 @@ def _group(prefix: str, role: str, seed: int, n: int) -> tuple[RenderSetting, ..
     tasks = rng.permutation(TASKS)
     out = []
     for k in range(n):
-        s = _draw(f"{prefix}{k + 1}", role, rng, *combos[k % len(combos)])
+        s = _draw(f"{prefix}{k + 1}", role, rng, *combos[k % len(combos)], scale)
         out.append(replace(s, task=str(tasks[k % len(tasks)])))
     return tuple(out)
 
@@ -229,10 +245,24 @@ def _corner_group(first: int, seed: int) -> tuple[RenderSetting, ...]:
 TUNING_SETTINGS: tuple[RenderSetting, ...] = (
     _group("tune", "tuning", 20261217, 6) + _near_group(7, 1217, 4) + _corner_group(11, 1612)
 )
-#: Settings never used for a decision: the reported figures.
-REPORT_SETTINGS: tuple[RenderSetting, ...] = _group("report", "report", 71122026, 8)
+#: Settings never used for a decision: the reported figures (``fresh1``-``fresh8``,
+#: drawn after the tracker's last change of issue 15 from a seed no other group uses,
+#: with the issue's hand sizes 0.96-1.04; measured once, after every decision).
+REPORT_SETTINGS: tuple[RenderSetting, ...] = _group(
+    "fresh", "report", 18122026, 8, scale=(0.96, 1.04)
+)
+#: The first report group (``report1``-``report8``), no longer independent: the
+#: camera distances of its failing settings (0.70-0.71 m) chose tune7-10's, and its
+#: figures were looked at between changes.  Kept to compare with earlier figures.
+USED_REPORT_SETTINGS: tuple[RenderSetting, ...] = _group("report", "used", 71122026, 8)
+#: The groups by name (``bench_tracking.py --group``).
+GROUPS: dict[str, tuple[RenderSetting, ...]] = {
+    "tuning": TUNING_SETTINGS,
+    "fresh": REPORT_SETTINGS,
+    "used_report": USED_REPORT_SETTINGS,
+}
 #: Every setting by name.
-SETTINGS: dict[str, RenderSetting] = {s.name: s for s in TUNING_SETTINGS + REPORT_SETTINGS}
+SETTINGS: dict[str, RenderSetting] = {s.name: s for group in GROUPS.values() for s in group}
 
 
 def mirror_trajectory(traj: Trajectory, x0: float = MIRROR_X) -> Trajectory:
