@@ -304,3 +304,39 @@ def test_no_track_starts_from_a_blob_the_border_cuts(motion):
     ).lost
     e = trk.update(_cut_view(obs[2], traj.hand[2], trk))
     assert not e.unconfirmed and trk.params is not None
+
+
+def test_the_occluder_hides_only_spheres_behind_its_surface(motion):
+    """Depth order: over the occluder's pixels a hand sphere whose near side is in front
+    of the occluder's observed surface would have been seen as skin, so the silhouette
+    term penalises it; behind the surface it is hidden and costs nothing.  Here
+    everything is allowed and a rectangle is the occluder: the penalised spheres are
+    those whose centres project into the rectangle (less its one-pixel rim) when the
+    occluder's surface lies behind the hand, none when it lies in front."""
+    traj, obs = motion
+    o, params = obs[0], traj.hand[0]
+    trk = HandTracker(HandGeometry(scale=1.06), depth_order=True)
+    centres, radii = trk.geometry.spheres(params[None])
+    cam = TABLE.to_camera(centres[0])
+    u = np.rint(KINECT_QVGA.fx * cam[:, 0] / cam[:, 2] + KINECT_QVGA.cx).astype(int)
+    v = np.rint(KINECT_QVGA.fy * cam[:, 1] / cam[:, 2] + KINECT_QVGA.cy).astype(int)
+    assert np.all((v >= 0) & (v < KINECT_QVGA.height))  # the rectangle spans the rows
+    shape = (KINECT_QVGA.height, KINECT_QVGA.width)
+    occluder = np.zeros(shape, bool)
+    u0, u1 = u.min() - 5, int(np.median(u))  # the rectangle covers about half the hand
+    occluder[:, u0:u1] = True
+    over = (u > u0) & (u < u1 - 1)  # centres on the rectangle less its rim
+    assert 0.2 < over.mean() < 0.8
+    allowed = np.ones(shape, bool)
+    behind, in_front = cam[:, 2].max() + 0.05, cam[:, 2].min() - 0.05
+    none = np.zeros(len(cam), bool)
+    for surface, order, expected in (
+        (behind, True, over),
+        (in_front, True, none),
+        (behind, False, none),
+    ):
+        depth = np.where(occluder, surface, 0.5)
+        view = type(o)(o.points, depth, allowed & ~occluder, occluder, o.intr, TABLE, allowed)
+        trk.depth_order = order
+        r, _ = trk._residuals(params, view, trk._allowed(view), False)
+        assert np.array_equal(r[len(o.points) :] > 0, expected)

@@ -11,8 +11,14 @@ et al., BMVC 2011):
   silhouette term keeping every hand sphere's disc inside the allowed region (the
   hand's blob, the object as occluder, skin colour without depth): its centre at
   least ``rim`` of its projected radius inside, through the signed distance
-  transform of that region (centres alone let a palm lie on the narrower wrist).  The sphere centres' Jacobian comes from batched finite
-  differences of the vectorised forward kinematics (27 hypotheses per evaluation).
+  transform of that region (centres alone let a palm lie on the narrower wrist).
+  Optionally (``depth_order``, off by default: it helps some tuning settings and
+  hurts others) the occluder's pixels count as allowed only to a sphere behind the
+  occluder's observed surface: one in front of it would have been seen as skin
+  there, so it is drawn sideways onto the hand's pixels (tune11: the fingers behind
+  the held mug had swung 50-77 degrees off).  The sphere centres' Jacobian comes from
+  batched finite differences of the vectorised forward kinematics (27 hypotheses per
+  evaluation).
 - ``"pso"``: FORTH's particle swarm over the rendered-tile objective
   (:func:`tile_objective`: clamped depth discrepancy over the union of observed and
   rendered hand pixels plus the silhouette disagreement, with the object as an
@@ -424,6 +430,15 @@ def initial_guesses(
     return np.array(out)
 
 
+def _signed_distance(region: np.ndarray):
+    """Signed distance (H, W) in pixels to the edge of ``region`` (H, W) bool,
+    positive outside, and its gradient (gx, gy)."""
+    a = region.astype(np.uint8)
+    sdf = cv2.distanceTransform(1 - a, cv2.DIST_L2, 3) - cv2.distanceTransform(a, cv2.DIST_L2, 3)
+    gy, gx = np.gradient(sdf)
+    return sdf, gx, gy
+
+
 # ---------------------------------------------------------------- the tracker
 class HandTracker:
     """Frame-to-frame fit of the 27-parameter hand.
@@ -464,6 +479,14 @@ class HandTracker:
         refined by one LM fit) and kept when it explains the frame better: a track
         that slid into a wrong basin that still passes the checks above is caught
         (0: never).
+    depth_order : bool
+        The occluder's pixels are allowed to a hand sphere only behind the occluder's
+        observed surface (:meth:`_residuals`): in front, it would have been seen as
+        skin.  Off by default: on the 16 tuning settings it helped where fingers
+        hide behind the held object (tune11 fingers 5.0 -> 2.6 degrees, palm 3.0 ->
+        1.9 mm; tune7 5.2 -> 4.0, tune10 2.4 -> 1.8) but hurt elsewhere (tune4 5.0 ->
+        7.1 and tune6 3.2 -> 5.3 degrees; tune1's fingers resting on the box were
+        bent back, 0 -> 1.3 % of frames > 30 mm off unmarked).
 
     A lost hand's parameters are NaN; the next frame detects it afresh from its
     segmentation, with the lost track's last pose as one more start for
@@ -486,6 +509,7 @@ class HandTracker:
         min_explained: float = 0.6,
         max_outside: float = 0.35,
         redetect_every: int = 10,
+        depth_order: bool = False,
     ):
         if method not in ("lm", "pso", "lm+pso"):
             raise ValueError(f"method must be 'lm', 'pso' or 'lm+pso', got {method!r}")
@@ -533,6 +557,14 @@ class HandTracker:
         self.far = 0.03  # metres: the data term's truncation
         # share of a hand sphere's radius its centre keeps inside the allowed region
         self.rim = 0.6
+        # depth order against the occluder (:meth:`_residuals`): a hand sphere whose
+        # near side is more than ``order_margin`` in front of the occluder's surface
+        # may not lie over it.  3 cm, not the depth noise's 1 cm: a finger resting on
+        # the object lies in front of the surface behind it by its own thickness
+        # (more, seen obliquely), and the model's fingertips, longer than the drawn
+        # hand's, were bent back (tune1: 1 cm, 3 % of frames > 30 mm off unmarked)
+        self.depth_order = depth_order
+        self.order_margin = 0.03
 
     def reset(self, params: np.ndarray | None = None) -> None:
         """Forget the track; with ``params`` (27,) start from that known pose."""
@@ -627,16 +659,22 @@ class HandTracker:
     # ------------------------------------------------------------ LM pieces
     def _allowed(self, obs: HandObservation):
         """Signed distance (pixels; positive outside) to the region where the hand may
-        be seen (:attr:`HandObservation.allowed`), and its gradient (gx, gy)."""
+        be seen (:attr:`HandObservation.allowed`), and its gradient (gx, gy); then,
+        with :attr:`depth_order`, the occluder's observed depth (H, W) (metres, 0 off
+        the occluder or without a reading) and the signed distance and gradient of
+        the region without the occluder (None, None, None, None without)."""
         allowed = obs.allowed
         if allowed is None:
             allowed = obs.skin | obs.occluder | (obs.depth <= 0)
-        a = allowed.astype(np.uint8)
-        outside = cv2.distanceTransform(1 - a, cv2.DIST_L2, 3)
-        inside = cv2.distanceTransform(a, cv2.DIST_L2, 3)
-        sdf = outside - inside
-        gy, gx = np.gradient(sdf)
-        return sdf, gx, gy
+        sdf, gx, gy = _signed_distance(allowed)
+        if not self.depth_order:
+            return sdf, gx, gy, None, None, None, None
+        # the occluder's own pixels: its mask eroded by one pixel (tracking.rgbd
+        # dilates the object's colour mask by one; at its rim the depth pixels blend
+        # the object with the hand beside it)
+        core = cv2.erode(obs.occluder.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        d_occ = np.where(core & (obs.depth > 0), obs.depth, 0.0)
+        return (sdf, gx, gy, d_occ, *_signed_distance(allowed & ~core))
 
     def _residuals(self, params, obs, sil, with_jacobian: bool):
         """Stacked weighted residuals (and Jacobian, (M, 26)) of the LM cost."""
@@ -667,7 +705,7 @@ class HandTracker:
         # only the centre: a palm on the wrist keeps its centres on the skin but its
         # discs hang over the sides of the narrower wrist); metres at the sphere.
         # Not the forearm's: past the skin it is in a sleeve, which is not allowed
-        sdf, gx, gy = sil
+        sdf, gx, gy, d_occ, sdf_o, gx_o, gy_o = sil
         rad = radii
         if geometry.forearm:
             c, Jc = c[:-N_FOREARM], (Jc[:-N_FOREARM] if with_jacobian else None)
@@ -681,8 +719,20 @@ class HandTracker:
         vi = np.clip(np.rint(v).astype(int), 0, intr.height - 1)
         scale = cam[:, 2] / intr.fx  # metres per pixel at the sphere
         ws = self.silhouette_weight * np.sqrt(len(pts) / len(c))
+        d_here = sdf[vi, ui]
+        if d_occ is not None:
+            # depth order: a hand sphere over the occluder's pixels but in front of its
+            # observed surface there (its near side more than ``order_margin`` in
+            # front) would have been seen as skin: for it the occluder is not allowed,
+            # and the silhouette term draws it sideways onto the hand's pixels (not
+            # backwards: a depth push bent tune1's fingers, resting on the box, into
+            # it).  Behind the surface the occluder hides it, as before
+            z_occ = d_occ[vi, ui]
+            ahead = (z_occ > 0) & (cam[:, 2] - rad < z_occ - self.order_margin)
+            ahead &= (ui == np.rint(u)) & (vi == np.rint(v))  # in the image
+            d_here = np.where(ahead, sdf_o[vi, ui], d_here)
         # sdf in metres at the sphere, plus rim * radius: > 0 when the disc leaves
-        excess = sdf[vi, ui] * scale + self.rim * rad
+        excess = d_here * scale + self.rim * rad
         active = excess > 0
         r_s = ws * np.where(active, excess, 0.0)
         res.append(r_s)
@@ -695,7 +745,10 @@ class HandTracker:
         # of the metres-per-pixel factor itself is second order: left out)
         du = np.stack([np.ones_like(u), np.zeros_like(u), -cam[:, 0] / cam[:, 2]], 1)
         dv = np.stack([np.zeros_like(v), np.ones_like(v), -cam[:, 1] / cam[:, 2]], 1)
-        g = gx[vi, ui][:, None] * du + gy[vi, ui][:, None] * dv  # (S, 3) camera frame
+        g_u, g_v = gx[vi, ui], gy[vi, ui]
+        if d_occ is not None:
+            g_u, g_v = np.where(ahead, gx_o[vi, ui], g_u), np.where(ahead, gy_o[vi, ui], g_v)
+        g = g_u[:, None] * du + g_v[:, None] * dv  # (S, 3) camera frame
         g_table = g @ R
         J_s = ws * np.einsum("si,sid->sd", g_table, Jc) * active[:, None]
         return r, np.vstack([J_d, J_s])

@@ -36,8 +36,9 @@ import numpy as np
 
 __all__ = ["CheckResult", "tracked_features", "recognition_check", "main"]
 
-#: Report settings whose scenes are used by default (both resolutions).
-DEFAULT_SETTINGS = ("report1", "report4", "report5", "report8")
+#: Report settings whose scenes are used by default: the right-handed ones of the
+#: fresh report group (:data:`tracking.testbed.REPORT_SETTINGS`), both resolutions.
+DEFAULT_SETTINGS = ("fresh1", "fresh4", "fresh5", "fresh8")
 
 
 @dataclass
