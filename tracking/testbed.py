@@ -246,8 +246,8 @@ TUNING_SETTINGS: tuple[RenderSetting, ...] = (
     _group("tune", "tuning", 20261217, 6) + _near_group(7, 1217, 4) + _corner_group(11, 1612)
 )
 #: Settings never used for a decision: the reported figures (``fresh1``-``fresh8``,
-#: drawn after the tracker's last change of issue 15 from a seed no other group uses,
-#: with the issue's hand sizes 0.96-1.04; measured once, after every decision).
+#: from a seed no other group uses, with the issue's hand sizes 0.96-1.04; drawn
+#: before the tuning runs of the stop that added them, measured once after them).
 REPORT_SETTINGS: tuple[RenderSetting, ...] = _group(
     "fresh", "report", 18122026, 8, scale=(0.96, 1.04)
 )
