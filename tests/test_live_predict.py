@@ -80,6 +80,11 @@ def rec():
     central velocity that looks DELAY frames ahead."""
     spec = copy.deepcopy(_tiny_with_sequence_object())
     spec["observations"]["x"].update(derive="both", lag=2 * DELAY, difference="central")
+    return fit_tiny(spec)
+
+
+def fit_tiny(spec):
+    """A recogniser of the tiny two-task world, fitted on repetitions 1-4 of each task."""
     rng = np.random.default_rng(5)
     data = [tiny_sequence(t, r, rng) for t in ("A", "B") for r in range(1, 5)]
     with warnings.catch_warnings():

@@ -109,13 +109,19 @@ def test_sequence_observation_keys():
 
 def test_top_level_keys_are_the_ones_read():
     # the parser refuses an unknown top-level key and keeps only the recogniser's
-    # sequence_observations in `extra`: the other documented keys are read
+    # sequence_observations and the live inference's online in `extra`: the other
+    # documented keys are read
     documented_keys = keys_in(documented()["spec"])
     assert accepted(lambda s: s.update(zzz=1)) == documented_keys
     spec = copy.deepcopy(BASE)
-    spec.update(name="n", description="d")
+    spec.update(name="n", description="d", online={"weight_scale": 2})
     assert set(spec) == documented_keys
-    assert set(dbn.load(spec).structure.extra) == {"sequence_observations"}
+    assert set(dbn.load(spec).structure.extra) == {"sequence_observations", "online"}
+
+
+def test_online_keys():
+    got = accepted(lambda s: s.update(online={"zzz": 1}))
+    assert keys_in(documented()["online"]) == got
 
 
 def test_a_misspelt_top_level_key_is_refused_at_that_key():

@@ -614,7 +614,12 @@ def _as_streamed(
     return out
 
 
-def live_beliefs(rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float] = ()):
+def live_beliefs(
+    rec,
+    seqs: Sequence[Mapping[str, Any]],
+    lags_s: Sequence[float] = (),
+    weight_scale: float | None = None,
+):
     """Filtered and fixed-lag beliefs of every level, with the sequence observations
     entered as :meth:`Recognizer.predict` enters them (one model per group of
     sequences sharing their attribute values, :mod:`models.hhmm.sequence_obs`).
@@ -627,6 +632,10 @@ def live_beliefs(rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float]
         Column mappings (``fps`` read per sequence, default 30).
     lags_s : sequence of float
         Lags in seconds (converted with each sequence's fps, :func:`lag_frames`).
+    weight_scale : float, optional
+        The emission weights' factor of live inference (``HHMM.reweighted``), as
+        ``model.online`` applies it; default the spec's ``online.weight_scale``
+        (``HHMM.online_weight_scale``, 1 if not given).
 
     The beliefs are those a stream holds (:func:`_as_streamed`): with features that
     look ahead, the "filtered" belief of frame t is the one the stream has about frame
@@ -640,7 +649,9 @@ def live_beliefs(rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float]
     """
     from ..hhmm.sequence_obs import entry_factors, modulated_model, sequence_value
 
-    model0 = rec.model
+    if weight_scale is None:
+        weight_scale = rec.model.online_weight_scale
+    model0 = rec.model.reweighted(weight_scale)
     levels = model0.levels
     cards = {lv: len(model0.states(lv)) for lv in levels}
     states = list(model0.states(rec.top_level))
@@ -776,7 +787,11 @@ def _accuracy_of(rec, truths, beliefs: Sequence[Mapping[str, np.ndarray]], seqs)
 
 
 def evaluate_live(
-    rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float] = (0.25, 0.5, 1.0), n_bins=10
+    rec,
+    seqs: Sequence[Mapping[str, Any]],
+    lags_s: Sequence[float] = (0.25, 0.5, 1.0),
+    n_bins=10,
+    weight_scale: float | None = None,
 ) -> LiveEvaluation:
     """Filtered and fixed-lag accuracy of every level, detection latency, false
     switches and calibration of the filtered top-level belief on labelled sequences.
@@ -791,10 +806,12 @@ def evaluate_live(
         Fixed lags in seconds.
     n_bins : int
         Confidence bins of the reliability diagram and the ECE.
+    weight_scale : float, optional
+        As in :func:`live_beliefs` (default the spec's ``online.weight_scale``).
     """
     lags_s = [float(s) for s in lags_s]
     truths = [rec.truth(s) for s in seqs]
-    beliefs = live_beliefs(rec, seqs, lags_s)
+    beliefs = live_beliefs(rec, seqs, lags_s, weight_scale)
     top = rec.top_level
     top_states = rec.model.states(top)
     tasks = [top_states.index(k) for k in rec.tasks]

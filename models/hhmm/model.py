@@ -183,6 +183,42 @@ class HHMM:
                 ob.node["cpd"] = _plain(cpds[ob.name].to_dict())
         self._read_from = self._parameters()
 
+    @property
+    def online_weight_scale(self) -> float:
+        """The factor of the emission weights in live inference (the spec's
+        ``online.weight_scale``, default 1): :meth:`online` and
+        :func:`models.activity.live.live_beliefs` use :meth:`reweighted` with it."""
+        return float((self.structure.extra.get("online") or {}).get("weight_scale", 1.0))
+
+    def reweighted(self, scale: float) -> HHMM:
+        """A new model whose observation nodes' emission weights are ``scale`` times
+        this one's (a node without ``weight`` has weight 1); this one is unchanged.
+
+        Tempering (``weight: w``) multiplies a node's log-likelihood by w, so the
+        new model's frame evidence is log p_new(y_t | z) = scale * sum_n w_n log
+        p(y^n_t | pa_n); the CPDs and the transitions are the same.  With
+        ``scale`` > 1 the evidence of a frame counts more against the transitions: a
+        filter, which has no later frames to confirm a change, follows it sooner.
+
+        Parameters
+        ----------
+        scale : float
+            > 0.
+
+        Returns
+        -------
+        HHMM
+        """
+        scale = dbn.validate.number(scale, "weight_scale", positive=True)
+        if scale == 1.0:
+            return self
+        new = self.with_cpds({})
+        continuous = [ob for ob in new._structure.observations if not ob.discrete]
+        for ob in continuous:
+            ob.node["weight"] = scale * float(ob.node.get("weight", 1.0))
+            new._dbn.weights[ob.name] = ob.node["weight"]
+        return new
+
     def with_cpds(
         self,
         cpds: Mapping[str, Any] | None = None,
@@ -622,7 +658,13 @@ class HHMM:
 
         return sample_dataset(self, reps, length, seed, missing, progress, source=self.source)
 
-    def online(self, lag: int = 0, fps: float | None = None, present: bool = False) -> OnlineHHMM:
+    def online(
+        self,
+        lag: int = 0,
+        fps: float | None = None,
+        present: bool = False,
+        weight_scale: float | None = None,
+    ) -> OnlineHHMM:
         """A streaming recogniser: ``step(frame) -> {level: (card,)}`` filtered beliefs;
         with ``lag=L`` frames the fixed-lag smoothed beliefs about frame t - L (None for
         the first L frames; ``flush()`` gives the last L; see :class:`dbn.OnlineFilter`).
@@ -643,6 +685,10 @@ class HHMM:
         present : bool
             Count ``lag`` from the newest frame that arrived, the features' look-ahead
             included (:class:`OnlineHHMM`).
+        weight_scale : float, optional
+            The emission weights' factor in the stream (:meth:`reweighted`); default
+            the spec's ``online.weight_scale`` (:attr:`online_weight_scale`, 1 if
+            not given).
 
         Returns
         -------
@@ -656,7 +702,7 @@ class HHMM:
             If a feature's lag is in seconds (``lag_seconds``) and no valid ``fps``
             is given.
         """
-        return OnlineHHMM(self, lag, fps, present)
+        return OnlineHHMM(self, lag, fps, present, weight_scale)
 
     # ------------------------------------------------------------------ data
     def to_spec(self) -> dict[str, Any]:
@@ -978,6 +1024,13 @@ class OnlineHHMM:
         The stream's frame rate (needed by features whose lag is in seconds).
     present : bool
         Count ``lag`` from the newest frame that arrived (above).
+    weight_scale : float, optional
+        The stream's beliefs are those of ``model.reweighted(weight_scale)`` (the
+        emission weights times ``weight_scale``); default the spec's
+        ``online.weight_scale`` (:attr:`HHMM.online_weight_scale`).  Offline
+        smoothing keeps the weights it was fitted with; a filter has only the past,
+        and with the weights that suit smoothing it follows a change of primitive or
+        task frames late (models.activity.live, "weight_scale").
 
     Attributes
     ----------
@@ -995,12 +1048,23 @@ class OnlineHHMM:
     #: 30 fps, a few tens of MB)
     max_replay = 10_000
 
-    def __init__(self, model: HHMM, lag: int = 0, fps: float | None = None, present: bool = False):
+    def __init__(
+        self,
+        model: HHMM,
+        lag: int = 0,
+        fps: float | None = None,
+        present: bool = False,
+        weight_scale: float | None = None,
+    ):
         from .sequence_obs import parse_sequence_observations
 
         if isinstance(lag, bool) or not isinstance(lag, int | np.integer) or lag < 0:
             raise dbn.errors.ParameterError(f"lag: expected a number of frames >= 0, got {lag!r}")
-        self.model = model
+        if weight_scale is None:
+            weight_scale = model.online_weight_scale
+        #: the emission weights' factor (the beliefs are those of ``self.model``)
+        self.weight_scale = dbn.validate.number(weight_scale, "weight_scale", positive=True)
+        self.model = model.reweighted(self.weight_scale)
         self._features = model.features.online(fps)
         self.delay = self._features.delay
         self.lag = int(lag)

@@ -69,7 +69,9 @@ def duration_node(level: str) -> str:
 # The top-level keys parse_spec reads, and those it keeps unread in ``extra`` for
 # the layers above it (the recogniser's and the sampler's sequence observations).
 _TOP_KEYS = ("kind", "name", "description", "levels", "observations")
-PASS_THROUGH = ("sequence_observations",)
+PASS_THROUGH = ("sequence_observations", "online")
+#: the keys of ``online`` (live inference: :meth:`models.hhmm.HHMM.online`)
+_ONLINE_KEYS = ("weight_scale",)
 
 
 @dataclass
@@ -176,6 +178,11 @@ def parse_spec(spec: Mapping[str, Any], source: str | None = None) -> HHMMStruct
             )
         observations.append(_parse_observation(ctx, key, raw, f"observations.{key}", levels))
     extra = {k: v for k, v in spec.items() if k in PASS_THROUGH}
+    if "online" in extra:
+        online = ctx.mapping(extra["online"], "online")
+        ctx.unknown_keys(online, set(_ONLINE_KEYS), "online")
+        if "weight_scale" in online:
+            ctx.number(online["weight_scale"], "online.weight_scale", positive=True)
     return HHMMStructure(
         levels, observations, finish, spec.get("name"), spec.get("description"), extra
     )
