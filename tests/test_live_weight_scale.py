@@ -22,7 +22,7 @@ from test_live_predict import DELAY, LEVELS, _frames, fit_tiny
 from test_recognizer import _tiny_with_sequence_object, tiny_sequence
 
 import dbn
-from models.activity.live import live_beliefs
+from models.activity.live import evaluate_live, live_beliefs
 
 ATOL = 1e-8
 SCALE = 3.0
@@ -125,3 +125,11 @@ def test_a_bad_online_section_is_one_clear_error(online, path):
 def test_a_bad_weight_scale_argument_is_one_clear_error(plain, scale):
     with pytest.raises(dbn.errors.ParameterError, match="weight_scale"):
         plain.model.online(weight_scale=scale)
+
+
+def test_the_evaluation_records_its_factor(plain, scaled, seq):
+    assert evaluate_live(scaled, [seq], [0.1]).summary()["weight_scale"] == SCALE
+    ev = evaluate_live(plain, [seq], [0.1], weight_scale=2.0)
+    assert ev.summary()["weight_scale"] == 2.0
+    (b,) = live_beliefs(plain, [seq], [0.1], weight_scale=2.0)
+    np.testing.assert_allclose(ev.beliefs[0].filtered["task"], b.filtered["task"])

@@ -727,6 +727,9 @@ class LiveEvaluation:
     ece : float
     beliefs : list of LiveBeliefs
         Per sequence (for the figures).
+    weight_scale : float
+        The emission weights' factor the beliefs were computed with
+        (:func:`live_beliefs`).
     """
 
     lags_s: list[float]
@@ -738,6 +741,7 @@ class LiveEvaluation:
     reliability: Reliability
     ece: float
     beliefs: list[LiveBeliefs]
+    weight_scale: float = 1.0
 
     @property
     def switches_per_sequence(self) -> float:
@@ -764,6 +768,7 @@ class LiveEvaluation:
             "switches_per_sequence": _plain(self.switches_per_sequence),
             "ece": _plain(self.ece),
             "reliability": self.reliability.to_dict(),
+            "weight_scale": float(self.weight_scale),
         }
 
 
@@ -810,6 +815,8 @@ def evaluate_live(
         As in :func:`live_beliefs` (default the spec's ``online.weight_scale``).
     """
     lags_s = [float(s) for s in lags_s]
+    if weight_scale is None:
+        weight_scale = rec.model.online_weight_scale
     truths = [rec.truth(s) for s in seqs]
     beliefs = live_beliefs(rec, seqs, lags_s, weight_scale)
     top = rec.top_level
@@ -850,6 +857,7 @@ def evaluate_live(
         r,
         expected_calibration_error(r),
         beliefs,
+        float(weight_scale),
     )
 
 
