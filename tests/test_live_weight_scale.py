@@ -90,7 +90,7 @@ def test_the_stream_and_the_evaluation_use_the_specs_factor(plain, scaled, seq, 
     (c,) = live_beliefs(plain, [seq], [seconds] if lag else [], weight_scale=SCALE)
     (d,) = live_beliefs(plain, [seq], [seconds] if lag else [])
     online = scaled.model.online(lag=lag, present=True)
-    assert online.weight_scale == SCALE
+    assert online.weight_scale == {"x": SCALE}
     got = [online.step(f) for f in _frames(seq)]
     got = [g for g in got if g is not None] + online.flush()
     for lv in LEVELS:
@@ -112,6 +112,8 @@ def test_the_factor_survives_the_model_file(scaled, tmp_path):
         ({"weight_scale": 0}, "online.weight_scale"),
         ({"weight_scale": "2"}, "online.weight_scale"),
         ({"scale": 2}, "online.scale"),
+        ({"weight_scale": {"y": 2}}, "online.weight_scale.y"),
+        ({"weight_scale": {"x": -2}}, "online.weight_scale.x"),
         ([2], "online"),
     ],
 )
@@ -121,15 +123,42 @@ def test_a_bad_online_section_is_one_clear_error(online, path):
     assert info.value.path == path
 
 
-@pytest.mark.parametrize("scale", [0, -1.0, "2", True])
-def test_a_bad_weight_scale_argument_is_one_clear_error(plain, scale):
-    with pytest.raises(dbn.errors.ParameterError, match="weight_scale"):
+@pytest.mark.parametrize(
+    "scale, match",
+    [(0, "weight_scale"), (-1.0, "weight_scale"), ("2", "weight_scale"), (True, "weight_scale"),
+     ({"y": 2}, r"weight_scale\.y: expected a continuous observation node"),
+     ({"x": 0}, r"weight_scale\.x")],
+)  # fmt: skip
+def test_a_bad_weight_scale_argument_is_one_clear_error(plain, scale, match):
+    with pytest.raises(dbn.errors.ParameterError, match=match):
         plain.model.online(weight_scale=scale)
 
 
+def test_a_factor_per_node(seq):
+    """``{node: factor}`` scales the named nodes only: the spec of the tiny world with a
+    second node, scaled per node, against the spec with those weights."""
+    spec = _spec({"weight_scale": {"x": SCALE}})
+    spec["observations"]["z"] = {**copy.deepcopy(spec["observations"]["x"]), "weight": 0.2}
+    rec = fit_tiny(spec)
+    assert rec.model.online_weight_scale == {"x": SCALE}
+    got = rec.model.reweighted(rec.model.online_weight_scale)
+    assert got.dbn.weights == {"x": SCALE * 0.5, "z": 0.2}
+    ref_spec = rec.model.to_spec()
+    ref_spec["observations"]["x"]["weight"] = SCALE * 0.5
+    ref = dbn.load(ref_spec)
+    ev = _evidence(rec.model, seq)
+    a, b = got.dbn.filter(ev), ref.dbn.filter(ev)
+    for lv in LEVELS:
+        np.testing.assert_allclose(a[lv], b[lv], atol=ATOL)
+    (c,) = live_beliefs(rec, [seq], [])
+    online = rec.model.online(present=True)
+    steps = [online.step(f) for f in _frames(seq)] + online.flush()
+    np.testing.assert_allclose(np.array([g["task"] for g in steps]), c.filtered["task"], atol=ATOL)
+
+
 def test_the_evaluation_records_its_factor(plain, scaled, seq):
-    assert evaluate_live(scaled, [seq], [0.1]).summary()["weight_scale"] == SCALE
+    assert evaluate_live(scaled, [seq], [0.1]).summary()["weight_scale"] == {"x": SCALE}
     ev = evaluate_live(plain, [seq], [0.1], weight_scale=2.0)
-    assert ev.summary()["weight_scale"] == 2.0
+    assert ev.summary()["weight_scale"] == {"x": 2.0}
     (b,) = live_beliefs(plain, [seq], [0.1], weight_scale=2.0)
     np.testing.assert_allclose(ev.beliefs[0].filtered["task"], b.filtered["task"])

@@ -56,7 +56,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -618,7 +618,7 @@ def live_beliefs(
     rec,
     seqs: Sequence[Mapping[str, Any]],
     lags_s: Sequence[float] = (),
-    weight_scale: float | None = None,
+    weight_scale: float | Mapping[str, float] | None = None,
 ):
     """Filtered and fixed-lag beliefs of every level, with the sequence observations
     entered as :meth:`Recognizer.predict` enters them (one model per group of
@@ -632,8 +632,9 @@ def live_beliefs(
         Column mappings (``fps`` read per sequence, default 30).
     lags_s : sequence of float
         Lags in seconds (converted with each sequence's fps, :func:`lag_frames`).
-    weight_scale : float, optional
-        The emission weights' factor of live inference (``HHMM.reweighted``), as
+    weight_scale : float or mapping of str -> float, optional
+        The emission weights' factor of live inference, for every node or per node
+        (``HHMM.reweighted``), as
         ``model.online`` applies it; default the spec's ``online.weight_scale``
         (``HHMM.online_weight_scale``, 1 if not given).
 
@@ -727,9 +728,9 @@ class LiveEvaluation:
     ece : float
     beliefs : list of LiveBeliefs
         Per sequence (for the figures).
-    weight_scale : float
-        The emission weights' factor the beliefs were computed with
-        (:func:`live_beliefs`).
+    weight_scale : dict of str -> float
+        The emission weights' factor per continuous observation node the beliefs
+        were computed with (:func:`live_beliefs`).
     """
 
     lags_s: list[float]
@@ -741,7 +742,7 @@ class LiveEvaluation:
     reliability: Reliability
     ece: float
     beliefs: list[LiveBeliefs]
-    weight_scale: float = 1.0
+    weight_scale: dict[str, float] = field(default_factory=dict)
 
     @property
     def switches_per_sequence(self) -> float:
@@ -768,7 +769,7 @@ class LiveEvaluation:
             "switches_per_sequence": _plain(self.switches_per_sequence),
             "ece": _plain(self.ece),
             "reliability": self.reliability.to_dict(),
-            "weight_scale": float(self.weight_scale),
+            "weight_scale": {k: float(v) for k, v in self.weight_scale.items()},
         }
 
 
@@ -796,7 +797,7 @@ def evaluate_live(
     seqs: Sequence[Mapping[str, Any]],
     lags_s: Sequence[float] = (0.25, 0.5, 1.0),
     n_bins=10,
-    weight_scale: float | None = None,
+    weight_scale: float | Mapping[str, float] | None = None,
 ) -> LiveEvaluation:
     """Filtered and fixed-lag accuracy of every level, detection latency, false
     switches and calibration of the filtered top-level belief on labelled sequences.
@@ -857,7 +858,7 @@ def evaluate_live(
         r,
         expected_calibration_error(r),
         beliefs,
-        float(weight_scale),
+        rec.model.weight_factors(weight_scale),
     )
 
 

@@ -184,39 +184,76 @@ class HHMM:
         self._read_from = self._parameters()
 
     @property
-    def online_weight_scale(self) -> float:
+    def online_weight_scale(self) -> float | dict[str, float]:
         """The factor of the emission weights in live inference (the spec's
-        ``online.weight_scale``, default 1): :meth:`online` and
-        :func:`models.activity.live.live_beliefs` use :meth:`reweighted` with it."""
-        return float((self.structure.extra.get("online") or {}).get("weight_scale", 1.0))
+        ``online.weight_scale``: a number for every node, or ``{node: factor}``,
+        default 1): :meth:`online` and :func:`models.activity.live.live_beliefs` use
+        :meth:`reweighted` with it."""
+        scale = (self.structure.extra.get("online") or {}).get("weight_scale", 1.0)
+        return dict(scale) if isinstance(scale, Mapping) else float(scale)
 
-    def reweighted(self, scale: float) -> HHMM:
-        """A new model whose observation nodes' emission weights are ``scale`` times
-        this one's (a node without ``weight`` has weight 1); this one is unchanged.
-
-        Tempering (``weight: w``) multiplies a node's log-likelihood by w, so the
-        new model's frame evidence is log p_new(y_t | z) = scale * sum_n w_n log
-        p(y^n_t | pa_n); the CPDs and the transitions are the same.  With
-        ``scale`` > 1 the evidence of a frame counts more against the transitions: a
-        filter, which has no later frames to confirm a change, follows it sooner.
+    def weight_factors(self, scale: float | Mapping[str, float]) -> dict[str, float]:
+        """Per continuous observation node, its factor under ``scale``.
 
         Parameters
         ----------
-        scale : float
-            > 0.
+        scale : float or mapping of str -> float
+            A number > 0 for every node, or factors > 0 of some nodes (the others 1).
+
+        Returns
+        -------
+        dict of str -> float
+
+        Raises
+        ------
+        dbn.errors.ParameterError
+            A factor that is not a number > 0, or a name that is no continuous
+            observation node (``weight_scale.NAME``).
+        """
+        nodes = [ob.name for ob in self.structure.observations if not ob.discrete]
+        if not isinstance(scale, Mapping):
+            c = dbn.validate.number(scale, "weight_scale", positive=True)
+            return dict.fromkeys(nodes, c)
+        out = dict.fromkeys(nodes, 1.0)
+        for name, c in scale.items():
+            if name not in out:
+                raise dbn.errors.ParameterError(
+                    f"weight_scale.{name}: expected a continuous observation node (one of {nodes})"
+                )
+            out[name] = dbn.validate.number(c, f"weight_scale.{name}", positive=True)
+        return out
+
+    def reweighted(self, scale: float | Mapping[str, float]) -> HHMM:
+        """A new model whose observation nodes' emission weights are their factor
+        under ``scale`` times this one's (a node without ``weight`` has weight 1);
+        this one is unchanged.
+
+        Tempering (``weight: w``) multiplies a node's log-likelihood by w, so the
+        new model's frame evidence is log p_new(y_t | z) = sum_n c_n w_n log
+        p(y^n_t | pa_n) with the factors c_n (:meth:`weight_factors`); the CPDs and
+        the transitions are the same.  With factors > 1 the evidence of a frame
+        counts more against the transitions: a filter, which has no later frames to
+        confirm a change, follows it sooner.
+
+        Parameters
+        ----------
+        scale : float or mapping of str -> float
+            A factor > 0 for every continuous observation node, or ``{node:
+            factor}`` (the others 1).
 
         Returns
         -------
         HHMM
+            ``self`` when every factor is 1.
         """
-        scale = dbn.validate.number(scale, "weight_scale", positive=True)
-        if scale == 1.0:
+        factors = self.weight_factors(scale)
+        if all(c == 1.0 for c in factors.values()):
             return self
         new = self.with_cpds({})
-        continuous = [ob for ob in new._structure.observations if not ob.discrete]
-        for ob in continuous:
-            ob.node["weight"] = scale * float(ob.node.get("weight", 1.0))
-            new._dbn.weights[ob.name] = ob.node["weight"]
+        for ob in new._structure.observations:
+            if ob.name in factors:
+                ob.node["weight"] = factors[ob.name] * float(ob.node.get("weight", 1.0))
+                new._dbn.weights[ob.name] = ob.node["weight"]
         return new
 
     def with_cpds(
@@ -663,7 +700,7 @@ class HHMM:
         lag: int = 0,
         fps: float | None = None,
         present: bool = False,
-        weight_scale: float | None = None,
+        weight_scale: float | Mapping[str, float] | None = None,
     ) -> OnlineHHMM:
         """A streaming recogniser: ``step(frame) -> {level: (card,)}`` filtered beliefs;
         with ``lag=L`` frames the fixed-lag smoothed beliefs about frame t - L (None for
@@ -685,8 +722,9 @@ class HHMM:
         present : bool
             Count ``lag`` from the newest frame that arrived, the features' look-ahead
             included (:class:`OnlineHHMM`).
-        weight_scale : float, optional
-            The emission weights' factor in the stream (:meth:`reweighted`); default
+        weight_scale : float or mapping of str -> float, optional
+            The emission weights' factor in the stream, for every node or per node
+            (:meth:`reweighted`); default
             the spec's ``online.weight_scale`` (:attr:`online_weight_scale`, 1 if
             not given).
 
@@ -1024,10 +1062,10 @@ class OnlineHHMM:
         The stream's frame rate (needed by features whose lag is in seconds).
     present : bool
         Count ``lag`` from the newest frame that arrived (above).
-    weight_scale : float, optional
+    weight_scale : float or mapping of str -> float, optional
         The stream's beliefs are those of ``model.reweighted(weight_scale)`` (the
-        emission weights times ``weight_scale``); default the spec's
-        ``online.weight_scale`` (:attr:`HHMM.online_weight_scale`).  Offline
+        emission weights times ``weight_scale``, for every node or per node); default
+        the spec's ``online.weight_scale`` (:attr:`HHMM.online_weight_scale`).  Offline
         smoothing keeps the weights it was fitted with; a filter has only the past,
         and with the weights that suit smoothing it follows a change of primitive or
         task frames late (models.activity.live, "weight_scale").
@@ -1054,7 +1092,7 @@ class OnlineHHMM:
         lag: int = 0,
         fps: float | None = None,
         present: bool = False,
-        weight_scale: float | None = None,
+        weight_scale: float | Mapping[str, float] | None = None,
     ):
         from .sequence_obs import parse_sequence_observations
 
@@ -1062,8 +1100,9 @@ class OnlineHHMM:
             raise dbn.errors.ParameterError(f"lag: expected a number of frames >= 0, got {lag!r}")
         if weight_scale is None:
             weight_scale = model.online_weight_scale
-        #: the emission weights' factor (the beliefs are those of ``self.model``)
-        self.weight_scale = dbn.validate.number(weight_scale, "weight_scale", positive=True)
+        #: the emission weights' factors, per continuous observation node (the beliefs
+        #: are those of ``self.model``, the model reweighted with them)
+        self.weight_scale = model.weight_factors(weight_scale)
         self.model = model.reweighted(self.weight_scale)
         self._features = model.features.online(fps)
         self.delay = self._features.delay

@@ -181,8 +181,16 @@ def parse_spec(spec: Mapping[str, Any], source: str | None = None) -> HHMMStruct
     if "online" in extra:
         online = ctx.mapping(extra["online"], "online")
         ctx.unknown_keys(online, set(_ONLINE_KEYS), "online")
-        if "weight_scale" in online:
-            ctx.number(online["weight_scale"], "online.weight_scale", positive=True)
+        scale = online.get("weight_scale", 1.0)
+        if isinstance(scale, Mapping):  # per node: continuous observation nodes only
+            continuous = [ob.name for ob in observations if not ob.discrete]
+            for name, c in scale.items():
+                path = f"online.weight_scale.{name}"
+                if name not in continuous:
+                    ctx.fail(path, f"expected a continuous observation node (one of {continuous})")
+                ctx.number(c, path, positive=True)
+        else:
+            ctx.number(scale, "online.weight_scale", positive=True)
     return HHMMStructure(
         levels, observations, finish, spec.get("name"), spec.get("description"), extra
     )
