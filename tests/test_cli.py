@@ -948,7 +948,9 @@ def test_stream_with_a_lag_prints_smoothed_beliefs_of_every_frame_once(demo):
     rec = Recognizer(model)
     obs = rec.sequence_observations
     values = [sequence_value({o.column: [f[o.column] for f in frames]}, o) for o in obs]
-    model = modulated_model(model, entry_factors(obs, values, list(model.states(top))))
+    # with the emission weights of live inference (the spec's online.weight_scale)
+    live = model.reweighted(model.online_weight_scale)
+    model = modulated_model(live, entry_factors(obs, values, list(model.states(top))))
     # the belief about frame j, printed once frame j + lag has arrived, is given the
     # features known by then: of frames up to j + lag - delay (a central difference
     # looks delay frames ahead), the whole file's features cut there
