@@ -388,3 +388,22 @@ sequence_observations:
     informs: task
     independent_of: [APPRH, RETRT]
     prior: 0.5          # Dirichlet pseudo-count per (task, object) entry
+
+# Live inference (the filtered and fixed-lag beliefs of HHMM.online, hhmm stream and the
+# live evaluation; offline smoothing keeps the weights above): the hand's nodes, which
+# depend on the primitive only, count 3 times as much.  With the weights that suit
+# smoothing, where the later frames confirm a change, a filter follows each change of
+# primitive frames late (dev 1-16: 77 % of the filtered primitive errors fall within
+# 10 frames after a true boundary).  Dev 1-16 (live table, means; offline unchanged):
+# factor 1 (hand nodes): filtered task 0.797 / primitive 0.713, lag 0.5 s 0.867 / 0.908,
+# latency median 0.90 s, some task never detected in 3 worlds, false switches 1.33 per
+# sequence, ECE 0.058; 2: 0.804 / 0.730, 0.873 / 0.919, 0.78 s, 2 worlds, 1.36, 0.061;
+# 3: 0.811 / 0.742, 0.878 / 0.922, 0.69 s, 1 world, 1.41, 0.059; 5: 0.816 / 0.759,
+# 0.877 / 0.921, 0.68 s, 2 worlds, 1.51, 0.061.  Every node's weight times 3 instead:
+# 0.815 / 0.752, 0.880 / 0.918, 0.82 s, 1 world, 1.76, 0.067 (the object's nodes,
+# given the task, make the task's argmax flip); the object's nodes halved: 0.790 /
+# 0.707, switches 1.22, some task never detected in 6 worlds.
+online:
+  weight_scale: {hand_height: 3, hand_travel: 3, hand_speed: 3, hand_turn: 3,
+                 finger_motion: 3, closure_rate: 3, hand_approach: 3, hand_posture: 3,
+                 grip_offset: 3, closure: 3}
