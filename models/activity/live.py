@@ -56,7 +56,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -614,7 +614,12 @@ def _as_streamed(
     return out
 
 
-def live_beliefs(rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float] = ()):
+def live_beliefs(
+    rec,
+    seqs: Sequence[Mapping[str, Any]],
+    lags_s: Sequence[float] = (),
+    weight_scale: float | Mapping[str, float] | None = None,
+):
     """Filtered and fixed-lag beliefs of every level, with the sequence observations
     entered as :meth:`Recognizer.predict` enters them (one model per group of
     sequences sharing their attribute values, :mod:`models.hhmm.sequence_obs`).
@@ -627,6 +632,11 @@ def live_beliefs(rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float]
         Column mappings (``fps`` read per sequence, default 30).
     lags_s : sequence of float
         Lags in seconds (converted with each sequence's fps, :func:`lag_frames`).
+    weight_scale : float or mapping of str -> float, optional
+        The emission weights' factor of live inference, for every node or per node
+        (``HHMM.reweighted``), as
+        ``model.online`` applies it; default the spec's ``online.weight_scale``
+        (``HHMM.online_weight_scale``, 1 if not given).
 
     The beliefs are those a stream holds (:func:`_as_streamed`): with features that
     look ahead, the "filtered" belief of frame t is the one the stream has about frame
@@ -640,7 +650,9 @@ def live_beliefs(rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float]
     """
     from ..hhmm.sequence_obs import entry_factors, modulated_model, sequence_value
 
-    model0 = rec.model
+    if weight_scale is None:
+        weight_scale = rec.model.online_weight_scale
+    model0 = rec.model.reweighted(weight_scale)
     levels = model0.levels
     cards = {lv: len(model0.states(lv)) for lv in levels}
     states = list(model0.states(rec.top_level))
@@ -716,6 +728,9 @@ class LiveEvaluation:
     ece : float
     beliefs : list of LiveBeliefs
         Per sequence (for the figures).
+    weight_scale : dict of str -> float
+        The emission weights' factor per continuous observation node the beliefs
+        were computed with (:func:`live_beliefs`).
     """
 
     lags_s: list[float]
@@ -727,6 +742,7 @@ class LiveEvaluation:
     reliability: Reliability
     ece: float
     beliefs: list[LiveBeliefs]
+    weight_scale: dict[str, float] = field(default_factory=dict)
 
     @property
     def switches_per_sequence(self) -> float:
@@ -753,6 +769,7 @@ class LiveEvaluation:
             "switches_per_sequence": _plain(self.switches_per_sequence),
             "ece": _plain(self.ece),
             "reliability": self.reliability.to_dict(),
+            "weight_scale": {k: float(v) for k, v in self.weight_scale.items()},
         }
 
 
@@ -776,7 +793,11 @@ def _accuracy_of(rec, truths, beliefs: Sequence[Mapping[str, np.ndarray]], seqs)
 
 
 def evaluate_live(
-    rec, seqs: Sequence[Mapping[str, Any]], lags_s: Sequence[float] = (0.25, 0.5, 1.0), n_bins=10
+    rec,
+    seqs: Sequence[Mapping[str, Any]],
+    lags_s: Sequence[float] = (0.25, 0.5, 1.0),
+    n_bins=10,
+    weight_scale: float | Mapping[str, float] | None = None,
 ) -> LiveEvaluation:
     """Filtered and fixed-lag accuracy of every level, detection latency, false
     switches and calibration of the filtered top-level belief on labelled sequences.
@@ -791,10 +812,14 @@ def evaluate_live(
         Fixed lags in seconds.
     n_bins : int
         Confidence bins of the reliability diagram and the ECE.
+    weight_scale : float, optional
+        As in :func:`live_beliefs` (default the spec's ``online.weight_scale``).
     """
     lags_s = [float(s) for s in lags_s]
+    if weight_scale is None:
+        weight_scale = rec.model.online_weight_scale
     truths = [rec.truth(s) for s in seqs]
-    beliefs = live_beliefs(rec, seqs, lags_s)
+    beliefs = live_beliefs(rec, seqs, lags_s, weight_scale)
     top = rec.top_level
     top_states = rec.model.states(top)
     tasks = [top_states.index(k) for k in rec.tasks]
@@ -833,6 +858,7 @@ def evaluate_live(
         r,
         expected_calibration_error(r),
         beliefs,
+        rec.model.weight_factors(weight_scale),
     )
 
 
