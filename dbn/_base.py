@@ -82,14 +82,11 @@ class NetworkBase:
                 f"{list(cards)} for parents {list(parents)}"
             )
         if cpd.discrete != var.discrete:
-            raise ParameterError(self._type_mismatch(which, node, cpd))
+            kind = "discrete" if cpd.discrete else "continuous"
+            raise ParameterError(f"{which} of '{node}' is {kind} but the node is not")
         if var.discrete and card != var.card:
             raise ParameterError(f"{which} of '{node}' has {card} states, the node {var.card}")
         return cpd
-
-    @staticmethod
-    def _type_mismatch(which: str, node: str, cpd: CPD) -> str:
-        return f"{which} of '{node}' does not match the node's type"
 
     def _decl(self, node: str):
         """The node's spec declaration (a bare one for a network built in code)."""

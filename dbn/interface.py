@@ -953,9 +953,10 @@ class InterfaceEngine:
         if scratch:  # the rows of ended sequences zeroed here, the others all written
             joint = self._scratch.get("joint", (T, B, chain.n_J))
             alpha = joint if same else self._scratch.get("alpha", (T, B, chain.n_I))
-            for arr in {id(joint): joint, id(alpha): alpha}.values():
-                for t in np.flatnonzero(np.asarray(counts) < B):
-                    arr[t, counts[t] :] = 0.0
+            ended = np.arange(B) >= np.asarray(counts)[:, None]  # (T, B)
+            joint[ended] = 0.0
+            if not same:
+                alpha[ended] = 0.0
         else:
             joint = np.zeros((T, B, chain.n_J))
             alpha = joint if same else np.zeros((T, B, chain.n_I))
@@ -1064,8 +1065,8 @@ class InterfaceEngine:
             betas = self._scratch.get("betas", (T, B, chain.n_I))
         # the common case (every sequence as long as the batch, nothing summed inside
         # the loop, the dense product): the same steps without the slicing
-        tight = counts[-1] == B and not stats and not later and dense_T is not None
-        if tight and not expand:
+        tight = counts[-1] == B and not stats and not later and dense_T is not None and not expand
+        if tight:
             betas[T - 1] = 1.0
             for t in range(T - 1, 0, -1):
                 multiply(e[t], betas[t], out=w_buf)
@@ -1073,7 +1074,7 @@ class InterfaceEngine:
                 s = add(nb_buf, axis=1, out=norm[t])
                 divide(nb_buf, maximum(s[:, None], _TINY, out=col), out=betas[t - 1])
             z[0] = multiply(e[0], betas[0], out=w_buf) @ K0
-        for t in range(T - 1, -1, -1) if not (tight and not expand) else ():
+        for t in range(T - 1, -1, -1) if not tight else ():  # the general loop
             n = counts[t]
             if n < B or t == T - 1:  # rows of sequences that end at t or before
                 betas[t, n if t < T - 1 else 0 :] = 1.0

@@ -76,10 +76,6 @@ class BayesianNetwork(NetworkBase):
             raise ParameterError(f"CPD of '{node}' has dimension {cpd.dim}, the node {var.dim}")
         return cpd
 
-    @staticmethod
-    def _type_mismatch(which: str, node: str, cpd: CPD) -> str:
-        return f"{which} of '{node}' is {'discrete' if cpd.discrete else 'continuous'} but the node is not"
-
     def _compile(self) -> None:
         discrete = [n for n in self.order if self.variables[n].discrete]
         for n in self.order:

@@ -21,17 +21,24 @@ def _model():
     return dbn.load(hhmm_dbn_spec(K=3, J=4, dim=3, components=2, seed=5))
 
 
-def test_e_step_evaluates_the_mixture_once(monkeypatch):
-    model = _model()
-    seqs = [{"O": s["O"]} for s in model.sample(3, [12, 7, 9], seed=1)]
+def _count_evaluations(monkeypatch) -> list:
+    """The rows of every GMM component evaluation from now on (a list that grows)."""
     calls = []
     real = GMMCPD._compute_log_joint
 
-    def counting(self, x, configs=None):
-        calls.append(len(x))
-        return real(self, x, configs)
+    def counting(self, rows, configs=None):
+        calls.append(len(rows))
+        return real(self, rows, configs)
 
     monkeypatch.setattr(GMMCPD, "_compute_log_joint", counting)
+    return calls
+
+
+def test_e_step_evaluates_the_mixture_once(monkeypatch):
+    model = _model()
+    seqs = [{"O": s["O"]} for s in model.sample(3, [12, 7, 9], seed=1)]
+    real = GMMCPD._compute_log_joint
+    calls = _count_evaluations(monkeypatch)
     stats, _ = model._e_step(seqs)
     assert calls == [28]  # all frames once, for inference and for the statistics
     # the statistics equal a fresh CPD's (no memo), computed independently
@@ -180,14 +187,7 @@ def test_memo_sees_rows_changed_in_place_and_nan_rows_hit(monkeypatch):
     x = np.random.default_rng(1).normal(size=(8, 3))
     x[2, 1] = np.nan
     first = cpd.log_likelihood(x)
-    calls = []
-    real = GMMCPD._compute_log_joint
-
-    def counting(self, rows, configs=None):
-        calls.append(len(rows))
-        return real(self, rows, configs)
-
-    monkeypatch.setattr(GMMCPD, "_compute_log_joint", counting)
+    calls = _count_evaluations(monkeypatch)
     np.testing.assert_array_equal(cpd.log_likelihood(x.copy()), first)  # NaN: still a hit
     assert calls == []
     x[0, 0] += 1.0
