@@ -14,8 +14,9 @@ Before timing it checks that both libraries agree to 1e-9.
 It also compares with pyAgrum's C++ ``LazyPropagation`` (one engine, its evidence
 replaced per set, every posterior read): per evidence set, and for all the sets
 together against ours given them as one batch (``marginals([e1, e2, ...])``: the
-compiled junction tree's plan runs once for every set, each clique's product and
-message batched over the sets; target <= 0.5 x pyAgrum), as CPU time.
+compiled junction tree's plan runs once for every set; for alarm the query path is the
+level-batched one of ``dbn/_levels.py``, a few numpy calls per level of the tree for
+all the sets together; target <= 0.5 x pyAgrum), as CPU time.
 
 Run from the repository root::
 

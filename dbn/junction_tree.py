@@ -12,7 +12,10 @@ batch axis (one row per record, or per sequence of a time step): every message i
 ``numpy.einsum`` over the clique's factors and incoming messages, normalised per batch
 row so that long chains never underflow; the log normalisers add up to log Z.  Clique
 potentials are never materialised by the sum-product pass.  :meth:`JunctionTree.mpe`
-is the max-product pass with traceback.
+is the max-product pass with traceback.  A static network's query (log Z and every
+node's marginal) goes through :meth:`JunctionTree.query`, which runs either that pass
+or the same propagation batched by tree level (:mod:`dbn._levels`), whichever a cost
+model says is cheaper.
 
 References
 ----------
@@ -32,6 +35,7 @@ import networkx as nx
 import numpy as np
 
 from ._contract import Contraction
+from ._levels import LevelPlan, LevelResult
 
 __all__ = [
     "EliminationCost",
@@ -43,6 +47,14 @@ __all__ = [
     "Calibration",
     "LogCalibration",
 ]
+
+
+#: the cost model of :meth:`JunctionTree.query`, measured on a 2-core x86 machine: a
+#: numpy call's overhead (either path), and per array element touched the level path's
+#: gathers and products and the message path's batched matrix products
+_CALL_NS = 4_000
+_LEVEL_ELEMENT_NS = 2.0
+_MESSAGE_ELEMENT_NS = 0.6
 
 
 # ---------------------------------------------------------------------- elimination
@@ -259,6 +271,7 @@ class JunctionTree:
             [k for k, c in enumerate(self.assignment) if c == i] for i in range(len(self.cliques))
         ]
         self._programs: dict = {}
+        self._level_plans: dict = {}
         self._belief_plans: dict = {}
         self._homes: dict = {}
 
@@ -463,6 +476,102 @@ class JunctionTree:
             with np.errstate(divide="ignore"):
                 log_total += np.log(total)
         return Calibration(log_total, messages, list(factors), self)
+
+    def calibrate_levels(
+        self, factors: Sequence[np.ndarray | None], batch: int, full: bool = True
+    ) -> LevelResult:
+        """The same pass as :meth:`calibrate`, batched by tree level (:mod:`dbn._levels`):
+        a Python loop over the tree's depth instead of its messages, every clique's table
+        kept in one flat array.  The static network's query path.
+
+        Parameters
+        ----------
+        factors, batch, full
+            As for :meth:`calibrate`.
+
+        Returns
+        -------
+        LevelResult
+            log Z (B,) and, if ``full``, the flat unnormalised clique beliefs, from
+            which :meth:`LevelResult.node_marginals` reads single nodes' marginals.
+        """
+        present = tuple(f is not None for f in factors)
+        plan = self._level_plans.get(present)
+        if plan is None:
+            plan = self._level_plans[present] = LevelPlan(self, present)
+        return plan.run(factors, batch, full)
+
+    def query(
+        self,
+        factors: Sequence[np.ndarray | None],
+        batch: int,
+        nodes: Sequence[str] | None = None,
+        path: str = "auto",
+    ) -> tuple[np.ndarray, list[np.ndarray] | None]:
+        """log Z and the marginals of single ``nodes``: a static network's query.
+
+        Two exact paths give the same numbers (to rounding): the message schedule of
+        :meth:`calibrate` (one compiled contraction per message, never materialising a
+        clique's table: best for large cliques) and :meth:`calibrate_levels` (whole
+        levels of the tree per numpy call over one flat array of every clique's table:
+        best for many small cliques).  ``path="auto"`` picks by a cost model: numpy
+        calls times a per-call overhead plus array elements touched times a
+        per-element cost, each measured on this machine class (see ``_CALL_NS``).
+
+        Parameters
+        ----------
+        factors, batch
+            As for :meth:`calibrate`.
+        nodes : sequence of str, optional
+            Single variables whose marginals to return; None: log Z only (the upward
+            pass).
+        path : {"auto", "levels", "messages"}
+            The cost model's pick, or one forced (tests compare them).
+
+        Returns
+        -------
+        log_z : ndarray, shape (B,)
+        marginals : list of ndarray (B, card), or None
+            Normalised; a zero row (impossible evidence) stays zero.
+        """
+        if path not in ("auto", "levels", "messages"):
+            raise ValueError(f"path must be 'auto', 'levels' or 'messages', not {path!r}")
+        full = nodes is not None
+        present = tuple(f is not None for f in factors)
+        if path == "auto":
+            path = "levels" if self._levels_cheaper(present, batch, full) else "messages"
+        if path == "levels":
+            res = self.calibrate_levels(factors, batch, full)
+            return res.log_z, (res.node_marginals(tuple(nodes)) if full else None)
+        cal = self.calibrate(factors, batch, full=full)
+        return cal.log_z, (cal.node_beliefs(tuple(nodes)) if full else None)
+
+    def _levels_cheaper(self, present: tuple, batch: int, full: bool) -> bool:
+        """The cost model of :meth:`query`: estimated time of each path, in ns."""
+        key = ("cost", present, full)
+        costs = self._programs.get(key)
+        if costs is None:
+            plan = self._level_plans.get(present)
+            if plan is None:
+                plan = self._level_plans[present] = LevelPlan(self, present)
+            level = plan.cost(full)
+            steps, _ = self._program(present, full)
+            calls, elements = 0, 0
+            for (src, _dst), step, _up in steps:
+                operands = len(step.refs)
+                calls += 3 + 3 * max(operands - 1, 0)  # the pairwise products, the scaling
+                elements += self.size(src) * max(operands - 1, 1)
+            if full:  # node_beliefs: one contraction per clique holding a node, 3 per node
+                for clique in range(len(self.cliques)):
+                    operands = len(self._factors_of[clique]) + len(self.neighbors[clique])
+                    calls += 3 * operands
+                    elements += self.size(clique)
+                calls += 3 * len(self.cards)
+            costs = self._programs[key] = (level, (calls, elements))
+        (lc, le), (mc, me) = costs
+        return lc * _CALL_NS + le * batch * _LEVEL_ELEMENT_NS <= (
+            mc * _CALL_NS + me * batch * _MESSAGE_ELEMENT_NS
+        )
 
     def _belief(self, cal: Calibration, variables, exclude) -> np.ndarray:
         present = tuple(f is not None for f in cal.factors)

@@ -219,7 +219,8 @@ class BayesianNetwork(NetworkBase):
             factors[k] = lik
         return factors, log_scale
 
-    def _calibrate(self, evidence, soft=None, full=True):
+    def _prepare(self, evidence, soft):
+        """(factors, their log scales, columns, N) of a batch of evidence."""
         self._require_parameters()
         cols, n, _ = self._batch(evidence)
         if soft is not None:
@@ -227,8 +228,9 @@ class BayesianNetwork(NetworkBase):
         factors, log_scale = self._factors(cols, n, soft)
         if self.tree is None:
             raise ParameterError("the network has no discrete node to infer")
-        cal = self.tree.calibrate(factors, n, full=full)
-        log_z = cal.log_z + log_scale
+        return factors, log_scale, cols, n
+
+    def _checked(self, log_z: np.ndarray, cols) -> np.ndarray:
         bad = np.flatnonzero(~np.isfinite(log_z))
         if bad.size:
             observed = sorted(cols)
@@ -237,7 +239,20 @@ class BayesianNetwork(NetworkBase):
                 f"(observed nodes: {observed})",
                 sequence=int(bad[0]),
             )
-        return cal, log_z, cols, n
+        return log_z
+
+    def _calibrate(self, evidence, soft=None):
+        """A calibrated tree (any clique-contained belief can be read from it)."""
+        factors, log_scale, cols, n = self._prepare(evidence, soft)
+        cal = self.tree.calibrate(factors, n)
+        return cal, self._checked(cal.log_z + log_scale, cols), cols, n
+
+    def _query(self, evidence, soft=None, nodes=None):
+        """(log P(evidence) (N,), single nodes' marginals or None, N): the query path
+        (:meth:`JunctionTree.query`, whichever of its two exact passes is cheaper)."""
+        factors, log_scale, cols, n = self._prepare(evidence, soft)
+        log_z, beliefs = self.tree.query(factors, n, nodes)
+        return self._checked(log_z + log_scale, cols), beliefs, n
 
     # -------------------------------------------------------------- queries
     def log_probability(self, evidence, soft=None):
@@ -272,7 +287,7 @@ class BayesianNetwork(NetworkBase):
         """
         evidence = StaticInput.of(self.variables, evidence).evidence
         single = isinstance(evidence, Mapping) or evidence is None
-        _, log_z, _, _ = self._calibrate(evidence, soft, full=False)
+        log_z, _, _ = self._query(evidence, soft)
         return float(log_z[0]) if single else log_z
 
     def marginals(self, evidence=None, soft=None, names: bool = False, as_frame: bool = False):
@@ -298,9 +313,9 @@ class BayesianNetwork(NetworkBase):
         data = StaticInput.of(self.variables, evidence)
         evidence = data.evidence
         single = isinstance(evidence, Mapping) or evidence is None
-        cal, _, _, n = self._calibrate(evidence, soft)
         nodes = tuple(self.layout.table_of)
-        out = dict(zip(nodes, cal.node_beliefs(nodes), strict=True))
+        _, beliefs, n = self._query(evidence, soft, nodes)
+        out = dict(zip(nodes, beliefs, strict=True))
         if single:
             result = {k: v[0] for k, v in out.items()}
         else:
