@@ -81,10 +81,11 @@ class LevelResult(NamedTuple):
     beliefs: np.ndarray | None
     plan: LevelPlan
 
-    def node_marginals(self, nodes) -> list[np.ndarray]:
-        """Normalised marginals (B, card) of single ``nodes`` (a full pass only), each
-        read from the smallest clique that holds it; a zero row stays zero."""
-        return self.plan.node_marginals(self.beliefs, tuple(nodes))
+    def marginals(self, scopes) -> list[np.ndarray]:
+        """Normalised joint marginals (B, *cards) of ``scopes`` (tuples of variables,
+        each within one clique; a full pass only), each read from the smallest clique
+        that holds it; a zero row (impossible evidence) stays zero."""
+        return self.plan.marginals(self.beliefs, tuple(tuple(s) for s in scopes))
 
 
 def _ravel(states: np.ndarray, positions: list[int], cards: list[int]) -> np.ndarray:
@@ -346,30 +347,37 @@ class LevelPlan:
             table[:, level.start : level.stop] *= np.take(new, level.child_sep, axis=1)
         return LevelResult(log_z, table, self)
 
-    def node_marginals(self, beliefs: np.ndarray, nodes: tuple[str, ...]) -> list[np.ndarray]:
-        """Normalised marginals (B, card) of single ``nodes`` from a full pass's flat
-        ``beliefs`` (see :meth:`LevelResult.node_marginals`): per node, its home clique's
-        entries summed by the node's state (one gather and ``reduceat`` for all nodes)."""
-        maps = self._marginal_maps.get(nodes)
+    def marginals(self, beliefs: np.ndarray, scopes: tuple[tuple[str, ...], ...]) -> list:
+        """Normalised joint marginals (B, *cards of scope) of ``scopes`` (each within one
+        clique: single nodes, families) from a full pass's flat ``beliefs`` (see
+        :meth:`LevelResult.marginals`): each scope's home clique's entries summed by the
+        scope's joint state, one gather and ``reduceat`` for all scopes together."""
+        maps = self._marginal_maps.get(scopes)
         if maps is None:
             tree = self._tree
-            keys, entries, cards = [], [], []
-            n_states = 0
-            for v in nodes:
-                c = tree.clique_of((v,))
-                scope = tree.cliques[c]
-                cells = np.indices([tree.cards[u] for u in scope]).reshape(len(scope), -1)
-                keys.append(cells[scope.index(v)] + n_states)
+            keys, entries, sizes, shapes = [], [], [], []
+            n_cells = 0
+            for scope in scopes:
+                c = tree.clique_of(scope)
+                clique = tree.cliques[c]
+                cells = np.indices([tree.cards[u] for u in clique]).reshape(len(clique), -1)
+                shape = [tree.cards[v] for v in scope]
+                keys.append(_ravel(cells, [clique.index(v) for v in scope], shape) + n_cells)
                 entries.append(self.offset[c] + np.arange(self.size[c]))
-                cards.append(tree.cards[v])
-                n_states += tree.cards[v]
-            order, starts = _runs(np.concatenate(keys), n_states)
-            cards = np.array(cards, dtype=np.int64)
-            node_starts = np.concatenate([[0], np.cumsum(cards)[:-1]])
-            maps = (np.concatenate(entries)[order], starts, node_starts, cards)
-            self._marginal_maps[nodes] = maps
-        gather, starts, node_starts, cards = maps
-        states = np.add.reduceat(beliefs[:, gather], starts, axis=1)
-        total = np.add.reduceat(states, node_starts, axis=1)
-        states /= np.repeat(total + (total == 0), cards, axis=1)
-        return [states[:, a : a + n] for a, n in zip(node_starts, cards, strict=True)]
+                sizes.append(int(np.prod(shape, dtype=np.int64)))
+                shapes.append(tuple(shape))
+                n_cells += sizes[-1]
+            order, starts = _runs(np.concatenate(keys), n_cells)
+            sizes = np.array(sizes, dtype=np.int64)
+            scope_starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+            maps = (np.concatenate(entries)[order], starts, scope_starts, sizes, shapes)
+            self._marginal_maps[scopes] = maps
+        gather, starts, scope_starts, sizes, shapes = maps
+        cells = np.add.reduceat(np.take(beliefs, gather, axis=1), starts, axis=1)
+        total = np.add.reduceat(cells, scope_starts, axis=1)
+        cells /= np.repeat(total + (total == 0), sizes, axis=1)
+        batch = len(beliefs)
+        return [
+            cells[:, a : a + n].reshape(batch, *shape)
+            for a, n, shape in zip(scope_starts, sizes, shapes, strict=True)
+        ]

@@ -493,7 +493,7 @@ class JunctionTree:
         -------
         LevelResult
             log Z (B,) and, if ``full``, the flat unnormalised clique beliefs, from
-            which :meth:`LevelResult.node_marginals` reads single nodes' marginals.
+            which :meth:`LevelResult.marginals` reads clique-contained marginals.
         """
         present = tuple(f is not None for f in factors)
         plan = self._level_plans.get(present)
@@ -505,10 +505,10 @@ class JunctionTree:
         self,
         factors: Sequence[np.ndarray | None],
         batch: int,
-        nodes: Sequence[str] | None = None,
+        scopes: Sequence[Sequence[str]] | None = None,
         path: str = "auto",
     ) -> tuple[np.ndarray, list[np.ndarray] | None]:
-        """log Z and the marginals of single ``nodes``: a static network's query.
+        """log Z and the joint marginals of ``scopes``: a static network's query.
 
         Two exact paths give the same numbers (to rounding): the message schedule of
         :meth:`calibrate` (one compiled contraction per message, never materialising a
@@ -522,29 +522,36 @@ class JunctionTree:
         ----------
         factors, batch
             As for :meth:`calibrate`.
-        nodes : sequence of str, optional
-            Single variables whose marginals to return; None: log Z only (the upward
-            pass).
+        scopes : sequence of tuples of str, optional
+            Variable sets whose joint marginals to return, each within one clique
+            (single nodes ``(v,)``, CPD families); None: log Z only (the upward pass).
         path : {"auto", "levels", "messages"}
             The cost model's pick, or one forced (tests compare them).
 
         Returns
         -------
         log_z : ndarray, shape (B,)
-        marginals : list of ndarray (B, card), or None
+        marginals : list of ndarray (B, *cards of scope), or None
             Normalised; a zero row (impossible evidence) stays zero.
         """
         if path not in ("auto", "levels", "messages"):
             raise ValueError(f"path must be 'auto', 'levels' or 'messages', not {path!r}")
-        full = nodes is not None
+        full = scopes is not None
+        scopes = tuple(tuple(s) for s in scopes) if full else ()
         present = tuple(f is not None for f in factors)
         if path == "auto":
             path = "levels" if self._levels_cheaper(present, batch, full) else "messages"
         if path == "levels":
             res = self.calibrate_levels(factors, batch, full)
-            return res.log_z, (res.node_marginals(tuple(nodes)) if full else None)
+            return res.log_z, (res.marginals(scopes) if full else None)
         cal = self.calibrate(factors, batch, full=full)
-        return cal.log_z, (cal.node_beliefs(tuple(nodes)) if full else None)
+        if not full:
+            return cal.log_z, None
+        if all(len(s) == 1 for s in scopes):  # one contraction per clique for all nodes
+            nodes = tuple(dict.fromkeys(s[0] for s in scopes))  # once each (families repeat)
+            beliefs = dict(zip(nodes, cal.node_beliefs(nodes), strict=True))
+            return cal.log_z, [beliefs[s[0]] for s in scopes]
+        return cal.log_z, [cal.belief(s) for s in scopes]
 
     def _levels_cheaper(self, present: tuple, batch: int, full: bool) -> bool:
         """The cost model of :meth:`query`: estimated time of each path, in ns."""

@@ -241,17 +241,12 @@ class BayesianNetwork(NetworkBase):
             )
         return log_z
 
-    def _calibrate(self, evidence, soft=None):
-        """A calibrated tree (any clique-contained belief can be read from it)."""
+    def _query(self, evidence, soft=None, scopes=None):
+        """(log P(evidence) (N,), the joint marginals of ``scopes`` or None, N): the
+        query path (:meth:`JunctionTree.query`, whichever of its two exact passes is
+        cheaper)."""
         factors, log_scale, cols, n = self._prepare(evidence, soft)
-        cal = self.tree.calibrate(factors, n)
-        return cal, self._checked(cal.log_z + log_scale, cols), cols, n
-
-    def _query(self, evidence, soft=None, nodes=None):
-        """(log P(evidence) (N,), single nodes' marginals or None, N): the query path
-        (:meth:`JunctionTree.query`, whichever of its two exact passes is cheaper)."""
-        factors, log_scale, cols, n = self._prepare(evidence, soft)
-        log_z, beliefs = self.tree.query(factors, n, nodes)
+        log_z, beliefs = self.tree.query(factors, n, scopes)
         return self._checked(log_z + log_scale, cols), beliefs, n
 
     # -------------------------------------------------------------- queries
@@ -314,7 +309,7 @@ class BayesianNetwork(NetworkBase):
         evidence = data.evidence
         single = isinstance(evidence, Mapping) or evidence is None
         nodes = tuple(self.layout.table_of)
-        _, beliefs, n = self._query(evidence, soft, nodes)
+        _, beliefs, n = self._query(evidence, soft, [(v,) for v in nodes])
         out = dict(zip(nodes, beliefs, strict=True))
         if single:
             result = {k: v[0] for k, v in out.items()}
@@ -340,8 +335,9 @@ class BayesianNetwork(NetworkBase):
             Axes follow the CPD's parent order, then the node's own states.
         """
         single = isinstance(evidence, Mapping) or evidence is None
-        cal, _, _, n = self._calibrate(evidence, soft)
-        out = {node: cal.belief(fam) for node, fam in self.layout.family.items()}
+        family = self.layout.family
+        _, beliefs, n = self._query(evidence, soft, list(family.values()))
+        out = dict(zip(family, beliefs, strict=True))
         if single:
             return {k: v[0] for k, v in out.items()}
         return [{k: v[i] for k, v in out.items()} for i in range(n)]
@@ -368,13 +364,12 @@ class BayesianNetwork(NetworkBase):
             For an unknown node, or nodes in no single clique.
         """
         check_names(self.variables, nodes, "joint_marginal: ")
-        cal, _, _, n = self._calibrate(evidence, soft)
-        if not any(set(nodes) <= set(c) for c in self.tree.cliques):
+        if self.tree is not None and not any(set(nodes) <= set(c) for c in self.tree.cliques):
             raise EvidenceError(
                 f"nodes {list(nodes)} do not lie in one clique of the junction tree; "
                 "query a clique-contained set"
             )
-        b = cal.belief(tuple(nodes))
+        _, (b,), _ = self._query(evidence, soft, [tuple(nodes)])
         return b[0] if isinstance(evidence, Mapping) or evidence is None else b
 
     def map(
@@ -554,16 +549,16 @@ class BayesianNetwork(NetworkBase):
                         stats[node], np.ones((n, 1)), cols[node]
                     )
                 continue
-            cal = self.tree.calibrate(factors, n, full=True)
-            log_z = cal.log_z + log_scale
+            family = self.layout.family
+            log_z, beliefs = self.tree.query(factors, n, list(family.values()))
+            log_z = log_z + log_scale
             if not np.all(np.isfinite(log_z)):
                 raise ZeroProbabilityError(
                     "a record has probability zero under the current parameters"
                 )
             total += float(log_z.sum())
-            for node, fam in self.layout.family.items():
+            for node, belief in zip(family, beliefs, strict=True):
                 cpd = self.cpds[node]
-                belief = cal.belief(fam)
                 if self.variables[node].discrete:
                     stats[node] = cpd.accumulate(stats[node], belief.reshape(n, -1, cpd.card))
                 elif node in cols:

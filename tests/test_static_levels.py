@@ -50,8 +50,8 @@ def test_levels_equal_messages_on_the_literature_networks(name):
     soft = {target: rng.random((6, bn.variables[target].card)) + 0.05}
     for kw in ({}, {"soft": soft}):
         factors, n = _factors(bn, records, **kw)
-        lz_l, m_l = bn.tree.query(factors, n, nodes, path="levels")
-        lz_m, m_m = bn.tree.query(factors, n, nodes, path="messages")
+        lz_l, m_l = bn.tree.query(factors, n, [(v,) for v in nodes], path="levels")
+        lz_m, m_m = bn.tree.query(factors, n, [(v,) for v in nodes], path="messages")
         ok = np.isfinite(lz_m)
         np.testing.assert_array_equal(np.isfinite(lz_l), ok)
         np.testing.assert_allclose(lz_l[ok], lz_m[ok], rtol=0, atol=1e-10)
@@ -71,7 +71,7 @@ def test_levels_match_enumeration_on_random_networks_with_zeros(seed):
     nodes = tuple(bn.layout.table_of)
     records = [random_evidence(rng, cpds, int(rng.integers(0, 4))) for _ in range(5)]
     factors, n = _factors(bn, records)
-    log_z, marg = bn.tree.query(factors, n, nodes, path="levels")
+    log_z, marg = bn.tree.query(factors, n, [(v,) for v in nodes], path="levels")
     for i, record in enumerate(records):
         expected = oracle.log_probability(record)
         if not np.isfinite(expected):  # impossible evidence: -inf and a zero row
@@ -93,7 +93,8 @@ def test_disconnected_components_and_a_single_clique():
         oracle = Enumeration(network)
         record = {network[-1].child: 1}
         factors, n = _factors(bn, [record])
-        log_z, marg = bn.tree.query(factors, n, tuple(bn.layout.table_of), path="levels")
+        nodes = [(v,) for v in bn.layout.table_of]
+        log_z, marg = bn.tree.query(factors, n, nodes, path="levels")
         assert log_z[0] == pytest.approx(oracle.log_probability(record), abs=1e-12)
         exact = oracle.marginals(record)
         for v, m in zip(bn.layout.table_of, marg, strict=True):
@@ -120,12 +121,12 @@ def test_marginals_and_log_probability_go_through_the_query_path():
     got = bn.marginals(records)
     factors, n = _factors(bn, records)
     nodes = tuple(bn.layout.table_of)
-    _, expected = bn.tree.query(factors, n, nodes, path="messages")
+    _, expected = bn.tree.query(factors, n, [(v,) for v in nodes], path="messages")
     for i in range(2):
         for v, m in zip(nodes, expected, strict=True):
             np.testing.assert_allclose(got[i][v], m[i], rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="path must be"):
-        bn.tree.query(factors, n, nodes, path="fast")
+        bn.tree.query(factors, n, [(v,) for v in nodes], path="fast")
 
 
 def test_impossible_evidence_is_named_on_the_query_path():
@@ -145,3 +146,24 @@ def test_impossible_evidence_is_named_on_the_query_path():
         bn.marginals([{"X0": "s0"}, {"X0": "s0", "X1": "s1"}])
     with pytest.raises(ZeroProbabilityError, match="record 0"):
         bn.log_probability([{"X0": "s1", "X1": "s0"}])
+
+
+@pytest.mark.parametrize("name", ["asia", "child", "alarm"])
+def test_family_marginals_equal_on_both_paths_and_em_follows(name):
+    bn = dbn.load(read_bif(BIF / f"{name}.bif"))
+    families = list(bn.layout.family.values())
+    records = _random_records(np.random.default_rng(2), bn, 12, 3)
+    factors, n = _factors(bn, records)
+    possible = np.isfinite(bn.tree.calibrate(factors, n).log_z)
+    records = [r for r, ok in zip(records, possible, strict=True) if ok][:5]
+    factors, n = _factors(bn, records)
+    _, by_levels = bn.tree.query(factors, n, families, path="levels")
+    cal = bn.tree.calibrate(factors, n)
+    for fam, got in zip(families, by_levels, strict=True):
+        np.testing.assert_allclose(got, cal.belief(fam), rtol=0, atol=1e-12, err_msg=str(fam))
+    # family_marginals (the EM statistics' posteriors) go through the query path
+    fm = bn.family_marginals(records)
+    for node, fam in bn.layout.family.items():
+        np.testing.assert_allclose(
+            fm[3][node], cal.belief(fam)[3], rtol=0, atol=1e-12, err_msg=node
+        )

@@ -20,13 +20,15 @@ def test_node_beliefs_equal_one_at_a_time_and_the_plan_is_reused():
     sets = [{"HRBP": "HIGH", "CO": "LOW"}, {"HRBP": "LOW", "CO": "HIGH"}]
     nodes = tuple(bn.layout.table_of)
     for evidence in sets:
-        cal, _, _, _ = bn._calibrate([evidence, {}])
+        factors, _, _, n = bn._prepare([evidence, {}], None)
+        cal = bn.tree.calibrate(factors, n)
         together = cal.node_beliefs(nodes)
         for v, m in zip(nodes, together, strict=True):
             np.testing.assert_allclose(m, cal.belief((v,)), rtol=0, atol=1e-14, err_msg=v)
             np.testing.assert_allclose(m.sum(axis=1), 1.0, rtol=0, atol=1e-14)
     plans = len(bn.tree._belief_plans)
-    cal, _, _, _ = bn._calibrate([{"HRBP": "NORMAL", "CO": "NORMAL"}, {}])
+    factors, _, _, n = bn._prepare([{"HRBP": "NORMAL", "CO": "NORMAL"}, {}], None)
+    cal = bn.tree.calibrate(factors, n)
     cal.node_beliefs(nodes)  # same pattern: no new plan
     assert len(bn.tree._belief_plans) == plans
     # the query path (tests/test_static_levels.py): one level plan per pattern too
