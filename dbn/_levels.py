@@ -85,6 +85,8 @@ class LevelResult(NamedTuple):
         """Normalised joint marginals (B, *cards) of ``scopes`` (tuples of variables,
         each within one clique; a full pass only), each read from the smallest clique
         that holds it; a zero row (impossible evidence) stays zero."""
+        if self.beliefs is None:
+            raise ValueError("marginals need a full pass (calibrate_levels with full=True)")
         return self.plan.marginals(self.beliefs, tuple(tuple(s) for s in scopes))
 
 
@@ -164,7 +166,7 @@ class LevelPlan:
         graph.add_edges_from((c, p) for c, p in tree.parent.items() if p is not None)
         eccentricity = nx.eccentricity(graph)
         root = min(graph, key=lambda c: (eccentricity[c], tree.size(c)))
-        parent = {root: None}
+        parent: dict[int, int | None] = {root: None}
         order = [root]
         for a, b in nx.bfs_edges(graph, root):
             parent[b] = a
@@ -194,8 +196,8 @@ class LevelPlan:
         # tables (no batch axis) once for all rows, the batched factors (evidence,
         # likelihoods) per row and only where a clique holds one
         index = {}  # factor -> (entries of its home clique, entries of the factor)
-        for k, p in enumerate(present):
-            if p:
+        for k, given in enumerate(present):
+            if given:
                 c = tree.assignment[k]
                 entries = self.offset[c] + np.arange(self.size[c])
                 index[k] = (entries, index_in(c, tree.scopes[k]))
@@ -204,8 +206,8 @@ class LevelPlan:
         self.table_take = _gather_map(
             [index[k] for k in self.tables], np.arange(self.n_entries), self.n_entries
         )
-        rows = [index[k][0] for k in self.batched]
-        rows = np.unique(np.concatenate(rows)) if rows else np.zeros(0, dtype=np.int64)
+        homes = [index[k][0] for k in self.batched]
+        rows = np.unique(np.concatenate(homes)) if homes else np.zeros(0, dtype=np.int64)
         self.batched_rows = rows
         self.batched_take = _gather_map([index[k] for k in self.batched], rows, self.n_entries)
 
@@ -219,6 +221,7 @@ class LevelPlan:
             n_sep = 0
             for c in cliques:
                 p = parent[c]
+                assert p is not None  # every clique below the root has a parent
                 sep = tree.separator(c, p)
                 size = int(np.prod([tree.cards[v] for v in sep], dtype=np.int64))
                 ci, pi = index_in(c, sep) + n_sep, index_in(p, sep) + n_sep
@@ -241,11 +244,11 @@ class LevelPlan:
             width = max(len(v) for v in incoming.values())
             parent_take = np.full((parent_stop - parent_start, width), n_sep, dtype=np.int64)
             for p, received in incoming.items():
-                rows = slice(
+                span = slice(
                     self.offset[p] - parent_start, self.offset[p] - parent_start + self.size[p]
                 )
                 for j, idx in enumerate(received):
-                    parent_take[rows, j] = idx
+                    parent_take[span, j] = idx
             self.levels.append(
                 _Level(
                     start=first,
@@ -360,24 +363,26 @@ class LevelPlan:
             for scope in scopes:
                 c = tree.clique_of(scope)
                 clique = tree.cliques[c]
-                cells = np.indices([tree.cards[u] for u in clique]).reshape(len(clique), -1)
+                grid = np.indices([tree.cards[u] for u in clique]).reshape(len(clique), -1)
                 shape = [tree.cards[v] for v in scope]
-                keys.append(_ravel(cells, [clique.index(v) for v in scope], shape) + n_cells)
+                keys.append(_ravel(grid, [clique.index(v) for v in scope], shape) + n_cells)
                 entries.append(self.offset[c] + np.arange(self.size[c]))
                 sizes.append(int(np.prod(shape, dtype=np.int64)))
                 shapes.append(tuple(shape))
                 n_cells += sizes[-1]
             order, starts = _runs(np.concatenate(keys), n_cells)
-            sizes = np.array(sizes, dtype=np.int64)
-            scope_starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
-            maps = (np.concatenate(entries)[order], starts, scope_starts, sizes, shapes)
+            counts = np.array(sizes, dtype=np.int64)
+            scope_starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+            maps = (np.concatenate(entries)[order], starts, scope_starts, counts, shapes)
             self._marginal_maps[scopes] = maps
-        gather, starts, scope_starts, sizes, shapes = maps
-        cells = np.add.reduceat(np.take(beliefs, gather, axis=1), starts, axis=1)
+        gather, starts, scope_starts, counts, shapes = maps
+        cells = np.add.reduceat(np.take(beliefs, gather, axis=1), starts, axis=1).astype(
+            float, copy=False
+        )
         total = np.add.reduceat(cells, scope_starts, axis=1)
-        cells /= np.repeat(total + (total == 0), sizes, axis=1)
+        cells /= np.repeat(total + (total == 0), counts, axis=1)
         batch = len(beliefs)
         return [
             cells[:, a : a + n].reshape(batch, *shape)
-            for a, n, shape in zip(scope_starts, sizes, shapes, strict=True)
+            for a, n, shape in zip(scope_starts, counts, shapes, strict=True)
         ]
