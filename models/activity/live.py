@@ -13,6 +13,10 @@ unlabelled frame):
 * :func:`false_switches`: the changes of the filtered top-level argmax that the truth
   does not make (an order-preserving match of the argmax's transitions ``a -> b`` to
   the truth's, :func:`_matched_transitions`);
+* :func:`committed_labels`: the label a robot acting on the filtered belief holds,
+  the argmax of the last frame whose largest belief reached a threshold (a change of
+  plan only on a confident belief), scored with the same accuracy, latency and false
+  switches as the argmax;
 * :func:`reliability` / :func:`expected_calibration_error`: top-label calibration
   with equal-width bins (Naeini et al. 2015; Guo et al. 2017, eq. 3):
   ECE = sum_b (n_b / N) |acc(b) - conf(b)|, bin b = ((b - 1) / M, b / M];
@@ -73,6 +77,8 @@ __all__ = [
     "per_class_prf",
     "detection_latencies",
     "false_switches",
+    "COMMIT_THRESHOLD",
+    "committed_labels",
     "Reliability",
     "reliability",
     "expected_calibration_error",
@@ -360,6 +366,53 @@ def false_switches(pred: np.ndarray, truth: np.ndarray) -> int:
     pred, truth = _compress(pred, truth)
     made = _transitions(pred)
     return len(made) - _matched_transitions(made, _transitions(truth))
+
+
+#: the belief the committed label needs to change (:func:`committed_labels`).  Dev
+#: worlds 1-16 (shipped spec, live hand weights, means; the filtered argmax: task
+#: 0.828, false switches 1.48 per sequence, latency median 0.73 s, some task's median
+#: latency above 3 s in 3 worlds): threshold 0.4 task 0.816, 1.02 switches, 0.86 s, 3
+#: worlds; 0.5 0.801, 0.68, 0.99 s, 2 worlds; 0.6 0.780, 0.43, 1.19 s, 3 worlds; 0.7
+#: 0.764, 0.33, 1.33 s, 6 worlds.  Tasks that share the object and the primitives up to
+#: the lift can only be told apart later: the switches a robot avoids by waiting are
+#: paid in latency.  Also tried: a margin over the held label's belief (0.3: 0.810,
+#: 0.93, 0.74 s) and a dwell time of the argmax (0.4 s: 0.759, 0.92, 1.01 s).
+COMMIT_THRESHOLD = 0.5
+
+
+def committed_labels(belief: np.ndarray, threshold: float = COMMIT_THRESHOLD) -> np.ndarray:
+    """The label a robot acting on a filtered belief holds at every frame: the argmax
+    of the last frame up to t whose largest belief is at least ``threshold`` (the
+    first frame's argmax until one is).
+
+    A held label changes only on a confident belief, so the argmax's flicker between
+    tasks that the evidence does not yet tell apart is not acted on; it is causal (frame
+    t reads frames 0..t only).  ``threshold`` 0 gives the argmax itself.
+
+    Parameters
+    ----------
+    belief : ndarray, shape (T, K)
+        Filtered beliefs, rows summing to 1.
+    threshold : float
+        In [0, 1].
+
+    Returns
+    -------
+    ndarray of int, shape (T,)
+    """
+    belief = np.asarray(belief, dtype=float)
+    if belief.ndim != 2:
+        raise ValueError(f"belief: expected a (frames, states) array, got shape {belief.shape}")
+    threshold = float(threshold)
+    if not 0.0 <= threshold <= 1.0:
+        raise ValueError(f"threshold: expected a number in [0, 1], got {threshold}")
+    if belief.shape[0] == 0:
+        return np.zeros(0, dtype=int)
+    top = belief.argmax(axis=1)
+    sure = belief.max(axis=1) >= threshold
+    sure[0] = True  # before any confident frame the first frame's argmax is held
+    last = np.maximum.accumulate(np.where(sure, np.arange(len(top)), 0))
+    return top[last]
 
 
 class Reliability(NamedTuple):
@@ -731,6 +784,14 @@ class LiveEvaluation:
     weight_scale : dict of str -> float
         The emission weights' factor per continuous observation node the beliefs
         were computed with (:func:`live_beliefs`).
+    commit_threshold : float
+        The threshold of the committed top-level label (:func:`committed_labels`).
+    committed_accuracy : float
+        Top-level accuracy of the committed label (frames as ``filtered_accuracy``).
+    committed_latency_s : dict of str -> float
+        Per task, the median detection latency of the committed label.
+    committed_switches : list of int
+        False switches of the committed label per sequence.
     """
 
     lags_s: list[float]
@@ -743,6 +804,10 @@ class LiveEvaluation:
     ece: float
     beliefs: list[LiveBeliefs]
     weight_scale: dict[str, float] = field(default_factory=dict)
+    commit_threshold: float = COMMIT_THRESHOLD
+    committed_accuracy: float = float("nan")
+    committed_latency_s: dict[str, float] = field(default_factory=dict)
+    committed_switches: list[int] = field(default_factory=list)
 
     @property
     def switches_per_sequence(self) -> float:
@@ -753,6 +818,22 @@ class LiveEvaluation:
         """Median over the tasks of their latencies (inf counts as the largest)."""
         values = list(self.latency_s.values())
         return float(np.median(values)) if values else float("nan")
+
+    @property
+    def committed(self) -> dict[str, Any]:
+        """The committed top-level label's figures: ``threshold``, ``accuracy``,
+        ``latency_s`` (per task), ``latency_median_s``, ``latency_max_s``,
+        ``switches_per_sequence``."""
+        values = list(self.committed_latency_s.values())
+        s = self.committed_switches
+        return {
+            "threshold": float(self.commit_threshold),
+            "accuracy": float(self.committed_accuracy),
+            "latency_s": dict(self.committed_latency_s),
+            "latency_median_s": float(np.median(values)) if values else float("nan"),
+            "latency_max_s": float(max(values)) if values else float("nan"),
+            "switches_per_sequence": float(np.mean(s)) if s else float("nan"),
+        }
 
     def summary(self) -> dict[str, Any]:
         """Plain data for ``summary.json``'s ``live`` (non-finite numbers as null:
@@ -770,6 +851,10 @@ class LiveEvaluation:
             "ece": _plain(self.ece),
             "reliability": self.reliability.to_dict(),
             "weight_scale": {k: float(v) for k, v in self.weight_scale.items()},
+            "committed": {
+                k: ({t: _plain(x) for t, x in v.items()} if isinstance(v, dict) else _plain(v))
+                for k, v in self.committed.items()
+            },
         }
 
 
@@ -798,6 +883,7 @@ def evaluate_live(
     lags_s: Sequence[float] = (0.25, 0.5, 1.0),
     n_bins=10,
     weight_scale: float | Mapping[str, float] | None = None,
+    commit: float = COMMIT_THRESHOLD,
 ) -> LiveEvaluation:
     """Filtered and fixed-lag accuracy of every level, detection latency, false
     switches and calibration of the filtered top-level belief on labelled sequences.
@@ -814,6 +900,9 @@ def evaluate_live(
         Confidence bins of the reliability diagram and the ECE.
     weight_scale : float, optional
         As in :func:`live_beliefs` (default the spec's ``online.weight_scale``).
+    commit : float
+        The threshold of the committed top-level label (:func:`committed_labels`),
+        scored beside the filtered argmax.
     """
     lags_s = [float(s) for s in lags_s]
     if weight_scale is None:
@@ -827,6 +916,8 @@ def evaluate_live(
     lagged = {s: _accuracy_of(rec, truths, [b.lagged[s] for b in beliefs], seqs) for s in lags_s}
     occurrences: list[tuple[str, str, float]] = []
     switches, conf, right = [], [], []
+    held_beliefs, held_latency, held_switches = [], [], []
+    eye = np.eye(len(top_states))
     for i, (seq, truth, b) in enumerate(zip(seqs, truths, beliefs, strict=True)):
         name = str(seq.get("name") or f"sequence_{i:03d}")
         t = _indices(truth[top], top_states)
@@ -835,14 +926,21 @@ def evaluate_live(
         for k, sec in detection_latencies(P, t, tasks, fps):
             occurrences.append((name, top_states[k], sec))
         switches.append(false_switches(P.argmax(axis=1), t))
+        held = eye[committed_labels(P, commit)]  # one-hot: the metrics read its argmax
+        held_beliefs.append({**b.filtered, top: held})
+        held_latency += [
+            (top_states[k], sec) for k, sec in detection_latencies(held, t, tasks, fps)
+        ]
+        held_switches.append(false_switches(held.argmax(axis=1), t))
         scored = np.isin(t, tasks)
         conf.append(P[scored].max(axis=1))
         right.append(P[scored].argmax(axis=1) == t[scored])
-    latency = {}
+    latency, held_median = {}, {}
     for k in rec.tasks:
         values = [sec for _, task, sec in occurrences if task == k]
         if values:
             latency[k] = float(np.median(values))
+            held_median[k] = float(np.median([sec for task, sec in held_latency if task == k]))
     r = reliability(
         np.concatenate(conf) if conf else np.zeros(0),
         np.concatenate(right) if right else np.zeros(0, bool),
@@ -859,6 +957,10 @@ def evaluate_live(
         expected_calibration_error(r),
         beliefs,
         rec.model.weight_factors(weight_scale),
+        float(commit),
+        _accuracy_of(rec, truths, held_beliefs, seqs)[top],
+        held_median,
+        held_switches,
     )
 
 
@@ -929,11 +1031,14 @@ def live_table(
         ``filtered`` {level: accuracy}, ``lag`` {"0.5": {level: accuracy}, ...},
         ``smoothed`` {level: accuracy}, ``latency_s`` {task: median seconds, inf if
         never}, ``latency_median_s``, ``latency_max_s``, ``switches_per_sequence``,
-        ``ece``.
+        ``ece``; ``committed``: the committed top-level label's figures (threshold,
+        accuracy, latency_s, latency_median_s, latency_max_s, switches_per_sequence;
+        :func:`committed_labels`).
     """
     ev = evaluate_live(rec, seqs, lags_s)
     latencies = list(ev.latency_s.values())
     return {
+        "committed": ev.committed,
         "filtered": dict(ev.filtered_accuracy),
         "lag": {_lag_key(s): dict(acc) for s, acc in ev.lag_accuracy.items()},
         "smoothed": {lv: float(x) for lv, x in smoothed.items()},
@@ -965,6 +1070,14 @@ def format_live(live: dict) -> list[str]:
         f"{live['latency_median_s']:.2f}, worst {live['latency_max_s']:.2f}; false switches "
         f"{live['switches_per_sequence']:.2f} per sequence; ECE {live['ece']:.3f}"
     )
+    if "committed" in live:  # records written before it have none
+        c = live["committed"]
+        head = f"  committed label (belief >= {c['threshold']:g})"
+        lines.append(
+            f"  {head:34s} {next(iter(live['smoothed']))} accuracy {c['accuracy']:.3f}; "
+            f"latency median {c['latency_median_s']:.2f}, worst {c['latency_max_s']:.2f}; "
+            f"false switches {c['switches_per_sequence']:.2f} per sequence"
+        )
     return lines
 
 
@@ -988,6 +1101,11 @@ def summarise_live(results: Sequence[dict]) -> dict[str, Any] | None:
         }
     for key in ("latency_median_s", "latency_max_s", "switches_per_sequence", "ece"):
         out[key] = stat([x[key] for x in ok], np.max)
+    if all("committed" in x for x in ok):
+        held = [x["committed"] for x in ok]
+        out["committed"] = {"accuracy": stat([c["accuracy"] for c in held], np.min)}
+        for key in ("latency_median_s", "latency_max_s", "switches_per_sequence"):
+            out["committed"][key] = stat([c[key] for c in held], np.max)
     return out
 
 
@@ -1011,4 +1129,15 @@ def format_live_summary(live: dict) -> list[str]:
         f"{live['switches_per_sequence']['worst']:.2f}; ECE {live['ece']['mean']:.3f} / "
         f"{live['ece']['worst']:.3f}"
     )
+    if "committed" in live:
+        c = live["committed"]
+        lines.append(
+            "  HHMM live committed label (mean / worst): accuracy "
+            f"{c['accuracy']['mean']:.3f} / {c['accuracy']['worst']:.3f}; latency median "
+            f"{c['latency_median_s']['mean']:.2f} / {c['latency_median_s']['worst']:.2f} s, "
+            f"per-task worst {c['latency_max_s']['mean']:.2f} / "
+            f"{c['latency_max_s']['worst']:.2f} s; switches per sequence "
+            f"{c['switches_per_sequence']['mean']:.2f} / "
+            f"{c['switches_per_sequence']['worst']:.2f}"
+        )
     return lines

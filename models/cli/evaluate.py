@@ -142,6 +142,12 @@ def _print_live(live, accuracy) -> None:
         f"median over tasks {live.latency_median_s:.2f} s; false switches "
         f"{live.switches_per_sequence:.2f} per sequence; ECE {live.ece:.3f}"
     )
+    c = live.committed
+    print(
+        f"committed label (held until a belief >= {c['threshold']:g}): {_pct(c['accuracy'])} %, "
+        f"latency median over tasks {c['latency_median_s']:.2f} s; false switches "
+        f"{c['switches_per_sequence']:.2f} per sequence"
+    )
 
 
 def _pct(x: float) -> str:
