@@ -408,7 +408,22 @@ sequence_observations:
 # 0.877 / 0.921, 0.68 s, 2 worlds, 1.51, 0.061.  Every node's weight times 3 instead:
 # 0.815 / 0.752, 0.880 / 0.918, 0.82 s, 1 world, 1.76, 0.067 (the object's nodes,
 # given the task, make the task's argmax flip); the object's nodes halved: 0.790 /
-# 0.707, switches 1.22, some task never detected in 6 worlds.
+# 0.707, switches 1.22, some task never detected in 6 worlds.  Re-measured with the task
+# labels given in training and the object pseudo-count 0.1 (dev 1-16, factors of the
+# hand's motion / posture (hand_posture, grip_offset, closure) / object nodes; task /
+# primitive filtered, task at lag 0.5 s, latency median, worlds with some task above
+# 3 s or never, switches, ECE): 3 / 3 / 1 (kept) 0.828 / 0.745, 0.894, 0.73 s, 3,
+# 1.48, 0.052; 1 / 1 / 1 0.813 / 0.716, 0.882, 0.93 s, 5, 1.46, 0.049; 2 / 3 / 1 0.822 /
+# 0.732, 0.890, 0.77 s, 3, 1.48, 0.053; 5 / 3 / 1 0.831 / 0.761, 0.891, 0.71 s, 3, 1.58,
+# 0.056; 8 / 3 / 1 0.833 / 0.777, 0.888, 0.68 s, 4, 1.72, 0.058; 3 / 1 / 1 0.826 /
+# 0.745, 0.891, 0.77 s, 2, 1.55, 0.052; 3 / 8 / 1 0.829 / 0.746, 0.893, 0.69 s, 4, 1.42,
+# 0.055; 3 / 3 / 2 0.826 / 0.750, 0.891, 0.81 s, 2, 1.67, 0.058; 3 / 3 / 0.5 0.819 /
+# 0.741, 0.884, 0.68 s, 4, 1.35, 0.056: more weight on the hand buys primitive accuracy
+# with switches, less on the object fewer switches with tasks never detected.  The
+# switches come from tasks that share the object and the primitives up to the lift
+# (1.12 of the 1.48 per sequence fall before the primitives tell the task apart); the
+# committed label of the live evaluation (models.activity.live.committed_labels) holds
+# a task until its belief reaches 0.5: 0.68 switches, task 0.801, latency 0.99 s.
 online:
   weight_scale: {hand_height: 3, hand_travel: 3, hand_speed: 3, hand_turn: 3,
                  finger_motion: 3, closure_rate: 3, hand_approach: 3, hand_posture: 3,

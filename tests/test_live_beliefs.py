@@ -15,10 +15,20 @@ import warnings
 
 import numpy as np
 import pytest
+from test_live_commit import held_by_hand
 from test_recognizer import _tiny_with_sequence_object, tiny_sequence
 
 import dbn
-from models.activity.live import evaluate_live, evaluate_segmentation, live_beliefs
+from models.activity.live import (
+    detection_latencies,
+    evaluate_live,
+    evaluate_segmentation,
+    false_switches,
+    format_live,
+    live_beliefs,
+    live_table,
+    summarise_live,
+)
 from models.activity.recognizer import Recognizer, split_by_repetition
 from models.hhmm.sequence_obs import entry_factors, modulated_model, sequence_value
 
@@ -174,6 +184,59 @@ def test_evaluate_live_and_segmentation_on_the_tiny_world(rec, test_seqs):
     assert set(seg["task"]["per_class"]) == {"A", "B"}
     for lv in LEVELS:
         assert 0.0 <= seg[lv]["edit"] <= 1.0 and 0.0 <= seg[lv]["f1_50"] <= 1.0
+
+
+@pytest.mark.parametrize("threshold", [0.0, 0.5, 0.8])
+def test_evaluate_live_scores_the_committed_label_with_the_argmax_metrics(
+    rec, test_seqs, threshold
+):
+    seqs = test_seqs
+    ev = evaluate_live(rec, seqs, [0.1], commit=threshold)
+    states = rec.model.states("task")
+    tasks = [states.index(k) for k in rec.tasks]
+    index = {s: i for i, s in enumerate(states)}
+    switches, latency, right, total = [], {}, 0, 0
+    for seq, b in zip(seqs, ev.beliefs, strict=True):
+        truth = np.array([index.get(x, -1) if x else -1 for x in rec.truth(seq)["task"]])
+        held = held_by_hand(b.filtered["task"], threshold)
+        switches.append(false_switches(held, truth))
+        for k, sec in detection_latencies(np.eye(len(states))[held], truth, tasks, 30.0):
+            latency.setdefault(states[k], []).append(sec)
+        scored = np.isin(truth, tasks)
+        right += int((held[scored] == truth[scored]).sum())
+        total += int(scored.sum())
+    assert ev.committed_switches == switches
+    assert ev.committed_accuracy == pytest.approx(right / total)
+    assert ev.committed_latency_s == {k: float(np.median(v)) for k, v in latency.items()}
+    if threshold == 0.0:  # the argmax itself
+        assert ev.committed_switches == ev.switches
+        assert ev.committed_accuracy == pytest.approx(ev.filtered_accuracy["task"])
+        assert ev.committed_latency_s == ev.latency_s
+    if threshold == 0.8:  # here the rule holds a label the argmax left (a flicker)
+        assert sum(ev.committed_switches) < sum(ev.switches)
+    summary = ev.summary()["committed"]
+    assert summary["threshold"] == threshold
+    assert summary["switches_per_sequence"] == pytest.approx(np.mean(switches))
+
+
+def test_the_live_table_and_the_protocol_printout_carry_the_committed_label(rec, test_seqs):
+    seqs = test_seqs
+    table = live_table(rec, seqs, {"task": 1.0, "primitive": 1.0})
+    ev = evaluate_live(rec, seqs, (0.25, 0.5, 1.0))
+    assert table["committed"] == ev.committed
+    line = format_live(table)[-1]
+    assert "committed label (belief >= 0.5)" in line
+    assert f"false switches {ev.committed['switches_per_sequence']:.2f}" in line
+    worlds = summarise_live(
+        [{"live": table}, {"live": {**table, "committed": {**table["committed"], "accuracy": 0.0}}}]
+    )
+    assert worlds["committed"]["accuracy"] == {
+        "mean": table["committed"]["accuracy"] / 2,
+        "worst": 0.0,
+    }
+    # records without it (written before) still summarise
+    old = {k: v for k, v in table.items() if k != "committed"}
+    assert "committed" not in summarise_live([{"live": old}])
 
 
 def test_a_stream_that_never_names_the_object_stops_keeping_frames(rec, test_seqs):
