@@ -1038,7 +1038,6 @@ def live_table(
     ev = evaluate_live(rec, seqs, lags_s)
     latencies = list(ev.latency_s.values())
     return {
-        "committed": ev.committed,
         "filtered": dict(ev.filtered_accuracy),
         "lag": {_lag_key(s): dict(acc) for s, acc in ev.lag_accuracy.items()},
         "smoothed": {lv: float(x) for lv, x in smoothed.items()},
@@ -1047,6 +1046,7 @@ def live_table(
         "latency_max_s": float(max(latencies)) if latencies else float("nan"),
         "switches_per_sequence": ev.switches_per_sequence,
         "ece": ev.ece,
+        "committed": ev.committed,
     }
 
 
