@@ -1,8 +1,8 @@
 """The CPD contract, run over every registered CPD type (pomegranate-style).
 
 Every case in ``CASES`` goes through the same checks: densities against an independent
-reference (table look-ups, ``scipy.stats.multivariate_normal`` on the observed
-sub-vector), factors, sampling frequencies, additive statistics, maximum likelihood,
+reference (table look-ups, ``scipy.stats.multivariate_normal`` or, for the Student-t
+option (``dof``), ``scipy.stats.multivariate_t`` on the observed sub-vector), factors, sampling frequencies, additive statistics, maximum likelihood,
 EM with missing values, spec round trips, frozen CPDs and initialisation.  Type-specific
 semantics (bad parameters, tabular fixed/tied rows, degenerate EM) follow.
 
@@ -167,6 +167,28 @@ def _build_cases() -> list[Case]:
             node={"dim": 1, "components": 3, "covariance": "full"},
         )
     )
+    # heavy tails (the ``dof`` option): every component a multivariate Student t; dof 8
+    # keeps the fourth moments the sampling check's standard errors need finite
+    cases.append(
+        Case(
+            "gaussian-full-t",
+            "gaussian",
+            {"mean": means.tolist(), "cov": fulls.tolist(), "dof": 8.0},
+            ("Q",),
+            (3,),
+            {"dim": D, "covariance": "full"},
+        )
+    )
+    cases.append(
+        Case(
+            "gmm-diag-t",
+            "gmm",
+            {"weights": weights, "mean": gmeans.tolist(), "cov": _cov_spec(gfull, "diag").tolist()},
+            ("Q",),
+            (2,),
+            {"dim": 2, "components": 2, "covariance": "diag", "dof": 8.0},
+        )
+    )
     cases += _hybrid_cases(rng)
     return cases
 
@@ -233,9 +255,14 @@ def case(request) -> Case:
 
 
 # ---------------------------------------------------------------------- independent references
+def _dof(case: Case) -> float | None:
+    """The Student t's degrees of freedom of a case (None: Gaussian)."""
+    return case.data.get("dof", case.node.get("dof"))
+
+
 def _mixture(case: Case) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """weights (P, M), means (P, M, D), full covariances (P, M, D, D) from the spec data
-    (without using the CPD classes)."""
+    (without using the CPD classes); for a Student t the scale matrices."""
     d = case.data
     P, D = case.n_configs, case.node["dim"]
     cov_type = case.node["covariance"]
@@ -280,10 +307,17 @@ def _reference_log_likelihood(case: Case, values: np.ndarray) -> np.ndarray:
         if not o.any():
             continue
         for p in range(P):
-            comp = [
-                stats.multivariate_normal(mu[p, m][o], full[p, m][np.ix_(o, o)]).logpdf(x[o])
-                for m in range(w.shape[1])
-            ]
+            if _dof(case) is None:
+                dists = [
+                    stats.multivariate_normal(mu[p, m][o], full[p, m][np.ix_(o, o)])
+                    for m in range(w.shape[1])
+                ]
+            else:
+                dists = [
+                    stats.multivariate_t(mu[p, m][o], full[p, m][np.ix_(o, o)], df=_dof(case))
+                    for m in range(w.shape[1])
+                ]
+            comp = [d.logpdf(x[o]) for d in dists]
             out[n, p] = logsumexp(np.asarray(comp) + np.log(w[p]))
     return out
 
@@ -411,6 +445,8 @@ def test_sample_frequencies(case):
                 assert res.pvalue > 1e-4, (p, counts, probs)
             continue
         w, mu, full = _mixture(case)
+        if _dof(case) is not None:  # the t's covariance is nu / (nu - 2) times its scale
+            full = full * _dof(case) / (_dof(case) - 2.0)
         mean = np.einsum("m,md->d", w[p], mu[p])
         second = np.einsum("m,mde->de", w[p], full[p] + mu[p][:, :, None] * mu[p][:, None, :])
         cov = second - np.outer(mean, mean)

@@ -54,6 +54,7 @@ __all__ = [
     "kmeans_pp",
     "m_step",
     "parse_gaussians",
+    "student_t_log_pdf",
 ]
 
 COVARIANCE_TYPES = ("full", "diag", "spherical", "tied")
@@ -556,9 +557,51 @@ class Gaussians:
                     out[rows[s]] = res
         return out
 
+    def quadratic(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Squared Mahalanobis distances and log-determinants over each row's observed
+        components o: delta_nk = (x_o - mu_k,o)^T Sigma_k,oo^-1 (x_o - mu_k,o) and
+        log|Sigma_k,oo|, both (N, K) (0 for a wholly missing row).
+
+        What a density of the Gaussian's elliptical family (the Student t of
+        :func:`student_t_log_pdf`) needs; :meth:`log_pdf` keeps its own arithmetic so
+        that the Gaussian's numbers do not depend on this.
+        """
+        observed = ~np.isnan(x)
+        N, K = len(x), self.n
+        if self.covariance in ("diag", "spherical"):
+            centre = self.means.mean(axis=0)
+            var = self.variances()
+            mu = self.means - centre
+            inv = 1.0 / var
+            o = observed.astype(float)
+            x0 = np.where(observed, x - centre, 0.0)
+            maha = (x0 * x0) @ inv.T - 2.0 * (x0 @ (mu * inv).T) + o @ (mu * mu * inv).T
+            # the expansion can round a distance of ~0 to a tiny negative number
+            return np.maximum(maha, 0.0), o @ np.log(var).T
+        maha, logdet = np.zeros((N, K)), np.zeros((N, K))
+        centre = self.means.mean(axis=0)
+        for pattern, rows in group_patterns(observed):
+            if not pattern.any():
+                continue
+            mg = self._marginal(pattern)
+            k = mg.observed.size
+            xg = x if rows is None else x[rows]
+            ld = -2.0 * mg.const - k * LOG_2PI
+            for s in _blocks(len(xg), K * k):
+                xa = np.empty((s.stop - s.start, k + 1))
+                xa[:, :k] = xg[s][:, mg.observed] - centre[mg.observed]
+                xa[:, k] = 1.0
+                y = (xa @ mg.whiten).reshape(-1, K, k)
+                d = np.einsum("nki,nki->nk", y, y)
+                if rows is None:
+                    maha[s], logdet[s] = d, ld
+                else:
+                    maha[rows[s]], logdet[rows[s]] = d, ld
+        return maha, logdet
+
     # ------------------------------------------------------------------ E-step
     def expected_moments(
-        self, x: np.ndarray, resp: np.ndarray
+        self, x: np.ndarray, resp: np.ndarray, ccov_resp: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Expected sufficient statistics of the complete data, weighted by ``resp``.
 
@@ -574,6 +617,11 @@ class Gaussians:
         x : ndarray, shape (N, D)
         resp : ndarray, shape (N, K)
             Posterior weight of Gaussian k for row n (times the row weight).
+        ccov_resp : ndarray, shape (N, K), optional
+            The weights of the conditional covariance term alone (default ``resp``).  A
+            Student t's E-step weights the moments by r_nk u_nk but the conditional
+            covariance, Sigma_mm.o / u_nk given the latent precision u_nk, by r_nk
+            (Liu and Rubin 1995, section 4).
 
         Returns
         -------
@@ -583,19 +631,24 @@ class Gaussians:
         """
         observed = ~np.isnan(x)
         if self.covariance in ("diag", "spherical"):
-            return self._moments_diag(x, observed, resp)
-        return self._moments_full(x, observed, resp)
+            return self._moments_diag(x, observed, resp, ccov_resp)
+        return self._moments_full(x, observed, resp, ccov_resp)
 
-    def _moments_diag(self, x, observed, resp):
+    def _moments_diag(self, x, observed, resp, ccov_resp=None):
         # independent components: E[x_d | x_o] = mu_d and Var = v_d for a missing d
         r = resp * observed.any(axis=1)[:, None]
         x0 = np.where(observed, x, 0.0)
         n_missing = r.T @ (~observed).astype(float)  # (K, D) expected missing counts
         sum_x = r.T @ x0 + n_missing * self.means
-        sum_xx = r.T @ (x0 * x0) + n_missing * (self.means**2 + self.variances())
+        if ccov_resp is None:
+            sum_xx = r.T @ (x0 * x0) + n_missing * (self.means**2 + self.variances())
+        else:
+            rc = ccov_resp * observed.any(axis=1)[:, None]
+            n_missing_c = rc.T @ (~observed).astype(float)
+            sum_xx = r.T @ (x0 * x0) + n_missing * self.means**2 + n_missing_c * self.variances()
         return r.sum(axis=0), sum_x, sum_xx
 
-    def _moments_full(self, x, observed, resp):
+    def _moments_full(self, x, observed, resp, ccov_resp=None):
         # Per pattern, the filled-in row is affine in the observed part:
         # xhat_k = G_k x_o + c_k, with G_k = [I; reg_k] (rows o; rows m) and
         # c_k = [0; mu_k,m - reg_k mu_k,o].  So the pattern's weighted moments follow
@@ -635,7 +688,8 @@ class Gaussians:
             sum_xx += G @ s2 @ np.swapaxes(G, 1, 2) + cross + np.swapaxes(cross, 1, 2)
             sum_xx += w[:, None, None] * c[:, :, None] * c[:, None, :]
             # the conditional covariance of the missing block (Little & Rubin 11.2.1)
-            sum_xx[:, m[:, None], m] += w[:, None, None] * mg.ccov
+            wc = w if ccov_resp is None else (ccov_resp if rows is None else ccov_resp[rows]).sum(0)
+            sum_xx[:, m[:, None], m] += wc[:, None, None] * mg.ccov
         return sum_w, sum_x, sum_xx
 
     # ------------------------------------------------------------------ sampling
@@ -678,6 +732,124 @@ def _blocks(n_rows: int, per_row: int):
     step = max(1, _BLOCK // max(per_row, 1))
     for start in range(0, n_rows, step):
         yield slice(start, min(start + step, n_rows))
+
+
+# ---------------------------------------------------------------------- Student t
+def check_dof(dof, child: str) -> float | None:
+    """The degrees of freedom of a Student-t CPD: None (Gaussian) or a finite number > 0."""
+    if dof is None:
+        return None
+    try:
+        nu = float(dof)
+    except (TypeError, ValueError, OverflowError):
+        nu = float("nan")
+    if isinstance(dof, bool) or not np.isfinite(nu) or nu <= 0:
+        raise ParameterError(
+            f"dof of '{child}' must be a finite number > 0, the Student t's degrees of "
+            f"freedom (got {dof!r}); leave it out for Gaussians",
+            key="dof",
+        )
+    return nu
+
+
+def _t_constant(k: np.ndarray, nu: float) -> np.ndarray:
+    """log Gamma((nu + k) / 2) - log Gamma(nu / 2) - (k / 2) log(nu pi) for k observed
+    dimensions (any shape), 0 where k = 0.
+
+    The ratio of Gammas goes through ``betaln`` (log Gamma(a + b) / Gamma(a) =
+    log Gamma(b) - log B(a, b)), which stays exact for large nu, where the difference of
+    two ``gammaln`` loses ~nu eps (1e-7 at nu = 1e8)."""
+    from scipy.special import betaln, gammaln
+
+    k = np.asarray(k, dtype=float)
+    half = np.where(k > 0, 0.5 * k, 1.0)
+    ratio = gammaln(half) - betaln(0.5 * nu, half) - half * np.log(0.5 * nu)
+    return np.where(k > 0, ratio - 0.5 * k * LOG_2PI, 0.0)
+
+
+def student_t_log_pdf(g: Gaussians, x: np.ndarray, nu: float) -> np.ndarray:
+    """log t_nu(x_n,o; mu_k,o, Sigma_k,oo) over the observed components o of each row:
+    the multivariate Student t with location mu_k, scale matrix Sigma_k (the covariance
+    storage of ``g``) and nu degrees of freedom, whose marginal over o is the t over o
+    with the same nu (Kotz and Nadarajah 2004, eq. 1.1 and section 1.10):
+
+        log Gamma((nu + k) / 2) - log Gamma(nu / 2) - (k / 2) log(nu pi)
+        - (1 / 2) log|Sigma_oo| - ((nu + k) / 2) log(1 + delta / nu),
+
+    k = |o|, delta the squared Mahalanobis distance (:meth:`Gaussians.quadratic`).  It
+    tends to the Gaussian's log-density as nu -> infinity.
+
+    Parameters
+    ----------
+    g : Gaussians
+        K locations and scales.
+    x : ndarray, shape (N, D)
+        NaN marks a missing component.
+    nu : float
+        Degrees of freedom (> 0).
+
+    Returns
+    -------
+    ndarray, shape (N, K)
+        Exactly 0 for a wholly missing row.
+    """
+    maha, logdet = g.quadratic(x)
+    k = (~np.isnan(x)).sum(axis=1)
+    const = _t_constant(np.arange(g.dim + 1), nu)[k]
+    out = const[:, None] - 0.5 * logdet - 0.5 * (nu + k)[:, None] * np.log1p(maha / nu)
+    out[k == 0] = 0.0
+    return out
+
+
+def student_t_weights(g: Gaussians, x: np.ndarray, nu: float) -> np.ndarray:
+    """E[u_nk | x_n,o] = (nu + k_n) / (nu + delta_nk), (N, K): the posterior mean of the
+    latent precision of the Gaussian scale mixture x | u ~ N(mu_k, Sigma_k / u),
+    u ~ Gamma(nu / 2, nu / 2) that a Student t is (Liu and Rubin 1995, eq. 7; Peel and
+    McLachlan 2000, eq. 24).  Rows far from a component get small weights: that is how
+    the t's estimates resist outliers."""
+    maha, _ = g.quadratic(x)
+    k = (~np.isnan(x)).sum(axis=1)
+    return (nu + k)[:, None] / (nu + maha)
+
+
+def student_t_sample(g: Gaussians, k: np.ndarray, nu: float, rng: np.random.Generator):
+    """One draw from t_nu(mu_k, Sigma_k) per entry of ``k``, shape (N, D): a Gaussian
+    draw divided by sqrt(u), u ~ Gamma(nu / 2, scale 2 / nu)."""
+    k = np.asarray(k, dtype=np.int64).reshape(-1)
+    z = g.sample(k, rng) - g.means[k]
+    u = rng.gamma(0.5 * nu, 2.0 / nu, size=len(k))
+    return g.means[k] + z / np.sqrt(u)[:, None]
+
+
+def t_moments(g: Gaussians, x: np.ndarray, resp: np.ndarray, nu: float) -> dict[str, np.ndarray]:
+    """The E-step of ECM for Student-t components with nu fixed (Liu and Rubin 1995,
+    section 4; Peel and McLachlan 2000, section 5): ``sum_w`` (K,) = sum_n r_nk over the
+    rows with an observed component, ``sum_u`` (K,) = sum_n r_nk u_nk, and ``sum_x``,
+    ``sum_xx`` the moments of :meth:`Gaussians.expected_moments` weighted by r_nk u_nk
+    (the conditional covariance of missing components by r_nk), u from
+    :func:`student_t_weights`.  :func:`t_to_gaussian_stats` turns them into what
+    :func:`m_step` reads."""
+    u = student_t_weights(g, x, nu)
+    seen = (~np.isnan(x)).any(axis=1)[:, None]
+    sum_u, sum_x, sum_xx = g.expected_moments(x, resp * u, ccov_resp=resp)
+    return {"sum_w": (resp * seen).sum(axis=0), "sum_u": sum_u, "sum_x": sum_x, "sum_xx": sum_xx}
+
+
+def t_to_gaussian_stats(sum_w, sum_u, sum_x, sum_xx, covariance: str):
+    """Statistics for :func:`m_step` that give the t's CM-step:
+    mu_k = sum_x / sum_u and Sigma_k = (sum_xx - sum_u mu_k mu_k^T) / sum_w (Liu and
+    Rubin 1995, eq. 8-9; pooled over k for ``tied`` the same way), i.e. sum_x' =
+    sum_w mu_k and sum_xx' = sum_xx + (sum_w - sum_u) mu_k mu_k^T.
+
+    Shapes: sum_w, sum_u (K,); sum_x (K, D); sum_xx (K, D, D) or (K, D)."""
+    has = sum_u > 0
+    mu = sum_x / np.where(has, sum_u, 1.0)[:, None]
+    extra = np.where(has, sum_w - sum_u, 0.0)
+    if covariance in ("full", "tied"):
+        sum_xx = sum_xx + extra[:, None, None] * mu[:, :, None] * mu[:, None, :]
+    else:
+        sum_xx = sum_xx + extra[:, None] * mu * mu
+    return np.where(has[:, None], sum_w[:, None] * mu, sum_x), sum_xx
 
 
 # ---------------------------------------------------------------------- M-step
@@ -903,6 +1075,18 @@ def resolve_covariance(child: str, data: Mapping[str, Any], node: Mapping[str, A
     return check_covariance_type(in_cpd or in_node or "full", child)
 
 
+def resolve_dof(child: str, data: Mapping[str, Any], node: Mapping[str, Any]) -> float | None:
+    """The Student t's degrees of freedom from the cpd mapping and/or the node
+    declaration (must agree); None for Gaussians."""
+    in_cpd, in_node = check_dof(data.get("dof"), child), check_dof(node.get("dof"), child)
+    if in_cpd is not None and in_node is not None and in_cpd != in_node:
+        raise ParameterError(
+            f"dof of '{child}': the node declares {in_node:g} but its cpd says {in_cpd:g}",
+            key="dof",
+        )
+    return in_cpd if in_cpd is not None else in_node
+
+
 def check_keys(
     child: str, data: Mapping[str, Any], required: Sequence[str], allowed: Sequence[str]
 ):
@@ -932,17 +1116,27 @@ class GaussianFamilyCPD(CPD):
     names, in constructor order) and ``PRIOR_KEYS``, and implements
     :meth:`log_likelihood`, :meth:`sample`, :meth:`maximize`, :meth:`_responsibilities`
     and :meth:`_initial_arrays`.
+
+    Heavy tails: with ``dof`` = nu (a number > 0; None, the default, for Gaussians)
+    every Gaussian N(mu, Sigma) becomes a multivariate Student t with location mu,
+    scale matrix Sigma and nu degrees of freedom (:func:`student_t_log_pdf`), fitted by
+    ECM with nu fixed (:func:`t_moments`, :func:`t_to_gaussian_stats`).  The covariance
+    types, the prior and missing values mean what they mean for Gaussians (Sigma is the
+    scale; the covariance of the t is nu / (nu - 2) Sigma for nu > 2).
     """
 
     discrete = False
-    node_options = ("covariance",)
+    node_options = ("covariance", "dof")
     _ARRAYS: ClassVar[tuple[str, ...]] = ("mean", "cov")
     PRIOR_KEYS: ClassVar[dict[str, float]] = GAUSSIAN_PRIOR_KEYS
 
     @classmethod
     def check_options(cls, options, child):
-        """``covariance`` one of :data:`COVARIANCE_TYPES` (default full, not recorded)."""
+        """``covariance`` one of :data:`COVARIANCE_TYPES` (default full, not recorded);
+        ``dof`` a number > 0 (:func:`check_dof`) or null."""
         out = dict(options)
+        if "dof" in out:
+            out["dof"] = check_dof(out["dof"], child)
         cov = out.get("covariance", "full")
         if not isinstance(cov, str) or cov not in COVARIANCE_TYPES:
             raise ParameterError(
@@ -952,7 +1146,8 @@ class GaussianFamilyCPD(CPD):
             )
         return out
 
-    def _setup(self, prefix: tuple[int, ...], mean, cov, covariance: str, prior) -> None:
+    def _setup(self, prefix: tuple[int, ...], mean, cov, covariance: str, prior, dof=None) -> None:
+        self.dof = check_dof(dof, self.child)
         self._prefix = tuple(int(p) for p in prefix)
         self._label = labeler(self._prefix, bool(self.parents))
         self._g = parse_gaussians(mean, cov, covariance, self._prefix, self.child, self._label)
@@ -996,7 +1191,24 @@ class GaussianFamilyCPD(CPD):
 
     # ------------------------------------------------------------------ learning
     def init_stats(self) -> dict[str, np.ndarray]:
-        return zero_stats(self._prefix, self.dim, self.covariance)
+        """Zero statistics (:func:`zero_stats`); with ``dof`` also ``sum_u``, prefix, the
+        expected counts weighted by the latent precisions (:func:`t_moments`)."""
+        out = zero_stats(self._prefix, self.dim, self.covariance)
+        if self.dof is not None:
+            out["sum_u"] = np.zeros(self._prefix)
+        return out
+
+    def _log_densities(self, g: Gaussians, x: np.ndarray) -> np.ndarray:
+        """log-densities (N, K) of the rows under the components ``g``: Gaussian, or
+        Student t with ``dof`` degrees of freedom."""
+        return g.log_pdf(x) if self.dof is None else student_t_log_pdf(g, x, self.dof)
+
+    def _moments(self, g: Gaussians, x: np.ndarray, resp: np.ndarray) -> dict[str, np.ndarray]:
+        """The E-step's statistics of the components ``g`` (K', ...) given their
+        responsibilities (N, K'), keyed as :meth:`init_stats`."""
+        if self.dof is not None:
+            return t_moments(g, x, resp, self.dof)
+        return dict(zip(("sum_w", "sum_x", "sum_xx"), g.expected_moments(x, resp), strict=True))
 
     def _responsibilities(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Posterior weight (N, K) of each Gaussian per row, given q (N, P)."""
@@ -1023,10 +1235,9 @@ class GaussianFamilyCPD(CPD):
             return {k: np.array(v, dtype=float) for k, v in stats.items()}
         x = self._values(values)
         q = row_weights(family_marginal, len(x), self.n_parent_configs, weight, self.child)
-        moments = self._g.expected_moments(x, self._responsibilities(x, q))
+        moments = self._moments(self._g, x, self._responsibilities(x, q))
         return {
-            key: stats[key] + m.reshape(self._prefix + m.shape[1:])
-            for key, m in zip(("sum_w", "sum_x", "sum_xx"), moments, strict=True)
+            key: stats[key] + m.reshape(self._prefix + m.shape[1:]) for key, m in moments.items()
         }
 
     def _fit_gaussians(self, stats, prior) -> tuple[dict[str, float], Gaussians]:
@@ -1035,11 +1246,18 @@ class GaussianFamilyCPD(CPD):
             parse_prior(self.with_prior(prior), self.child, self.PRIOR_KEYS), self.PRIOR_KEYS
         )
         K = self._g.n
+        sum_w = np.reshape(stats["sum_w"], K)
+        sum_x = np.reshape(stats["sum_x"], (K, self.dim))
+        sum_xx = np.reshape(stats["sum_xx"], (K,) + np.shape(stats["sum_xx"])[len(self._prefix) :])
+        if self.dof is not None:
+            sum_x, sum_xx = t_to_gaussian_stats(
+                sum_w, np.reshape(stats["sum_u"], K), sum_x, sum_xx, self.covariance
+            )
         g = m_step(
             self._g,
-            np.reshape(stats["sum_w"], K),
-            np.reshape(stats["sum_x"], (K, self.dim)),
-            np.reshape(stats["sum_xx"], (K,) + np.shape(stats["sum_xx"])[len(self._prefix) :]),
+            sum_w,
+            sum_x,
+            sum_xx,
             p["cov_prior_weight"],
             p["cov_floor"],
             self.child,
@@ -1055,13 +1273,15 @@ class GaussianFamilyCPD(CPD):
     # ------------------------------------------------------------------ data
     def to_dict(self) -> dict[str, Any]:
         """``_ARRAYS`` as plain lists (no leading P axis when P = 1), ``covariance``, and
-        ``prior`` / ``frozen`` when not the defaults."""
+        ``dof`` / ``prior`` / ``frozen`` when not the defaults."""
         out: dict[str, Any] = {}
         for key in self._ARRAYS:
             arr = getattr(self, key)
             tied = key == "cov" and self.covariance == "tied"
             out[key] = arr.tolist() if tied else squeeze_configs(arr, self.n_parent_configs)
         out["covariance"] = self.covariance
+        if self.dof is not None:
+            out["dof"] = self.dof
         if self.prior is not None:
             out["prior"] = dict(self.prior)
         if self.frozen:
@@ -1070,9 +1290,10 @@ class GaussianFamilyCPD(CPD):
 
     @classmethod
     def from_dict(cls, data, child, parents=(), parent_cards=(), **node):
-        """Build from a spec's ``cpd:`` mapping (the array keys, ``covariance``, ``prior``,
-        ``frozen``).  The node's declared ``dim`` and ``covariance`` must agree with it."""
-        check_keys(child, data, cls._ARRAYS, cls._ARRAYS + ("covariance", "prior", "frozen"))
+        """Build from a spec's ``cpd:`` mapping (the array keys, ``covariance``, ``dof``,
+        ``prior``, ``frozen``).  The node's declared ``dim``, ``covariance`` and ``dof``
+        must agree with it."""
+        check_keys(child, data, cls._ARRAYS, cls._ARRAYS + ("covariance", "dof", "prior", "frozen"))
         cpd = cls(
             child,
             *(data[key] for key in cls._ARRAYS),
@@ -1081,6 +1302,7 @@ class GaussianFamilyCPD(CPD):
             covariance=resolve_covariance(child, data, node),
             prior=data.get("prior", node.get("prior")),
             frozen=boolean(data.get("frozen", False), "frozen"),
+            dof=resolve_dof(child, data, node),
         )
         if node.get("dim") is not None and node_dim(child, node, None) != cpd.dim:
             raise ParameterError(
@@ -1096,7 +1318,8 @@ class GaussianFamilyCPD(CPD):
         covariances.
 
         ``node`` gives ``dim`` (else taken from ``values``), ``covariance`` (default
-        full), ``prior``, and for a mixture ``components``.  Reproducible for a given
+        full), ``dof`` (default None: Gaussian), ``prior``, and for a mixture
+        ``components``.  Reproducible for a given
         ``rng``.
         """
         covariance = check_covariance_type(node.get("covariance") or "full", child)
@@ -1106,7 +1329,13 @@ class GaussianFamilyCPD(CPD):
         x = observed_rows(x, dim, child)
         arrays = cls._initial_arrays(child, P, dim, x, rng, covariance, node)
         return cls(
-            child, *arrays, parents, parent_cards, covariance=covariance, prior=node.get("prior")
+            child,
+            *arrays,
+            parents,
+            parent_cards,
+            covariance=covariance,
+            prior=node.get("prior"),
+            dof=node.get("dof"),
         )
 
     @classmethod

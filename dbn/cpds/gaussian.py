@@ -42,6 +42,10 @@ class GaussianCPD(gm.GaussianFamilyCPD):
         eigenvalues after that.
     frozen : bool
         Not trained by EM.
+    dof : float, optional
+        Degrees of freedom nu > 0: each p(x | p) a multivariate Student t with location
+        ``mean[p]`` and scale matrix Sigma_p instead of a Gaussian (heavier tails; see
+        :class:`~dbn.cpds._gaussian_math.GaussianFamilyCPD`).  None (default): Gaussian.
 
     Attributes
     ----------
@@ -49,6 +53,7 @@ class GaussianCPD(gm.GaussianFamilyCPD):
     cov : ndarray
         In the storage of the covariance type: (P, D, D), (P, D), (P,) or (D, D).
     dim : int
+    dof : float or None
 
     Raises
     ------
@@ -59,7 +64,9 @@ class GaussianCPD(gm.GaussianFamilyCPD):
     Notes
     -----
     Expected sufficient statistics (:meth:`init_stats`): ``sum_w`` (P,), ``sum_x``
-    (P, D), ``sum_xx`` (P, D, D) for full/tied or (P, D) for diag/spherical.
+    (P, D), ``sum_xx`` (P, D, D) for full/tied or (P, D) for diag/spherical; with
+    ``dof`` also ``sum_u`` (P,), and ``sum_x`` / ``sum_xx`` weighted by the latent
+    precisions (ECM for the t, Liu and Rubin 1995).
     """
 
     type_name = "gaussian"
@@ -74,26 +81,37 @@ class GaussianCPD(gm.GaussianFamilyCPD):
         covariance: str = "full",
         prior: Mapping[str, float] | None = None,
         frozen: bool = False,
+        dof: float | None = None,
     ):
         super().__init__(child, parents, parent_cards, frozen)
-        self._setup((self.n_parent_configs,), mean, cov, covariance, prior)
+        self._setup((self.n_parent_configs,), mean, cov, covariance, prior, dof)
+
+    @property
+    def has_latent(self) -> bool:
+        """A Student t is a Gaussian scale mixture (a latent precision per row), so even
+        fully observed data need EM iterations; a Gaussian does not."""
+        return self.dof is not None
 
     #: :meth:`log_likelihood` computes a new array every call
     log_likelihood_fresh = True
 
     def log_likelihood(self, values: np.ndarray) -> np.ndarray:
-        """log N(x_n; mu_p, Sigma_p) over the observed components of each row, (N, P).
+        """log N(x_n; mu_p, Sigma_p) (or the Student t's log-density, with ``dof``) over
+        the observed components of each row, (N, P).
 
         Parameters
         ----------
         values : ndarray, shape (N, D)
             NaN marks a missing component; a wholly missing row gives 0.
         """
-        return self._g.log_pdf(self._values(values))
+        return self._log_densities(self._g, self._values(values))
 
     def sample(self, parent_config: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One draw per parent configuration index (N,), shape (N, D)."""
-        return self._g.sample(np.asarray(parent_config, dtype=np.int64).reshape(-1), rng)
+        k = np.asarray(parent_config, dtype=np.int64).reshape(-1)
+        if self.dof is not None:
+            return gm.student_t_sample(self._g, k, self.dof, rng)
+        return self._g.sample(k, rng)
 
     def _responsibilities(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
         return q  # one Gaussian per parent configuration
@@ -123,4 +141,5 @@ class GaussianCPD(gm.GaussianFamilyCPD):
 
     def __repr__(self) -> str:
         pa = f" | {', '.join(self.parents)}" if self.parents else ""
-        return f"GaussianCPD({self.child}{pa}; D={self.dim}, {self.covariance})"
+        t = "" if self.dof is None else f", t dof={self.dof:g}"
+        return f"GaussianCPD({self.child}{pa}; D={self.dim}, {self.covariance}{t})"

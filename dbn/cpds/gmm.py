@@ -91,6 +91,10 @@ class GMMCPD(gm.GaussianFamilyCPD):
         Dirichlet pseudo-count added to each component's expected count.
     frozen : bool
         Not trained by EM.
+    dof : float, optional
+        Degrees of freedom nu > 0: every component a multivariate Student t with
+        location ``mean[p, m]`` and scale matrix Sigma_pm (a mixture of t's, Peel and
+        McLachlan 2000).  None (default): Gaussian components.
 
     Attributes
     ----------
@@ -99,6 +103,7 @@ class GMMCPD(gm.GaussianFamilyCPD):
     cov : ndarray
         (P, M, D, D) full, (P, M, D) diag, (P, M) spherical, or (D, D) tied.
     dim, n_components : int
+    dof : float or None
 
     Raises
     ------
@@ -111,12 +116,14 @@ class GMMCPD(gm.GaussianFamilyCPD):
     Expected sufficient statistics (:meth:`init_stats`): ``sum_w`` (P, M), ``sum_x``
     (P, M, D), ``sum_xx`` (P, M, D, D) for full/tied or (P, M, D) for diag/spherical.
     EM is Bishop's (PRML section 9.2.2) with the E-step for missing components of Little
-    and Rubin (2002, section 11.2), per component.
+    and Rubin (2002, section 11.2), per component.  With ``dof``: also ``sum_u`` (P, M),
+    and ``sum_x`` / ``sum_xx`` weighted by the latent precisions, the ECM of Peel and
+    McLachlan (2000, section 5) with nu fixed.
     """
 
     type_name = "gmm"
     has_latent = True
-    node_options = ("components", "covariance")
+    node_options = ("components", "covariance", "dof")
     _ARRAYS = ("weights", "mean", "cov")
     PRIOR_KEYS = GMM_PRIOR_KEYS
 
@@ -131,10 +138,11 @@ class GMMCPD(gm.GaussianFamilyCPD):
         covariance: str = "full",
         prior: Mapping[str, float] | None = None,
         frozen: bool = False,
+        dof: float | None = None,
     ):
         super().__init__(child, parents, parent_cards, frozen)
         w = _parse_weights(weights, self.n_parent_configs, self.child)
-        self._setup(w.shape, mean, cov, covariance, prior)
+        self._setup(w.shape, mean, cov, covariance, prior, dof)
         w.flags.writeable = False
         self.weights = w
 
@@ -195,7 +203,11 @@ class GMMCPD(gm.GaussianFamilyCPD):
     def _log_pdf(self, x: np.ndarray, configs: np.ndarray | None) -> np.ndarray:
         """log N(x_n,o | p, m) (N, C M) over ``configs`` (None: every one).  Diagonal
         covariances: the columns of the full evaluation's terms (the same arithmetic,
-        so the same numbers); others: the full evaluation, sliced."""
+        so the same numbers); others: the full evaluation, sliced.  With ``dof``: the
+        Student t's, of the configurations' components alone."""
+        if self.dof is not None:
+            g = self._g if configs is None else self._sub_gaussians(self._components(configs))
+            return self._log_densities(g, x)
         if configs is None:
             return self._g.log_pdf(x)
         comp = self._components(configs)
@@ -253,12 +265,16 @@ class GMMCPD(gm.GaussianFamilyCPD):
         return self._log_joint(self._values(values), configs)[1].copy()
 
     def sample(self, parent_config: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """One draw per parent configuration index (N,): a component, then a Gaussian."""
+        """One draw per parent configuration index (N,): a component, then a Gaussian
+        (a Student t with ``dof``)."""
         parent_config = np.asarray(parent_config, dtype=np.int64).reshape(-1)
         cum = np.cumsum(self.weights, axis=1)[parent_config]
         u = rng.random(len(parent_config)) * cum[:, -1]
         m = np.minimum((cum <= u[:, None]).sum(axis=1), self.n_components - 1)
-        return self._g.sample(parent_config * self.n_components + m, rng)
+        k = parent_config * self.n_components + m
+        if self.dof is not None:
+            return gm.student_t_sample(self._g, k, self.dof, rng)
+        return self._g.sample(k, rng)
 
     # ------------------------------------------------------------------ learning
     def accumulate(self, stats, family_marginal, values=None, weight=None):
@@ -318,9 +334,9 @@ class GMMCPD(gm.GaussianFamilyCPD):
         resp = q[:, configs, None] * np.exp(joint - total[:, :, None])
         comp = self._components(configs)
         sub = self._sub_gaussians(comp)
-        moments = sub.expected_moments(x, resp.reshape(len(x), -1))
+        moments = self._moments(sub, x, resp.reshape(len(x), -1))
         out = {}
-        for key, m in zip(("sum_w", "sum_x", "sum_xx"), moments, strict=True):
+        for key, m in moments.items():
             full = np.zeros((self._g.n, *m.shape[1:]))
             full[comp] = m
             out[key] = stats[key] + full.reshape(self._prefix + m.shape[1:])
@@ -422,7 +438,10 @@ class GMMCPD(gm.GaussianFamilyCPD):
 
     def __repr__(self) -> str:
         pa = f" | {', '.join(self.parents)}" if self.parents else ""
-        return f"GMMCPD({self.child}{pa}; M={self.n_components}, D={self.dim}, {self.covariance})"
+        t = "" if self.dof is None else f", t dof={self.dof:g}"
+        return (
+            f"GMMCPD({self.child}{pa}; M={self.n_components}, D={self.dim}, {self.covariance}{t})"
+        )
 
 
 class StackedDiagonal:
@@ -483,10 +502,15 @@ class StackedDiagonal:
 
     @staticmethod
     def accepts(cpd) -> bool:
-        """Whether a CPD can join: a Gaussian or a mixture with diagonal covariances."""
+        """Whether a CPD can join: a Gaussian or a mixture with diagonal covariances (not
+        Student t components: their densities are evaluated by the CPD)."""
         from .gaussian import GaussianCPD
 
-        return isinstance(cpd, GMMCPD | GaussianCPD) and cpd.covariance in ("diag", "spherical")
+        return (
+            isinstance(cpd, GMMCPD | GaussianCPD)
+            and cpd.covariance in ("diag", "spherical")
+            and cpd.dof is None
+        )
 
     def log_likelihood(self, x: np.ndarray) -> np.ndarray:
         """out (S,) for the frame's stacked observation x (D,) (NaN: missing)."""
