@@ -569,15 +569,21 @@ class Gaussians:
         observed = ~np.isnan(x)
         N, K = len(x), self.n
         if self.covariance in ("diag", "spherical"):
-            centre = self.means.mean(axis=0)
-            var = self.variances()
-            mu = self.means - centre
-            inv = 1.0 / var
+            # the expansion of _log_pdf_diag, its parameter terms cached the same way
+            terms = self._cache.get("quadratic")
+            if terms is None:
+                centre = self.means.mean(axis=0)
+                var = self.variances()
+                mu = self.means - centre
+                inv = 1.0 / var
+                terms = (centre, inv.T, (mu * inv).T, (mu * mu * inv).T, np.log(var).T)
+                self._cache.put("quadratic", terms, sum(a.nbytes for a in terms))
+            centre, inv_t, mu_inv_t, mu2_inv_t, logvar_t = terms
             o = observed.astype(float)
             x0 = np.where(observed, x - centre, 0.0)
-            maha = (x0 * x0) @ inv.T - 2.0 * (x0 @ (mu * inv).T) + o @ (mu * mu * inv).T
+            maha = (x0 * x0) @ inv_t - 2.0 * (x0 @ mu_inv_t) + o @ mu2_inv_t
             # the expansion can round a distance of ~0 to a tiny negative number
-            return np.maximum(maha, 0.0), o @ np.log(var).T
+            return np.maximum(maha, 0.0), o @ logvar_t
         maha, logdet = np.zeros((N, K)), np.zeros((N, K))
         centre = self.means.mean(axis=0)
         for pattern, rows in group_patterns(observed):
