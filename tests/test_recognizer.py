@@ -451,6 +451,23 @@ def test_unseen_task_primitive_pair_backs_off_to_the_shared_model(tiny_data, tmp
     assert not np.allclose(plain.model.dbn.cpds["x"].mean[config("B", "p2")], unseen, atol=0.2)
 
 
+@pytest.mark.filterwarnings("ignore::dbn.cpds.DegenerateEMWarning")
+def test_backoff_keeps_a_student_t_node(tiny_data):
+    """With ``dof`` on the context-dependent node, the backed-off configuration takes
+    the shared (also Student t) fit and the node stays a t."""
+    train, _ = split_by_repetition(tiny_data)
+    spec = _tiny_context_dependent()
+    spec["observations"]["x"]["dof"] = 5
+    rec = Recognizer(spec, top="supervised").fit(train, max_iter=5)
+    cpd = rec.model.dbn.cpds["x"]
+    assert cpd.dof == 5.0
+    tasks, prims = rec.model.states("task"), rec.model.states("primitive")
+    config = lambda k, p: tasks.index(k) * len(prims) + prims.index(p)  # noqa: E731
+    scaler = rec.model.features.features["x"]
+    unseen = cpd.mean[config("B", "p2")]
+    np.testing.assert_allclose(unseen * scaler.scale + scaler.mean, MEANS["p2"], atol=0.3)
+
+
 def test_sequence_decode_gives_task_frames_the_sequence_task(tiny_data):
     train, test = split_by_repetition(tiny_data)
     rec = Recognizer(TINY, decode="sequence").fit(train, max_iter=5)

@@ -710,8 +710,8 @@ class Recognizer:
             cpd = net.cpds[ob.name]
             data, fallback = cpd.to_dict(), shared.cpds[ob.name].to_dict()
             for key, value in fallback.items():
-                if key in ("covariance", "prior", "frozen"):
-                    continue
+                if key in ("covariance", "prior", "frozen") or np.ndim(value) == 0:
+                    continue  # settings of the node (a Student t's dof), not per configuration
                 if key == "cov" and data["covariance"] == "tied":
                     continue  # one matrix for every configuration: nothing to back off
                 arr = np.array(data[key], dtype=float)
