@@ -77,6 +77,63 @@ def test_stacked_diagonal_equals_scipy_with_missing_values():
         np.testing.assert_allclose(stacked.log_likelihood(x), want, rtol=1e-12, atol=1e-10)
 
 
+def test_stacked_diagonal_with_student_t_nodes_equals_scipy():
+    """Student t nodes (``dof``) beside Gaussian ones: each t component's density is the
+    multivariate t over the observed dimensions (scipy), missing values marginalised."""
+    from scipy.stats import multivariate_t
+
+    rng = np.random.default_rng(4)
+    gmm, gauss = cpd_class("gmm"), cpd_class("gaussian")
+    t_mix = gmm(
+        "A",
+        rng.dirichlet(np.ones(2), size=3),
+        rng.normal(0, 2, (3, 2, 3)),
+        rng.uniform(0.2, 2, (3, 2, 3)),
+        ["Q"],
+        [3],
+        covariance="diag",
+        dof=4.0,
+    )
+    plain = gauss("B", rng.normal(0, 1, (3, 1)), rng.uniform(0.5, 1, (3, 1)), ["Q"], [3],
+                  covariance="diag")  # fmt: skip
+    t_sph = gauss("C", rng.normal(0, 1, (2, 2)), rng.uniform(0.5, 2, 2), ["R"], [2],
+                  covariance="spherical", dof=2.5)  # fmt: skip
+    cpds = [t_mix, plain, t_sph]
+    assert all(StackedDiagonal.accepts(c) for c in cpds)
+    S = 6
+    codes = [rng.integers(0, c.n_parent_configs, S) for c in cpds]
+    weights = [0.3, 1.0, 0.7]
+    stacked = StackedDiagonal(cpds, weights, codes)
+
+    def t_reference(cpd, code, x, weight):
+        P, M = cpd.n_parent_configs, getattr(cpd, "n_components", 1)
+        mean = cpd._g.means.reshape(P, M, cpd.dim)
+        var = cpd._g.variances().reshape(P, M, cpd.dim)
+        w = cpd.weights if hasattr(cpd, "weights") else np.ones((P, 1))
+        o = ~np.isnan(x)
+        if not o.any():
+            return np.zeros(len(code))
+        out = [
+            logsumexp(
+                [multivariate_t(mean[c, m][o], np.diag(var[c, m][o]), df=cpd.dof).logpdf(x[o])
+                 for m in range(M)],
+                b=w[c],
+            )
+            for c in code
+        ]  # fmt: skip
+        return weight * np.asarray(out)
+
+    for missing in ([], [1], [0, 1, 2], [3, 5], [0, 1, 2, 3, 4, 5]):
+        x = rng.normal(0, 3, 6)
+        x[missing] = np.nan
+        parts = np.split(x, [3, 4])
+        want = sum(
+            (t_reference if c.dof else _reference)(c, k, p, a)
+            for c, k, p, a in zip(cpds, codes, parts, weights, strict=True)
+        )
+        np.testing.assert_allclose(stacked.log_likelihood(x), want, rtol=1e-12, atol=1e-10)
+
+
 def _model():
     spec = {
         "kind": "dbn",

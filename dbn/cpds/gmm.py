@@ -454,7 +454,9 @@ class StackedDiagonal:
         out(s) = sum_k a_k log sum_m w_k[c, m] N(x_k,o; mu_k[c, m], v_k[c, m])
 
     (o: the node's observed components; a node with none adds exactly 0, as the CPDs'
-    :meth:`log_likelihood` says).  All nodes' components sit side by side in one
+    :meth:`log_likelihood` says); a node with ``dof`` has Student t components
+    (:func:`~dbn.cpds._gaussian_math.student_t_log_pdf`), evaluated from the same
+    stacked terms.  All nodes' components sit side by side in one
     (M, S, D) array (M the largest number of components, a node with fewer padded
     with components of weight 0; D the sum of the nodes' dimensions), so a frame is a
     handful of numpy calls whatever the number of nodes: the online step's
@@ -462,7 +464,8 @@ class StackedDiagonal:
 
     Parameters
     ----------
-    cpds : sequence of GMMCPD or GaussianCPD, diag or spherical covariance
+    cpds : sequence of GMMCPD or GaussianCPD, diag or spherical covariance (Gaussian or
+        Student t components)
     weights : sequence of float
         Emission weights a_k.
     configs : sequence of ndarray (S,) int
@@ -499,18 +502,30 @@ class StackedDiagonal:
         self._segments = np.zeros((D, len(cpds)))
         for k, (a, d) in enumerate(zip(self.starts, dims, strict=True)):
             self._segments[a : a + d, k] = 1.0
+        # Student t nodes: their columns, dimensions' indicator, log-variances (M, S,
+        # columns), degrees of freedom and constants per number of observed dimensions
+        t_nodes = [k for k, c in enumerate(cpds) if c.dof is not None]
+        self._t_nodes = np.asarray(t_nodes, dtype=np.int64)
+        if t_nodes:
+            cols = np.concatenate(
+                [np.arange(self.starts[k], self.starts[k] + dims[k]) for k in t_nodes]
+            )
+            self._t_cols = cols
+            self._t_segments = self._segments[cols][:, t_nodes]
+            self._t_logvar = lognorm[:, :, cols] - gm.LOG_2PI
+            self._t_nu = np.array([cpds[k].dof for k in t_nodes])
+            width = max(dims[k] for k in t_nodes) + 1
+            self._t_const = np.stack(
+                [gm._t_constant(np.arange(width), cpds[k].dof) for k in t_nodes], axis=1
+            )  # (width, T)
 
     @staticmethod
     def accepts(cpd) -> bool:
-        """Whether a CPD can join: a Gaussian or a mixture with diagonal covariances (not
-        Student t components: their densities are evaluated by the CPD)."""
+        """Whether a CPD can join: a Gaussian or a mixture (of Gaussians or Student t's)
+        with diagonal covariances."""
         from .gaussian import GaussianCPD
 
-        return (
-            isinstance(cpd, GMMCPD | GaussianCPD)
-            and cpd.covariance in ("diag", "spherical")
-            and cpd.dof is None
-        )
+        return isinstance(cpd, GMMCPD | GaussianCPD) and cpd.covariance in ("diag", "spherical")
 
     def log_likelihood(self, x: np.ndarray) -> np.ndarray:
         """out (S,) for the frame's stacked observation x (D,) (NaN: missing)."""
@@ -527,6 +542,8 @@ class StackedDiagonal:
         quad = terms.reshape(-1, self.dim) @ self._segments
         quad *= -0.5
         quad = quad.reshape(self.log_w.shape)
+        if len(self._t_nodes):
+            quad[:, :, self._t_nodes] = self._t_log_pdf(x, missing)
         quad += self.log_w  # log w + log N per component, (M, S, nodes)
         if len(quad) == 1:
             total = quad[0]
@@ -538,3 +555,23 @@ class StackedDiagonal:
             return total @ self.a
         seen = np.add.reduceat(~missing, self.starts) > 0
         return np.where(seen, total, 0.0) @ np.where(seen, self.a, 0.0)
+
+    def _t_log_pdf(self, x: np.ndarray, missing: np.ndarray) -> np.ndarray:
+        """The Student t nodes' component log-densities (M, S, T) (nodes with no observed
+        dimension give their constant for k = 0, which the caller's mask drops)."""
+        cols = self._t_cols
+        d = x[cols] - self.mean[:, :, cols]
+        d *= d
+        d *= self.inv[:, :, cols]
+        logvar = self._t_logvar
+        observed = ~missing[cols]
+        if not observed.all():
+            d[:, :, ~observed] = 0.0
+            logvar = np.where(observed, logvar, 0.0)
+        M, S, _ = d.shape
+        maha = (d.reshape(M * S, -1) @ self._t_segments).reshape(M, S, -1)
+        logdet = (logvar.reshape(M * S, -1) @ self._t_segments).reshape(M, S, -1)
+        k = observed.astype(float) @ self._t_segments  # (T,) observed dimensions
+        const = self._t_const[k.astype(np.int64), np.arange(len(k))]
+        nu = self._t_nu
+        return const - 0.5 * logdet - 0.5 * (nu + k) * np.log1p(maha / nu)
