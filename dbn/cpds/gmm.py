@@ -91,6 +91,10 @@ class GMMCPD(gm.GaussianFamilyCPD):
         Dirichlet pseudo-count added to each component's expected count.
     frozen : bool
         Not trained by EM.
+    dof : float, optional
+        Degrees of freedom nu > 0: every component a multivariate Student t with
+        location ``mean[p, m]`` and scale matrix Sigma_pm (a mixture of t's, Peel and
+        McLachlan 2000).  None (default): Gaussian components.
 
     Attributes
     ----------
@@ -99,6 +103,7 @@ class GMMCPD(gm.GaussianFamilyCPD):
     cov : ndarray
         (P, M, D, D) full, (P, M, D) diag, (P, M) spherical, or (D, D) tied.
     dim, n_components : int
+    dof : float or None
 
     Raises
     ------
@@ -111,12 +116,14 @@ class GMMCPD(gm.GaussianFamilyCPD):
     Expected sufficient statistics (:meth:`init_stats`): ``sum_w`` (P, M), ``sum_x``
     (P, M, D), ``sum_xx`` (P, M, D, D) for full/tied or (P, M, D) for diag/spherical.
     EM is Bishop's (PRML section 9.2.2) with the E-step for missing components of Little
-    and Rubin (2002, section 11.2), per component.
+    and Rubin (2002, section 11.2), per component.  With ``dof``: also ``sum_u`` (P, M),
+    and ``sum_x`` / ``sum_xx`` weighted by the latent precisions, the ECM of Peel and
+    McLachlan (2000, section 5) with nu fixed.
     """
 
     type_name = "gmm"
     has_latent = True
-    node_options = ("components", "covariance")
+    node_options = ("components", "covariance", "dof")
     _ARRAYS = ("weights", "mean", "cov")
     PRIOR_KEYS = GMM_PRIOR_KEYS
 
@@ -131,10 +138,11 @@ class GMMCPD(gm.GaussianFamilyCPD):
         covariance: str = "full",
         prior: Mapping[str, float] | None = None,
         frozen: bool = False,
+        dof: float | None = None,
     ):
         super().__init__(child, parents, parent_cards, frozen)
         w = _parse_weights(weights, self.n_parent_configs, self.child)
-        self._setup(w.shape, mean, cov, covariance, prior)
+        self._setup(w.shape, mean, cov, covariance, prior, dof)
         w.flags.writeable = False
         self.weights = w
 
@@ -195,7 +203,11 @@ class GMMCPD(gm.GaussianFamilyCPD):
     def _log_pdf(self, x: np.ndarray, configs: np.ndarray | None) -> np.ndarray:
         """log N(x_n,o | p, m) (N, C M) over ``configs`` (None: every one).  Diagonal
         covariances: the columns of the full evaluation's terms (the same arithmetic,
-        so the same numbers); others: the full evaluation, sliced."""
+        so the same numbers); others: the full evaluation, sliced.  With ``dof``: the
+        Student t's, of the configurations' components alone."""
+        if self.dof is not None:
+            g = self._g if configs is None else self._sub_gaussians(self._components(configs))
+            return self._log_densities(g, x)
         if configs is None:
             return self._g.log_pdf(x)
         comp = self._components(configs)
@@ -253,12 +265,16 @@ class GMMCPD(gm.GaussianFamilyCPD):
         return self._log_joint(self._values(values), configs)[1].copy()
 
     def sample(self, parent_config: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """One draw per parent configuration index (N,): a component, then a Gaussian."""
+        """One draw per parent configuration index (N,): a component, then a Gaussian
+        (a Student t with ``dof``)."""
         parent_config = np.asarray(parent_config, dtype=np.int64).reshape(-1)
         cum = np.cumsum(self.weights, axis=1)[parent_config]
         u = rng.random(len(parent_config)) * cum[:, -1]
         m = np.minimum((cum <= u[:, None]).sum(axis=1), self.n_components - 1)
-        return self._g.sample(parent_config * self.n_components + m, rng)
+        k = parent_config * self.n_components + m
+        if self.dof is not None:
+            return gm.student_t_sample(self._g, k, self.dof, rng)
+        return self._g.sample(k, rng)
 
     # ------------------------------------------------------------------ learning
     def accumulate(self, stats, family_marginal, values=None, weight=None):
@@ -318,9 +334,9 @@ class GMMCPD(gm.GaussianFamilyCPD):
         resp = q[:, configs, None] * np.exp(joint - total[:, :, None])
         comp = self._components(configs)
         sub = self._sub_gaussians(comp)
-        moments = sub.expected_moments(x, resp.reshape(len(x), -1))
+        moments = self._moments(sub, x, resp.reshape(len(x), -1))
         out = {}
-        for key, m in zip(("sum_w", "sum_x", "sum_xx"), moments, strict=True):
+        for key, m in moments.items():
             full = np.zeros((self._g.n, *m.shape[1:]))
             full[comp] = m
             out[key] = stats[key] + full.reshape(self._prefix + m.shape[1:])
@@ -422,7 +438,10 @@ class GMMCPD(gm.GaussianFamilyCPD):
 
     def __repr__(self) -> str:
         pa = f" | {', '.join(self.parents)}" if self.parents else ""
-        return f"GMMCPD({self.child}{pa}; M={self.n_components}, D={self.dim}, {self.covariance})"
+        t = "" if self.dof is None else f", t dof={self.dof:g}"
+        return (
+            f"GMMCPD({self.child}{pa}; M={self.n_components}, D={self.dim}, {self.covariance}{t})"
+        )
 
 
 class StackedDiagonal:
@@ -435,7 +454,9 @@ class StackedDiagonal:
         out(s) = sum_k a_k log sum_m w_k[c, m] N(x_k,o; mu_k[c, m], v_k[c, m])
 
     (o: the node's observed components; a node with none adds exactly 0, as the CPDs'
-    :meth:`log_likelihood` says).  All nodes' components sit side by side in one
+    :meth:`log_likelihood` says); a node with ``dof`` has Student t components
+    (:func:`~dbn.cpds._gaussian_math.student_t_log_pdf`), evaluated from the same
+    stacked terms.  All nodes' components sit side by side in one
     (M, S, D) array (M the largest number of components, a node with fewer padded
     with components of weight 0; D the sum of the nodes' dimensions), so a frame is a
     handful of numpy calls whatever the number of nodes: the online step's
@@ -443,7 +464,8 @@ class StackedDiagonal:
 
     Parameters
     ----------
-    cpds : sequence of GMMCPD or GaussianCPD, diag or spherical covariance
+    cpds : sequence of GMMCPD or GaussianCPD, diag or spherical covariance (Gaussian or
+        Student t components)
     weights : sequence of float
         Emission weights a_k.
     configs : sequence of ndarray (S,) int
@@ -480,10 +502,27 @@ class StackedDiagonal:
         self._segments = np.zeros((D, len(cpds)))
         for k, (a, d) in enumerate(zip(self.starts, dims, strict=True)):
             self._segments[a : a + d, k] = 1.0
+        # Student t nodes: their columns, dimensions' indicator, log-variances (M, S,
+        # columns), degrees of freedom and constants per number of observed dimensions
+        t_nodes = [k for k, c in enumerate(cpds) if c.dof is not None]
+        self._t_nodes = np.asarray(t_nodes, dtype=np.int64)
+        if t_nodes:
+            cols = np.concatenate(
+                [np.arange(self.starts[k], self.starts[k] + dims[k]) for k in t_nodes]
+            )
+            self._t_cols = cols
+            self._t_segments = self._segments[cols][:, t_nodes]
+            self._t_logvar = lognorm[:, :, cols] - gm.LOG_2PI
+            self._t_nu = np.array([cpds[k].dof for k in t_nodes])
+            width = max(dims[k] for k in t_nodes) + 1
+            self._t_const = np.stack(
+                [gm._t_constant(np.arange(width), cpds[k].dof) for k in t_nodes], axis=1
+            )  # (width, T)
 
     @staticmethod
     def accepts(cpd) -> bool:
-        """Whether a CPD can join: a Gaussian or a mixture with diagonal covariances."""
+        """Whether a CPD can join: a Gaussian or a mixture (of Gaussians or Student t's)
+        with diagonal covariances."""
         from .gaussian import GaussianCPD
 
         return isinstance(cpd, GMMCPD | GaussianCPD) and cpd.covariance in ("diag", "spherical")
@@ -503,6 +542,8 @@ class StackedDiagonal:
         quad = terms.reshape(-1, self.dim) @ self._segments
         quad *= -0.5
         quad = quad.reshape(self.log_w.shape)
+        if len(self._t_nodes):
+            quad[:, :, self._t_nodes] = self._t_log_pdf(x, missing)
         quad += self.log_w  # log w + log N per component, (M, S, nodes)
         if len(quad) == 1:
             total = quad[0]
@@ -514,3 +555,23 @@ class StackedDiagonal:
             return total @ self.a
         seen = np.add.reduceat(~missing, self.starts) > 0
         return np.where(seen, total, 0.0) @ np.where(seen, self.a, 0.0)
+
+    def _t_log_pdf(self, x: np.ndarray, missing: np.ndarray) -> np.ndarray:
+        """The Student t nodes' component log-densities (M, S, T) (nodes with no observed
+        dimension give their constant for k = 0, which the caller's mask drops)."""
+        cols = self._t_cols
+        d = x[cols] - self.mean[:, :, cols]
+        d *= d
+        d *= self.inv[:, :, cols]
+        logvar = self._t_logvar
+        observed = ~missing[cols]
+        if not observed.all():
+            d[:, :, ~observed] = 0.0
+            logvar = np.where(observed, logvar, 0.0)
+        M, S, _ = d.shape
+        maha = (d.reshape(M * S, -1) @ self._t_segments).reshape(M, S, -1)
+        logdet = (logvar.reshape(M * S, -1) @ self._t_segments).reshape(M, S, -1)
+        k = observed.astype(float) @ self._t_segments  # (T,) observed dimensions
+        const = self._t_const[k.astype(np.int64), np.arange(len(k))]
+        nu = self._t_nu
+        return const - 0.5 * logdet - 0.5 * (nu + k) * np.log1p(maha / nu)
