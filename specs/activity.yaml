@@ -194,24 +194,23 @@ levels:
 #   comes from the object's travel (a pour that sometimes moves the container first),
 #   and elsewhere the node adds task evidence where objects' axes differ: dev 1-16 task
 #   0.965 / 0.833 -> 0.944 / 0.833, primitive 0.918 / 0.887 -> 0.913 / 0.862.
-# * Heavy tails on the object's height and displacement (`dof: 20`: Student t
-#   components, fitted by EM with nu fixed): these nodes, given [task, primitive], are
-#   fitted on 4 training repetitions whose frames are strongly correlated, so their
-#   Gaussians measured the spread within a repetition, and a test repetition whose
-#   object stood a little higher or travelled a little further than its task's
-#   training range paid a penalty growing with the squared distance, which flipped the
-#   whole sequence (shift_06 read as DSHWSH, spray as POUR, sprinkle as POUR); a t
-#   pays (nu + d) / 2 log(distance^2) instead.  Dev 1-16, task labels given in
-#   training, task mean / worst, primitive mean / worst: Gaussian 0.976 / 0.883,
-#   0.918 / 0.885; all four object nodes t with nu 3: 0.971 / 0.904, 0.911 / 0.882;
-#   5: 0.977 / 0.904, 0.913 / 0.883; 10: 0.981 / 0.918, 0.915 / 0.886; 20: 0.984 /
-#   0.918, 0.917 / 0.888; 40: 0.980 / 0.884, 0.917 / 0.886 (a t on the speed and the
-#   tilt, which tell primitives apart, cost primitives and made HANDOVERs SHIFTs at
-#   small nu); height and displacement only, nu 10: 0.983 / 0.918, 0.917 / 0.886; 20
-#   (kept): 0.984 / 0.918, 0.918 / 0.886 (4 sequences corrected in worlds 3, 6, 9, 10,
-#   none lost); 40: 0.980 / 0.884, 0.918 / 0.885.  The Gaussian's covariance prior
-#   raised to 0.1 instead had fixed some worlds and broken others (0.975 / 0.903,
-#   0.913).
+# * Tried, not adopted: heavy tails on the object's nodes (`dof: nu`, Student t
+#   components fitted by EM with nu fixed).  These nodes, given [task, primitive], are
+#   fitted on a few training repetitions whose frames are strongly correlated, so a
+#   test repetition whose object stands a little higher or travels a little further
+#   than its task's training range pays a penalty growing with the squared distance
+#   (a t: (nu + d) / 2 log(distance^2)).  Dev 1-16, task labels given in training, task
+#   mean / worst, primitive mean / worst: Gaussian 0.976 / 0.883, 0.918 / 0.885; all
+#   four object nodes t with nu 3: 0.971 / 0.904, 0.911 / 0.882; 5: 0.977 / 0.904,
+#   0.913 / 0.883; 10: 0.981 / 0.918, 0.915 / 0.886; 20: 0.984 / 0.918, 0.917 / 0.888;
+#   40: 0.980 / 0.884, 0.917 / 0.886; height and displacement only, nu 10: 0.983 /
+#   0.918, 0.917 / 0.886; 20: 0.984 / 0.918, 0.918 / 0.886 (shift_06 in world 3, spray
+#   in 6 and 9, sprinkle in 10 corrected, none lost); 40: 0.980 / 0.884, 0.918 / 0.885.
+#   But with 2 training repetitions per task (the paper's protocol on the original
+#   world, seeds 1 and 2) the far frames' penalty was the evidence that told a
+#   HANDOVER from a SHIFT: height and displacement t with nu 20, 40 and even 100 read
+#   hndovr_03 as SHIFT (and shift_03 as HNDOVR on seed 1): sequences 1.0 -> 0.875 /
+#   0.938, task 0.987 / 0.991 -> 0.919 / 0.955 (nu 20, either top mode).
 # * The speed's rate (`derive: speed_rate`) did not help (dev: 0.947 / 0.884 with it,
 #   0.946 / 0.884 without, weights 0.05) and is left out.
 observations:
@@ -311,7 +310,6 @@ observations:
     prior: {cov_prior_weight: 0.01, weight_prior: 1.0}
   object_height:       # objMot: height of the object and its rate
     type: gmm
-    dof: 20             # Student t components (the comments above)
     components: 2
     covariance: diag
     columns: [object_z]
@@ -324,7 +322,6 @@ observations:
     prior: {cov_prior_weight: 0.01, weight_prior: 1.0}
   object_travel:       # objMot: (horizontal, vertical) displacement from its place, and rate
     type: gmm
-    dof: 20             # Student t components (the comments above)
     components: 2
     covariance: diag
     columns: [object_x, object_y, object_z]
