@@ -23,14 +23,15 @@ Prints, on one core:
 - the tracker on the named render settings of tracking.testbed (a drawn hand the
   tracker does not share, left and right, varied camera, light and Kinect-like depth):
   one table per group: the tuning settings (used for the tracker's choices), the
-  fresh report settings (never used for a decision) and, with ``--group used_report``
-  or ``all``, the first report group (its camera distances chose tuning settings, so
-  it is no longer independent), medians after the best constant
-  offsets, % lost (and, from the truth, % of frames whose palm centre is out of the
-  image), % reported > 30 mm off, frames per CPU second.
+  second fresh report group ``fresh2`` (fresh9-16, never used for a decision) and,
+  with ``--group fresh``, ``used_report`` or ``all``, the earlier report groups (their
+  failures chose tuning settings, so they are no longer independent), medians after
+  the best constant offsets, % of frames whose object and whose hand are lost (and,
+  from the truth, % of frames whose palm centre is out of the image), % reported
+  > 30 mm off, frames per CPU second.
 
 Usage: python benchmarks/bench_tracking.py [--quick] [--settings-only] [--frames N]
-       [--group tuning|fresh|used_report|both|all] [--settings NAME,NAME,...]
+       [--group tuning|fresh2|fresh|used_report|both|all] [--settings NAME,NAME,...]
 """
 
 from __future__ import annotations
@@ -354,7 +355,7 @@ def bench_tasks(width: int, max_frames: int | None) -> None:
         )
 
 
-def bench_settings(max_frames: int | None, groups=("tuning", "fresh"), names=None) -> None:
+def bench_settings(max_frames: int | None, groups=("tuning", "fresh2"), names=None) -> None:
     import warnings
 
     from tracking.testbed import GROUPS, run_setting
@@ -370,11 +371,13 @@ def bench_settings(max_frames: int | None, groups=("tuning", "fresh"), names=Non
     print("  " + targets)
     header = (
         "  setting   task     hand  res  dist  elev  calib  frames  palm mm  palm deg  "
-        "finger deg  obj mm  obj deg  lost %  (out %)  >30mm %  max mm  hand fps  obj fps"
+        "finger deg  obj mm  obj deg  obj lost %  lost %  (out %)  >30mm %  max mm  hand fps  "
+        "obj fps"
     )
     labels = {
         "tuning": "used for tuning",
-        "fresh": "never used for a decision",
+        "fresh2": "never used for a decision",
+        "fresh": "the first fresh group: its failures chose tune17-21",
         "used_report": "the first report group: its camera distances chose tuning settings",
     }
     for role in groups:
@@ -397,7 +400,7 @@ def bench_settings(max_frames: int | None, groups=("tuning", "fresh"), names=Non
                 f"  {setting.distance:4.2f}  {setting.elevation:4.0f}  "
                 f"{'yes' if res.calibrated else 'NO':5s}  {res.frames:6d}  {row['palm_mm']:7.1f}"
                 f"  {row['palm_deg']:8.1f}  {row['finger_deg']:10.1f}  {row['object_mm']:6.1f}"
-                f"  {row['object_deg']:7.1f}  {row['lost'] * 100:6.1f}  {row['out_of_view'] * 100:7.1f}  {row['wrong'] * 100:7.1f}"
+                f"  {row['object_deg']:7.1f}  {row['object_lost'] * 100:10.1f}  {row['lost'] * 100:6.1f}  {row['out_of_view'] * 100:7.1f}  {row['wrong'] * 100:7.1f}"
                 f"  {row['max_palm_mm']:6.0f}  {row['hand_fps']:8.1f}  {row['object_fps']:7.1f}",
                 flush=True,
             )
@@ -406,9 +409,15 @@ def bench_settings(max_frames: int | None, groups=("tuning", "fresh"), names=Non
         print(
             f"  median over {role} settings: palm {med['palm_mm']:.1f} mm, fingers "
             f"{med['finger_deg']:.1f} deg, object {med['object_mm']:.1f} mm / "
-            f"{med['object_deg']:.1f} deg, lost {med['lost'] * 100:.1f} %, >30 mm unmarked "
+            f"{med['object_deg']:.1f} deg (lost {med['object_lost'] * 100:.1f} %), hand lost "
+            f"{med['lost'] * 100:.1f} %, >30 mm unmarked "
             f"{med['wrong'] * 100:.1f} %; hand {np.median(qvga):.1f} fps at 320x240, object "
             f"{med['object_fps']:.0f} fps"
+        )
+        worst = max(rows, key=lambda r: r[1]["wrong"])
+        print(
+            f"  worst over {role} settings: >30 mm unmarked {worst[1]['wrong'] * 100:.1f} % "
+            f"({worst[0].name}), object lost {max(r['object_lost'] for _, r in rows) * 100:.1f} %"
         )
 
 
@@ -425,10 +434,10 @@ def main() -> None:
     )
     ap.add_argument(
         "--group",
-        choices=("tuning", "fresh", "used_report", "both", "all"),
+        choices=("tuning", "fresh2", "fresh", "used_report", "both", "all"),
         default="both",
-        help="which render settings the table covers: both = tuning and fresh (default), "
-        "all = the three groups",
+        help="which render settings the table covers: both = tuning and fresh2 (the report "
+        "group, default), all = the four groups",
     )
     ap.add_argument(
         "--settings",
@@ -436,9 +445,10 @@ def main() -> None:
         help="comma-separated setting names: only these rows (to split the table over processes)",
     )
     args = ap.parse_args()
-    groups = {"both": ("tuning", "fresh"), "all": ("tuning", "fresh", "used_report")}.get(
-        args.group, (args.group,)
-    )
+    groups = {
+        "both": ("tuning", "fresh2"),
+        "all": ("tuning", "fresh2", "fresh", "used_report"),
+    }.get(args.group, (args.group,))
     names = None
     if args.settings is not None:
         from tracking.testbed import SETTINGS

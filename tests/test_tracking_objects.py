@@ -118,3 +118,28 @@ def test_support_sees_through_a_wrong_pose():
     for shift in ([0.03, 0, 0], [0, 0.03, 0]):
         assert trk.support(R, p + shift, view) < 0.7
     assert trk.support(R, p + [3.0, 0, 0], view) == 1.0  # out of the image
+
+
+def test_a_spin_about_the_axis_is_not_carried_on_once_the_handle_is_hidden():
+    # a mug turned about its own axis 8 degrees a frame with its handle in sight,
+    # then standing still with only the body's points seen: the constant-velocity
+    # prediction's spin would go on turning it (nothing in a body observes it)
+    from tracking._geom import rot_z, rotation_angle
+
+    model = surface_model("MUG")
+    cam = TABLE.pose.center
+    body = np.hypot(model.points[:, 0], model.points[:, 1]) < 0.0405  # not the handle
+
+    def seen(R, p, keep):
+        pts, nrm = model.points[keep] @ R.T + p, model.normals[keep] @ R.T
+        return pts[np.einsum("ij,ij->i", nrm, cam - pts) > 0]
+
+    p = np.array([0.40, 0.10, model.rest_height])
+    trk = ObjectTracker(model)
+    turns = [rot_z(np.radians(8.0 * k)) for k in range(4)]
+    for R in turns:
+        trk.update(seen(R, p, np.ones(len(body), bool)), cam)
+    for _ in range(6):
+        est = trk.update(seen(turns[-1], p, body), cam)
+    off = np.degrees(rotation_angle(quat_to_matrix(est.pose[3:7]), turns[-1]))
+    assert off < 4.0, off  # not 6 x 8 = 48 degrees further on

@@ -19,6 +19,7 @@ from tracking.render import (
 from tracking.testbed import (
     GROUPS,
     REPORT_SETTINGS,
+    SEEN_FRESH_SETTINGS,
     SETTINGS,
     TUNING_SETTINGS,
     USED_REPORT_SETTINGS,
@@ -149,7 +150,8 @@ def test_kinect_sensor_quantisation_shadow_and_missing_share():
 
 def test_settings_are_named_disjoint_and_cover_both_hands_and_resolutions():
     groups = ((TUNING_SETTINGS, "tuning"), (REPORT_SETTINGS, "report"))
-    for group, role in groups + ((USED_REPORT_SETTINGS, "used"),):
+    used = ((SEEN_FRESH_SETTINGS, "used"), (USED_REPORT_SETTINGS, "used"))
+    for group, role in groups + used:
         assert {s.role for s in group} == {role}
         assert {(s.side, s.width) for s in group} == {
             ("left", 320),
@@ -162,10 +164,10 @@ def test_settings_are_named_disjoint_and_cover_both_hands_and_resolutions():
             assert 0.92 <= s.hand_scale <= 1.08 and 0.03 <= s.sensor.missing <= 0.09
     # the reported group: the hand sizes, and no seed shared with any other
     assert all(0.96 <= s.hand_scale <= 1.04 for s in REPORT_SETTINGS)
-    everything = TUNING_SETTINGS + REPORT_SETTINGS + USED_REPORT_SETTINGS
+    everything = TUNING_SETTINGS + REPORT_SETTINGS + SEEN_FRESH_SETTINGS + USED_REPORT_SETTINGS
     names = [s.name for s in everything]
     assert len(set(names)) == len(names) and set(names) == set(SETTINGS)
-    assert set(GROUPS) == {"tuning", "fresh", "used_report"}
+    assert set(GROUPS) == {"tuning", "fresh2", "fresh", "used_report"}
     seeds = [s.seed for s in everything]
     assert len(set(seeds)) == len(seeds)
 

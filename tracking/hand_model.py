@@ -37,6 +37,7 @@ from .scene import FINGERS, HAND_PARAMETERS, REPORTED_FINGERS
 __all__ = [
     "HandGeometry",
     "N_FOREARM",
+    "N_PALM_SPHERES",
     "LOWER",
     "UPPER",
     "N_PARAMS",
@@ -102,6 +103,8 @@ _PALM_SPHERES = np.array(
     [[x, y, 0.0] for x in (-0.034, -0.014, 0.006, 0.026) for y in (-0.026, -0.009, 0.009, 0.026)]
 )
 _PALM_RADIUS = 0.0125
+#: the palm's spheres come first in :meth:`HandGeometry.spheres`
+N_PALM_SPHERES = len(_PALM_SPHERES)
 #: forearm spheres (with ``HandGeometry(forearm=True)``): from just behind the wrist
 #: back along the palm's -x, thickening a little
 N_FOREARM = 6

@@ -67,7 +67,15 @@ import numpy as np
 from ._geom import matrix_to_quat, quat_multiply
 from .calibration import TableFrame
 from .camera import Intrinsics, backproject
-from .hand_model import N_FOREARM, N_PARAMS, UPPER, HandGeometry, clamp_params, rest_pose
+from .hand_model import (
+    N_FOREARM,
+    N_PALM_SPHERES,
+    N_PARAMS,
+    UPPER,
+    HandGeometry,
+    clamp_params,
+    rest_pose,
+)
 
 __all__ = [
     "HandObservation",
@@ -207,6 +215,10 @@ class HandEstimate:
         rests on one frame's segmentation and initial guesses: on the tuning
         settings the first frame's was 20-34 mm off, the next frame's track mostly
         under 20.
+    beyond : float
+        Share of the fitted palm's spheres whose centres project beyond the image
+        (or behind the camera); above :attr:`HandTracker.max_beyond` the frame is
+        reported lost while the track goes on (NaN when nothing was fitted).
     """
 
     params: np.ndarray
@@ -217,6 +229,7 @@ class HandEstimate:
     outside: float = np.nan
     redetected: bool = False
     unconfirmed: bool = False
+    beyond: float = np.nan
 
 
 # ---------------------------------------------------------------- local coordinates
@@ -487,6 +500,12 @@ class HandTracker:
         1.9 mm; tune7 5.2 -> 4.0, tune10 2.4 -> 1.8) but hurt elsewhere (tune4 5.0 ->
         7.1 and tune6 3.2 -> 5.3 degrees; tune1's fingers resting on the box were
         bent back, 0 -> 1.3 % of frames > 30 mm off unmarked).
+    max_beyond : float
+        A fit with more than this share of its palm's spheres beyond the image is
+        not reported (its frame is NaN) though the track goes on from it: the depth
+        constrains a palm mostly out of view only through the fingers and wrist in
+        view (a close camera, the left hand raised to drink: 30-40 mm off in
+        16.8 % of frames, every check passed; :attr:`HandEstimate.beyond`).
 
     A lost hand's parameters are NaN; the next frame detects it afresh from its
     segmentation, with the lost track's last pose as one more start for
@@ -510,6 +529,7 @@ class HandTracker:
         max_outside: float = 0.35,
         redetect_every: int = 10,
         depth_order: bool = False,
+        max_beyond: float = 0.5,
     ):
         if method not in ("lm", "pso", "lm+pso"):
             raise ValueError(f"method must be 'lm', 'pso' or 'lm+pso', got {method!r}")
@@ -565,6 +585,7 @@ class HandTracker:
         # hand's, were bent back (tune1: 1 cm, 3 % of frames > 30 mm off unmarked)
         self.depth_order = depth_order
         self.order_margin = 0.03
+        self.max_beyond = max_beyond
 
     def reset(self, params: np.ndarray | None = None) -> None:
         """Forget the track; with ``params`` (27,) start from that known pose."""
@@ -951,11 +972,35 @@ class HandTracker:
         self._prev = None if redetected or restart else self.params
         self.params = params
         self._last_good, self._lost_for = None, 0
-        if unconfirmed:
+        beyond = self._beyond(params, obs)
+        if unconfirmed or beyond > self.max_beyond:
             return HandEstimate(
-                np.full(N_PARAMS, np.nan), True, float(cost), n, explained, outside, True, True
+                np.full(N_PARAMS, np.nan),
+                True,
+                float(cost),
+                n,
+                explained,
+                outside,
+                redetected,
+                unconfirmed,
+                beyond,
             )
-        return HandEstimate(params.copy(), False, float(cost), n, explained, outside, redetected)
+        return HandEstimate(
+            params.copy(), False, float(cost), n, explained, outside, redetected, beyond=beyond
+        )
+
+    def _beyond(self, params: np.ndarray, obs: HandObservation) -> float:
+        """Share of the palm's spheres (:data:`N_PALM_SPHERES`) of the fit ``params``
+        (27,) whose centres project beyond the image or lie behind the camera."""
+        centres, _ = self.geometry.spheres(params[None])
+        cam = obs.table.to_camera(centres[0, :N_PALM_SPHERES])
+        intr = obs.intr
+        z = np.maximum(cam[:, 2], 1e-9)
+        u = intr.fx * cam[:, 0] / z + intr.cx
+        v = intr.fy * cam[:, 1] / z + intr.cy
+        inside = (cam[:, 2] > 0) & (u >= -0.5) & (u < intr.width - 0.5)
+        inside &= (v >= -0.5) & (v < intr.height - 0.5)
+        return float(1.0 - inside.mean())
 
     def _size_view_due(self) -> bool:
         """Counts a tracked frame; True when it is one of the size search's views."""

@@ -27,7 +27,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._geom import matrix_to_quat, quat_to_matrix, rot_x, rot_y, rot_z, rotvec_to_matrix
+from ._geom import (
+    matrix_to_quat,
+    matrix_to_rotvec,
+    quat_to_matrix,
+    rot_x,
+    rot_y,
+    rot_z,
+    rotvec_to_matrix,
+)
 from .scene import OBJECTS
 
 __all__ = [
@@ -604,8 +612,15 @@ class ObjectTracker:
             R0, p0 = self.R, self.p
             if self._prev is not None:
                 Rp, pp = self._prev
-                # re-orthonormalised: the product amplifies round-off frame by frame
-                R0 = _orthonormal(self.R @ Rp.T @ self.R)
+                # the last frame's turn in the object's own frame, without its spin
+                # about the object's z axis: a mug whose handle is out of sight turns
+                # freely about it, and a spin carried on from frame to frame never
+                # stops (tune14: the mug standing on the table went on turning,
+                # 20-180 degrees off); re-orthonormalised: the product amplifies
+                # round-off frame by frame
+                w = matrix_to_rotvec(_orthonormal(Rp.T @ self.R))
+                w[2] = 0.0
+                R0 = _orthonormal(self.R @ rotvec_to_matrix(w))
                 p0 = 2 * self.p - pp
             res = self._run(obs, camera_centre, R0, p0, self.iterations)
             if res.inlier_ratio < self.min_inlier_ratio:

@@ -37,7 +37,7 @@ import numpy as np
 __all__ = ["CheckResult", "tracked_features", "recognition_check", "main"]
 
 #: Report settings whose scenes are used by default: the right-handed ones of the
-#: fresh report group (:data:`tracking.testbed.REPORT_SETTINGS`), both resolutions.
+#: first fresh group (:data:`tracking.testbed.SEEN_FRESH_SETTINGS`), both resolutions.
 DEFAULT_SETTINGS = ("fresh1", "fresh4", "fresh5", "fresh8")
 
 

@@ -39,7 +39,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ._geom import quat_to_matrix, sign_continuous
+from ._geom import matrix_to_quat, quat_to_matrix, sign_continuous
 from .calibration import CalibrationError, TableFrame, calibrate_from_frames
 from .camera import CameraPose, Intrinsics, backproject
 from .hand_model import HandGeometry, finger_slice
@@ -320,6 +320,16 @@ class FrameTracker:
     object_model : SurfaceModel, optional
         The object's surface (:func:`tracking.objects.mesh_model` of ``object.ply``);
         default the built-in model of ``object_class``.
+    carry_frames : int
+        For up to this many frames in a row, an object the frame does not show (too
+        few points, or ICP lost it) keeps a pose the depth does not contradict: where
+        it was, or carried by the hand's motion since the last frame (a salt shaker
+        grasped from the top disappears in the hand while it is lifted and turned
+        over: lost in 43 % of ``sprinkle_03``'s frames).  Of the two, the one whose
+        camera-facing surface the depth sees through less
+        (:meth:`tracking.objects.ObjectTracker.support`) is kept when at least
+        :attr:`ObjectTracker.min_support` of it is supported; else the object is lost.
+        0: never.
     """
 
     def __init__(
@@ -333,8 +343,16 @@ class FrameTracker:
         track_hand: bool = True,
         adapt_skin: bool = True,
         object_model: SurfaceModel | None = None,
+        carry_frames: int = 60,
     ):
         self.intr, self.table = intr, table
+        self.carry_frames = carry_frames
+        self._hidden_for = 0
+        self._grip: tuple[np.ndarray, np.ndarray] | None = None
+        self._lifted = False
+        # a hidden object moves with a palm whose centre is within its radius plus
+        # this (metres) of the object's: a palm's thickness and a finger's length
+        self.carry_grip = 0.05
         self.objects = ObjectTracker(object_model or surface_model(object_class))
         _check_hand_scale(hand_scale)
         auto = hand_scale == "auto"
@@ -381,10 +399,12 @@ class FrameTracker:
         blue = open_close(blue_mask(rgb), 1, 0) & gate
         pts, _ = backproject(depth, intr, largest_blobs(blue, 1, 15))
         view = ObjectView(depth, intr, table)
-        obj = self.objects.update(table.to_table(pts), table.pose.center, view).pose
+        est = self.objects.update(table.to_table(pts), table.pose.center, view)
+        obj = est.pose
         t1 = time.process_time()
         self.cpu["object"] += t1 - t0
         hand = np.full(27, np.nan)
+        palm_before = None if self.hands.params is None else self.hands.params[:7].copy()
         if self.track_hand:
             skin, colour = self._skin(rgb, gate)
             occluder = cv2.dilate(blue.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
@@ -395,9 +415,84 @@ class FrameTracker:
                 arm = _arm_direction(depth, gate & ~blue, skin, intr, table)
             self.last_hand = self.hands.update(obs, arm, _rigid_motion(self._last_object, obj))
             hand = self.last_hand.params
+        t2 = time.process_time()
+        self.cpu["hand"] += t2 - t1
+        if est.lost and self.carry_frames:
+            palm_after = None if self.hands.params is None else self.hands.params[:7]
+            obj = self._hidden_object(view, palm_before, palm_after)
+            self.cpu["object"] += time.process_time() - t2
+        else:
+            self._hidden_for = 0
         self._last_object = obj
-        self.cpu["hand"] += time.process_time() - t1
         return hand, obj
+
+    def _hidden_object(self, view: ObjectView, palm_before, palm_after) -> np.ndarray:
+        """The pose (7,) of an object this frame does not show (:attr:`carry_frames`),
+        or NaN.
+
+        Two candidates: where it was (the last pose reported), and that pose carried
+        rigidly by the palm (its pose in the palm's frame kept from the last frame it
+        stood still in, so the hand track's frame-to-frame errors do not add up).
+        The depth rarely tells them apart (a salt shaker inside the hand is hidden
+        either way), so the carried one is taken when the palm grips the object
+        (its centre within the object's radius plus :attr:`carry_grip` of the palm)
+        and it is not pushed down towards or into the table (a hand closing on an
+        object from above would push it through); else where it was.  Once carried
+        back down onto the table it stays there: the hand rising from it lets go.  Either must pass the depth's check
+        (:meth:`tracking.objects.ObjectTracker.support` at least
+        :attr:`ObjectTracker.min_support`).  ``palm_before`` and ``palm_after`` (7,)
+        are the hand's track in the last frame and this one (None without one).
+        """
+        last = self._last_object
+        lost = np.full(7, np.nan)
+        if last is None or not np.all(np.isfinite(last)) or self._hidden_for >= self.carry_frames:
+            self._hidden_for, self._grip = 0, None
+            return lost
+        model = self.objects.model
+        if self._hidden_for == 0:  # the last frame saw the object: its pose in the palm
+            self._grip = None if palm_before is None else _in_palm(palm_before, last)
+            self._lifted = False
+        R0 = quat_to_matrix(last[3:7])
+        candidates = [(R0, last[:3])]
+        grip = self._grip
+        if grip is not None and palm_after is not None:
+            if np.linalg.norm(grip[1]) < model.radius + self.carry_grip:
+                Rp = quat_to_matrix(palm_after[3:7])
+                R, p = Rp @ grip[0], palm_after[:3] + Rp @ grip[1]
+                low = (model.points @ R.T + p)[:, 2].min()
+                rest = (model.points @ R0.T + last[:3])[:, 2].min()
+                if self._lifted and low < 0.01:
+                    # carried back down onto the table: put back, resting on it, and
+                    # the hand that rises from it now lets go (tune1, sprinkle_03:
+                    # carried 5 cm up)
+                    candidates.insert(0, (R, p - [0.0, 0.0, low]))
+                    self._grip = None
+                elif low >= min(rest, 0.01) - 0.001:
+                    # (not pushed down into the table by a hand closing on it)
+                    candidates.insert(0, (R, p))
+        ok = [self.objects.support(R, p, view) >= self.objects.min_support for R, p in candidates]
+        if not any(ok):
+            self._hidden_for, self._grip = 0, None
+            return lost
+        k = ok.index(True)
+        R, p = candidates[k]
+        pose = np.concatenate([p, matrix_to_quat(R)])
+        if k < len(candidates) - 1 and (model.points @ R.T + p)[:, 2].min() > 0.02:
+            self._lifted = True
+        if k == len(candidates) - 1 and palm_after is not None and self._grip is not None:
+            # it stays where it was while the hand moves about it (reaching for it,
+            # closing on it): the grip that will carry it is the latest one
+            self._grip = _in_palm(palm_after, pose)
+        # the next frame's ICP starts from it once the object shows again
+        self.objects.reset(pose)
+        self._hidden_for += 1
+        return pose
+
+
+def _in_palm(palm: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Object pose (7,) in the frame of the palm (7,): rotation (3, 3), position (3,)."""
+    Rp = quat_to_matrix(palm[3:7])
+    return Rp.T @ quat_to_matrix(pose[3:7]), Rp.T @ (pose[:3] - palm[:3])
 
 
 def _check_hand_scale(hand_scale) -> None:

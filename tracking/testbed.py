@@ -12,13 +12,15 @@ wherever the task puts it in front of them.
 
 The settings come in disjoint groups (DESIGN.md, "Evaluating across worlds"):
 :data:`TUNING_SETTINGS`, on which every choice of the tracker may be made, and
-:data:`REPORT_SETTINGS` (``fresh1``-``fresh8``), never used for a decision, whose
-figures are the ones reported; :data:`USED_REPORT_SETTINGS` is the first report
-group, which stopped being independent when its camera distances chose tuning
-settings.  All are drawn from the same ranges by different seeds; each has left
-and right hands at both resolutions.  Four of the ten tuning settings are drawn at
-the near end of the camera's ranges (0.70-0.76 m, 40-48 degrees), which the other
-six left uncovered, and six more (tune11-16) at the corners the ten left thin.
+:data:`REPORT_SETTINGS` (``fresh9``-``fresh16``), never used for a decision, whose
+figures are the ones reported; :data:`SEEN_FRESH_SETTINGS` (``fresh1``-``fresh8``)
+and :data:`USED_REPORT_SETTINGS` are earlier report groups, which stopped being
+independent when their failures chose tuning settings.  All are drawn from the
+same ranges by different seeds; each has left and right hands at both resolutions.
+Four of the ten first tuning settings are drawn at the near end of the camera's
+ranges (0.70-0.76 m, 40-48 degrees), which the other six left uncovered, six more
+(tune11-16) at the corners the ten left thin, and five (tune17-21) in the regimes
+of the first fresh group's failures (:data:`_MODES`).
 
 :func:`offset_errors` scores a tracked sequence against the truth after the best
 constant offsets (issue 15): a palm-centre convention is a constant offset in the
@@ -43,12 +45,14 @@ __all__ = [
     "RenderSetting",
     "TUNING_SETTINGS",
     "REPORT_SETTINGS",
+    "SEEN_FRESH_SETTINGS",
     "USED_REPORT_SETTINGS",
     "GROUPS",
     "SETTINGS",
     "mirror_trajectory",
     "setting_trajectory",
     "render_setting",
+    "out_of_view",
     "offset_errors",
     "SettingResult",
     "run_setting",
@@ -90,6 +94,9 @@ class RenderSetting:
     sleeve_rgb : (float, float, float)
     seed : int
         Sensor noise and the drawn hand's finger lengths.
+    object_class, grasp : str, optional
+        The task's object and grasp (:func:`tracking.world.simulate_task`); default
+        drawn from ``task_seed`` with the rest of the performance.
     """
 
     name: str
@@ -107,6 +114,8 @@ class RenderSetting:
     sensor: KinectSensor = field(default_factory=KinectSensor)
     sleeve_rgb: tuple[float, float, float] = (0.25, 0.25, 0.30)
     seed: int = 0
+    object_class: str | None = None
+    grasp: str | None = None
 
     @property
     def intrinsics(self):
@@ -178,7 +187,12 @@ def _draw(
 
 
 def _group(
-    prefix: str, role: str, seed: int, n: int, scale: tuple[float, float] = (0.92, 1.08)
+    prefix: str,
+    role: str,
+    seed: int,
+    n: int,
+    scale: tuple[float, float] = (0.92, 1.08),
+    first: int = 1,
 ) -> tuple[RenderSetting, ...]:
     rng = np.random.default_rng(seed)
     # alternate both resolutions and both hands so that every group has each pair,
@@ -187,7 +201,7 @@ def _group(
     tasks = rng.permutation(TASKS)
     out = []
     for k in range(n):
-        s = _draw(f"{prefix}{k + 1}", role, rng, *combos[k % len(combos)], scale)
+        s = _draw(f"{prefix}{k + first}", role, rng, *combos[k % len(combos)], scale)
         out.append(replace(s, task=str(tasks[k % len(tasks)])))
     return tuple(out)
 
@@ -241,28 +255,46 @@ def _corner_group(first: int, seed: int) -> tuple[RenderSetting, ...]:
     return tuple(out)
 
 
-#: Settings on which the tracker may be tuned.
-TUNING_SETTINGS: tuple[RenderSetting, ...] = (
-    _group("tune", "tuning", 20261217, 6) + _near_group(7, 1217, 4) + _corner_group(11, 1612)
+#: The failure modes the fresh report group showed (tune17-21), each drawn afresh in
+#: its regime (not fresh1-8's parameters): task, side, width, object, grasp, and the
+#: ranges (m, degrees) distance and elevation are drawn from.  A close camera with a
+#: left hand leaving the image while drinking (fresh2: reported 30-40 mm off, not
+#: lost); a spray bottle at a mid distance and high camera (fresh5); a salt shaker
+#: grasped from the top, hidden in the hand (the object lost in 43 % of
+#: ``sprinkle_03``'s frames); a mug poured from, held by its middle under a close
+#: high camera (fresh1: the mug's orientation 12.5 degrees off); a box grasped from
+#: the top under a close high camera at 640 x 480 (fresh4: 3.1 mm, 17 frames/s).
+_MODES = (
+    ("DRINK", "left", 640, "MUG", "GRMID", (0.70, 0.78), (44.0, 52.0)),
+    ("SPRAY", "right", 320, "SPRAY_BOTTLE", "GRMID", (0.88, 1.0), (54.0, 62.0)),
+    ("SPRINKLE", "right", 320, "SALT_SHAKER", "GRTOP", (0.75, 0.9), (55.0, 65.0)),
+    ("POUR", "right", 320, "MUG", "GRMID", (0.70, 0.8), (56.0, 65.0)),
+    ("SHIFT", "left", 640, "BOX", "GRTOP", (0.70, 0.76), (56.0, 65.0)),
 )
-#: Settings never used for a decision: the reported figures (``fresh1``-``fresh8``,
-#: from a seed no other group uses, with the issue's hand sizes 0.96-1.04; drawn
-#: before the tuning runs of the stop that added them, measured once after them).
-REPORT_SETTINGS: tuple[RenderSetting, ...] = _group(
-    "fresh", "report", 18122026, 8, scale=(0.96, 1.04)
-)
-#: The first report group (``report1``-``report8``), no longer independent: the
-#: camera distances of its failing settings (0.70-0.71 m) chose tune7-10's, and its
-#: figures were looked at between changes.  Kept to compare with earlier figures.
-USED_REPORT_SETTINGS: tuple[RenderSetting, ...] = _group("report", "used", 71122026, 8)
-#: The groups by name (``bench_tracking.py --group``).
-GROUPS: dict[str, tuple[RenderSetting, ...]] = {
-    "tuning": TUNING_SETTINGS,
-    "fresh": REPORT_SETTINGS,
-    "used_report": USED_REPORT_SETTINGS,
-}
-#: Every setting by name.
-SETTINGS: dict[str, RenderSetting] = {s.name: s for group in GROUPS.values() for s in group}
+
+
+def _mode_group(first: int, seed: int) -> tuple[RenderSetting, ...]:
+    """Tuning settings ``tune<first>`` on in the failure modes' regimes (:data:`_MODES`),
+    the hand's size from the report groups' range (0.96-1.04)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k, (task, side, width, obj, grasp, dist, elev) in enumerate(_MODES):
+        while True:
+            s = _draw(f"tune{first + k}", "tuning", rng, width, side, (0.96, 1.04))
+            s = replace(
+                s,
+                task=task,
+                object_class=obj,
+                grasp=grasp,
+                distance=float(rng.uniform(*dist)),
+                elevation=float(rng.uniform(*elev)),
+            )
+            # the drinking hand must leave the image (the mode): redrawn until its
+            # palm is out of view in 15-35 % of frames (from the truth)
+            if k > 0 or 0.15 <= out_of_view(s, setting_trajectory(s)).mean() <= 0.35:
+                break
+        out.append(s)
+    return tuple(out)
 
 
 def mirror_trajectory(traj: Trajectory, x0: float = MIRROR_X) -> Trajectory:
@@ -313,7 +345,7 @@ def setting_trajectory(setting: RenderSetting, max_frames: int | None = None) ->
     """The ground truth of ``setting``'s performance (mirrored for a left hand)."""
     from .world import simulate_task
 
-    traj = simulate_task(setting.task, setting.task_seed)
+    traj = simulate_task(setting.task, setting.task_seed, setting.object_class, grasp=setting.grasp)
     if setting.side == "left":
         traj = mirror_trajectory(traj)
     if max_frames is not None and max_frames < len(traj):
@@ -327,6 +359,50 @@ def setting_trajectory(setting: RenderSetting, max_frames: int | None = None) ->
             traj.meta,
         )
     return traj
+
+
+def out_of_view(setting: RenderSetting, traj: Trajectory) -> np.ndarray:
+    """Frames (T,) bool whose true palm centre projects outside ``setting``'s image."""
+    intr = setting.intrinsics
+    uv, z = project(setting.camera.to_camera(traj.hand[:, :3]), intr)
+    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.width)
+    inside &= (uv[:, 1] >= 0) & (uv[:, 1] < intr.height)
+    return ~inside
+
+
+#: Settings on which the tracker may be tuned.
+TUNING_SETTINGS: tuple[RenderSetting, ...] = (
+    _group("tune", "tuning", 20261217, 6)
+    + _near_group(7, 1217, 4)
+    + _corner_group(11, 1612)
+    + _mode_group(17, 1812)
+)
+#: Settings never used for a decision: the reported figures (``fresh9``-``fresh16``,
+#: the second fresh group, from a seed no other group uses, with the issue's hand
+#: sizes 0.96-1.04; drawn before the tuning runs that added tune17-21 were done, and
+#: measured once after every decision).
+REPORT_SETTINGS: tuple[RenderSetting, ...] = _group(
+    "fresh", "report", 20261218, 8, scale=(0.96, 1.04), first=9
+)
+#: The first fresh group (``fresh1``-``fresh8``), measured once after the choices of
+#: its stop; no longer independent: its failures chose the failure modes of
+#: tune17-21 (:data:`_MODES`).  Kept to compare with earlier figures.
+SEEN_FRESH_SETTINGS: tuple[RenderSetting, ...] = _group(
+    "fresh", "used", 18122026, 8, scale=(0.96, 1.04)
+)
+#: The first report group (``report1``-``report8``), no longer independent: the
+#: camera distances of its failing settings (0.70-0.71 m) chose tune7-10's, and its
+#: figures were looked at between changes.  Kept to compare with earlier figures.
+USED_REPORT_SETTINGS: tuple[RenderSetting, ...] = _group("report", "used", 71122026, 8)
+#: The groups by name (``bench_tracking.py --group``).
+GROUPS: dict[str, tuple[RenderSetting, ...]] = {
+    "tuning": TUNING_SETTINGS,
+    "fresh2": REPORT_SETTINGS,
+    "fresh": SEEN_FRESH_SETTINGS,
+    "used_report": USED_REPORT_SETTINGS,
+}
+#: Every setting by name.
+SETTINGS: dict[str, RenderSetting] = {s.name: s for group in GROUPS.values() for s in group}
 
 
 def render_setting(setting: RenderSetting, traj: Trajectory):
@@ -462,6 +538,8 @@ class SettingResult:
     out_of_view : float
         Share of frames whose true palm centre projects outside the image (from the
         truth, for reading ``lost``: such a hand is lost by right).
+    object_lost : float
+        Share of frames whose object is marked lost (NaN).
     """
 
     setting: RenderSetting
@@ -473,6 +551,7 @@ class SettingResult:
     lost: float
     wrong: float
     out_of_view: float = 0.0
+    object_lost: float = 0.0
 
     def row(self) -> dict[str, float]:
         """The table row: medians over frames (fingers: over frames and joints)."""
@@ -486,6 +565,7 @@ class SettingResult:
             "lost": self.lost,
             "wrong": self.wrong,
             "out_of_view": self.out_of_view,
+            "object_lost": self.object_lost,
             "max_palm_mm": float(np.nanmax(e["palm_mm"]))
             if np.isfinite(e["palm_mm"]).any()
             else np.nan,
@@ -535,9 +615,7 @@ def run_setting(
     n = len(traj)
     total = trk.cpu["object"] + trk.cpu["hand"]
     lost = ~np.isfinite(hand[:, 0])
-    uv, z = project(setting.camera.to_camera(traj.hand[:, :3]), intr)
-    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.width)
-    inside &= (uv[:, 1] >= 0) & (uv[:, 1] < intr.height)
+    inside = ~out_of_view(setting, traj)
     return SettingResult(
         setting,
         n,
@@ -548,4 +626,5 @@ def run_setting(
         float(lost.mean()),
         float(np.mean(errors["palm_mm"][~lost] > 30.0) * (~lost).mean()) if (~lost).any() else 0.0,
         float(1.0 - inside.mean()),
+        float(np.mean(~np.isfinite(obj[:, 0]))),
     )
