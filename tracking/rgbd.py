@@ -362,7 +362,8 @@ class FrameTracker:
         )
         self.track_hand = track_hand
         self.rng = np.random.default_rng(0)
-        self._last_object: np.ndarray | None = None
+        self._last_object: np.ndarray | None = None  # reported (seen or carried)
+        self._last_seen: np.ndarray | None = None  # the ICP's (NaN: not seen)
         self.adapt_skin = adapt_skin
         self.skin_model: SkinModel | None = None
         #: the last frame's hand fit (:class:`HandEstimate`), None before the first
@@ -413,7 +414,10 @@ class FrameTracker:
             arm = None
             if self.hands.params is None:
                 arm = _arm_direction(depth, gate & ~blue, skin, intr, table)
-            self.last_hand = self.hands.update(obs, arm, _rigid_motion(self._last_object, obj))
+            # the object's motion between two frames that saw it (not a pose the hand
+            # itself carried, :meth:`_hidden_object`)
+            motion = _rigid_motion(self._last_seen, obj)
+            self.last_hand = self.hands.update(obs, arm, motion)
             hand = self.last_hand.params
         t2 = time.process_time()
         self.cpu["hand"] += t2 - t1
@@ -423,6 +427,7 @@ class FrameTracker:
             self.cpu["object"] += time.process_time() - t2
         else:
             self._hidden_for = 0
+        self._last_seen = est.pose
         self._last_object = obj
         return hand, obj
 
