@@ -405,7 +405,7 @@ def bench_settings(max_frames: int | None, groups=("tuning", "fresh2"), names=No
                 flush=True,
             )
         med = {k: np.nanmedian([r[k] for _, r in rows]) for k in rows[0][1]}
-        qvga = [r["hand_fps"] for s, r in rows if s.width == 320]
+        qvga = [r["hand_fps"] for s, r in rows if s.width == 320] or [np.nan]
         print(
             f"  median over {role} settings: palm {med['palm_mm']:.1f} mm, fingers "
             f"{med['finger_deg']:.1f} deg, object {med['object_mm']:.1f} mm / "
