@@ -19,7 +19,8 @@ SHAKER = np.r_[0.45, 0.08, 0.045, 1.0, 0.0, 0.0, 0.0]  # standing on the table
 
 
 def _tracker() -> FrameTracker:
-    return FrameTracker(KINECT_QVGA, TABLE, "SALT_SHAKER", track_hand=False)
+    # opt-in (FrameTracker's docstring: recognition reads carried poses worse)
+    return FrameTracker(KINECT_QVGA, TABLE, "SALT_SHAKER", track_hand=False, carry_frames=60)
 
 
 def _palm(position, R=None) -> np.ndarray:

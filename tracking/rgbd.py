@@ -329,7 +329,14 @@ class FrameTracker:
         camera-facing surface the depth sees through less
         (:meth:`tracking.objects.ObjectTracker.support`) is kept when at least
         :attr:`ObjectTracker.min_support` of it is supported; else the object is lost.
-        0: never.
+        0 (default): never.  Off because recognition reads the carried poses worse
+        than the missing ones: through tracked frames of 8 test sequences in tune1,
+        tune4, tune7 and tune19's scenes (``python -m tracking.recognition_check``),
+        carry_frames=60 took the object lost from 6.9 % to 0 % of frames
+        (``sprinkle_03``: 42 % -> 0 %) but the task accuracy from 91.0 % to 72.7 % and
+        the primitive's from 83.9 % to 80.9 %: ``sprinkle_03``, its shaker carried
+        through the grasp, lift and put-back, was no longer recognised as sprinkling
+        (its frames' task 98.5 % -> 0 % right).
     """
 
     def __init__(
@@ -343,7 +350,7 @@ class FrameTracker:
         track_hand: bool = True,
         adapt_skin: bool = True,
         object_model: SurfaceModel | None = None,
-        carry_frames: int = 60,
+        carry_frames: int = 0,
     ):
         self.intr, self.table = intr, table
         self.carry_frames = carry_frames
