@@ -23,15 +23,15 @@ Prints, on one core:
 - the tracker on the named render settings of tracking.testbed (a drawn hand the
   tracker does not share, left and right, varied camera, light and Kinect-like depth):
   one table per group: the tuning settings (used for the tracker's choices), the
-  second fresh report group ``fresh2`` (fresh9-16, never used for a decision) and,
-  with ``--group fresh``, ``used_report`` or ``all``, the earlier report groups (their
+  report group ``report`` (fresh9-16, never used for a decision) and,
+  with ``--group used_fresh``, ``used_report`` or ``all``, the earlier report groups (their
   failures chose tuning settings, so they are no longer independent), medians after
   the best constant offsets, % of frames whose object and whose hand are lost (and,
   from the truth, % of frames whose palm centre is out of the image), % reported
   > 30 mm off, frames per CPU second.
 
 Usage: python benchmarks/bench_tracking.py [--quick] [--settings-only] [--frames N]
-       [--group tuning|fresh2|fresh|used_report|both|all] [--settings NAME,NAME,...]
+       [--group tuning|report|used_fresh|used_report|both|all] [--settings NAME,NAME,...]
 """
 
 from __future__ import annotations
@@ -355,7 +355,7 @@ def bench_tasks(width: int, max_frames: int | None) -> None:
         )
 
 
-def bench_settings(max_frames: int | None, groups=("tuning", "fresh2"), names=None) -> None:
+def bench_settings(max_frames: int | None, groups=("tuning", "report"), names=None) -> None:
     import warnings
 
     from tracking.testbed import GROUPS, run_setting
@@ -376,8 +376,8 @@ def bench_settings(max_frames: int | None, groups=("tuning", "fresh2"), names=No
     )
     labels = {
         "tuning": "used for tuning",
-        "fresh2": "never used for a decision",
-        "fresh": "the first fresh group: its failures chose tune17-21",
+        "report": "never used for a decision",
+        "used_fresh": "the first fresh group: its failures chose tune17-21",
         "used_report": "the first report group: its camera distances chose tuning settings",
     }
     for role in groups:
@@ -434,9 +434,9 @@ def main() -> None:
     )
     ap.add_argument(
         "--group",
-        choices=("tuning", "fresh2", "fresh", "used_report", "both", "all"),
+        choices=("tuning", "report", "used_fresh", "used_report", "both", "all"),
         default="both",
-        help="which render settings the table covers: both = tuning and fresh2 (the report "
+        help="which render settings the table covers: both = tuning and report (the report "
         "group, default), all = the four groups",
     )
     ap.add_argument(
@@ -446,8 +446,8 @@ def main() -> None:
     )
     args = ap.parse_args()
     groups = {
-        "both": ("tuning", "fresh2"),
-        "all": ("tuning", "fresh2", "fresh", "used_report"),
+        "both": ("tuning", "report"),
+        "all": ("tuning", "report", "used_fresh", "used_report"),
     }.get(args.group, (args.group,))
     names = None
     if args.settings is not None:

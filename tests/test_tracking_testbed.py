@@ -167,7 +167,7 @@ def test_settings_are_named_disjoint_and_cover_both_hands_and_resolutions():
     everything = TUNING_SETTINGS + REPORT_SETTINGS + SEEN_FRESH_SETTINGS + USED_REPORT_SETTINGS
     names = [s.name for s in everything]
     assert len(set(names)) == len(names) and set(names) == set(SETTINGS)
-    assert set(GROUPS) == {"tuning", "fresh2", "fresh", "used_report"}
+    assert set(GROUPS) == {"tuning", "report", "used_fresh", "used_report"}
     seeds = [s.seed for s in everything]
     assert len(set(seeds)) == len(seeds)
 

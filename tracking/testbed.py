@@ -397,8 +397,8 @@ USED_REPORT_SETTINGS: tuple[RenderSetting, ...] = _group("report", "used", 71122
 #: The groups by name (``bench_tracking.py --group``).
 GROUPS: dict[str, tuple[RenderSetting, ...]] = {
     "tuning": TUNING_SETTINGS,
-    "fresh2": REPORT_SETTINGS,
-    "fresh": SEEN_FRESH_SETTINGS,
+    "report": REPORT_SETTINGS,
+    "used_fresh": SEEN_FRESH_SETTINGS,
     "used_report": USED_REPORT_SETTINGS,
 }
 #: Every setting by name.
