@@ -18,6 +18,7 @@ References that share no code with what they check:
 from __future__ import annotations
 
 import copy
+import re
 import warnings
 
 import numpy as np
@@ -212,3 +213,36 @@ def test_hhmm_stream_prints_the_evaluations_beliefs(rec, seq, tmp_path, monkeypa
     want = b.filtered if not lag_s else b.lagged[lag_s]
     for k, lv in enumerate(LEVELS):  # the stream prints the levels in this order
         np.testing.assert_allclose(np.array(shown[k::2]), want[lv], atol=ATOL)
+
+
+def test_hhmm_stream_holds_the_committed_label(rec, seq, tmp_path, capsys):
+    """``hhmm stream --commit 0.5``'s held column is the evaluation's committed label
+    (``committed_labels`` of the live evaluation's filtered top-level beliefs), and its
+    summary scores it; without ``--commit`` the column is absent."""
+    from test_cli import write_csv
+
+    from models.activity.live import committed_labels
+    from models.cli.common import _read_data
+    from models.cli.main import main
+
+    rec.model.save(tmp_path / "model.npz")
+    cols = {k: list(v) for k, v in seq.items() if k != "name"}
+    path = write_csv(tmp_path / "b_07.csv", cols)
+    (tmp_path / "dataset.yaml").write_text("fps: 30\n")
+    args = ["-q", "stream", "--model", str(tmp_path / "model.npz"), str(path), "--no-wait"]
+    assert main([*args, "--commit", "0.5"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].split()[-2:] == ["held", "truth"]
+    loaded = Recognizer(dbn.load_model(tmp_path / "model.npz"))
+    (data,) = _read_data(path)
+    (b,) = live_beliefs(loaded, [data], [])
+    top = LEVELS[0]
+    states = loaded.model.states(top)
+    want = [states[k] for k in committed_labels(b.filtered[top], 0.5)]
+    # the held label is the column after the last level's belief: "... (NAME p) HELD truth"
+    held = [re.split(r"\)\s+", line)[len(LEVELS)].split()[0] for line in lines[1:-1]]
+    assert held == want
+    assert "held" in lines[-1] and "(belief >= 0.5) accuracy" in lines[-1]
+    assert main(args) == 0
+    assert "held" not in capsys.readouterr().out
+    assert main([*args, "--commit", "1.5"]) == 2

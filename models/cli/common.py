@@ -122,6 +122,7 @@ _positive_float = _number(float, lambda v: bool(np.isfinite(v) and v > 0), "a po
 
 #: hhmm simulate --missing: a fraction of cells (1 would leave nothing to observe)
 _fraction = _number(float, lambda v: bool(0.0 <= v < 1.0), "a fraction in [0, 1)")
+_probability = _number(float, lambda v: bool(0.0 <= v <= 1.0), "a belief in [0, 1]")
 
 
 #: playback speeds: 1e-300 would wait 1e300 s per frame

@@ -14,6 +14,7 @@ from .common import (
     _Parser,
     _positive_float,
     _positive_int,
+    _probability,
     _seed,
     _speed,
 )
@@ -224,6 +225,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SECONDS",
         help="fixed-lag beliefs about the frame SECONDS back, with its index (0: the present "
         "frame, filtered and predicted across the features' look-ahead)",
+    )
+    p.add_argument(
+        "--commit",
+        type=_probability,
+        default=None,
+        metavar="BELIEF",
+        help="also print the top-level label a robot would hold: it changes only on a frame "
+        "whose largest top-level belief reaches BELIEF (e.g. 0.5; hhmm evaluate's "
+        "committed label)",
     )
     p.set_defaults(run=_cmd_stream)
 

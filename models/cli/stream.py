@@ -38,7 +38,19 @@ def _cmd_stream(args) -> int:
     # the truths of the frames whose beliefs are still to come (at most lag + 1)
     pending: deque = deque()
     head = f"{'frame':>6} " if lag else ""
-    print(head + f"{'time':>8}  " + " ".join(f"{lv:<{width[lv][1]}}" for lv in levels) + " truth")
+    # --commit: the top-level label a robot would hold (models.activity.live's
+    # committed_labels, frame by frame: the first frame's argmax, then the argmax of
+    # each frame whose largest belief reaches the threshold)
+    top = levels[0]
+    held: list = [None, [0, 0]]  # the held label, [right, scored]
+    held_head = f" {'held':<{width[top][0]}}" if args.commit is not None else ""
+    print(
+        head
+        + f"{'time':>8}  "
+        + " ".join(f"{lv:<{width[lv][1]}}" for lv in levels)
+        + held_head
+        + " truth"
+    )
 
     def show(beliefs) -> None:
         j, truth = pending.popleft()
@@ -47,11 +59,19 @@ def _cmd_stream(args) -> int:
                 guess = states[lv][int(beliefs[lv].argmax())]
                 right[lv][0] += truth[lv] == guess
                 right[lv][1] += 1
+        held_shown = ""
+        if args.commit is not None:
+            if held[0] is None or beliefs[top].max() >= args.commit:
+                held[0] = states[top][int(beliefs[top].argmax())]
+            if truth[top] in scored[top]:
+                held[1][0] += truth[top] == held[0]
+                held[1][1] += 1
+            held_shown = f" {held[0]:<{width[top][0]}}"
         if j % args.every == 0:
             shown = "/".join(str(truth[lv]) for lv in levels) if any(truth.values()) else ""
             beliefs_shown = " ".join(_belief(beliefs[lv], states[lv], *width[lv]) for lv in levels)
             index = f"{j:>6} " if lag else ""
-            print(f"{index}{j / fps:>7.2f}s  {beliefs_shown} {shown}", flush=True)
+            print(f"{index}{j / fps:>7.2f}s  {beliefs_shown}{held_shown} {shown}", flush=True)
 
     known = list(online.sequence_values)  # the sequence observations entered so far
     for i, frame in frames:
@@ -84,6 +104,9 @@ def _cmd_stream(args) -> int:
         ok, total = right[lv]
         if total:
             summary += f"; {what} {lv} accuracy {100 * ok / total:.1f} %"
+    if args.commit is not None and held[1][1]:
+        ok, total = held[1]
+        summary += f"; held {top} (belief >= {args.commit:g}) accuracy {100 * ok / total:.1f} %"
     print(summary)
     return EXIT_OK
 
