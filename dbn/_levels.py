@@ -157,7 +157,6 @@ class LevelPlan:
     """
 
     def __init__(self, tree, present: tuple[bool, ...]):
-        self.present = present
         # rooted at the tree's centre (the clique of least eccentricity): the fewest
         # levels, so the fewest Python iterations; breadth-first, so that each level
         # is contiguous in the flat array
@@ -181,16 +180,12 @@ class LevelPlan:
         self.offset = {c: int(offset[position[c]]) for c in order}
         self.size = {c: int(sizes[position[c]]) for c in order}
         self.root = root
-        states = {}
+        self._tree = tree
+        self._states = {}  # each clique's entries' states, (variables, entries)
         for c in order:
             cards = [tree.cards[v] for v in tree.cliques[c]]
-            states[c] = np.indices(cards).reshape(len(cards), -1)
-
-        def index_in(c, variables):
-            scope = tree.cliques[c]
-            return _ravel(
-                states[c], [scope.index(v) for v in variables], [tree.cards[v] for v in variables]
-            )
+            self._states[c] = np.indices(cards).reshape(len(cards), -1)
+        index_in = self._index_in
 
         # factors: each clique entry's product of its present factors' entries, the
         # tables (no batch axis) once for all rows, the batched factors (evidence,
@@ -265,7 +260,14 @@ class LevelPlan:
                 )
             )
         self._marginal_maps: dict = {}
-        self._tree = tree
+
+    def _index_in(self, c: int, variables) -> np.ndarray:
+        """For every entry of clique ``c``, its flat index over ``variables`` (C order)."""
+        tree = self._tree
+        scope = tree.cliques[c]
+        return _ravel(
+            self._states[c], [scope.index(v) for v in variables], [tree.cards[v] for v in variables]
+        )
 
     def cost(self, full: bool) -> tuple[int, int]:
         """numpy calls of a pass (``full``: both directions and the node marginals) and
@@ -362,10 +364,8 @@ class LevelPlan:
             n_cells = 0
             for scope in scopes:
                 c = tree.clique_of(scope)
-                clique = tree.cliques[c]
-                grid = np.indices([tree.cards[u] for u in clique]).reshape(len(clique), -1)
                 shape = [tree.cards[v] for v in scope]
-                keys.append(_ravel(grid, [clique.index(v) for v in scope], shape) + n_cells)
+                keys.append(self._index_in(c, scope) + n_cells)
                 entries.append(self.offset[c] + np.arange(self.size[c]))
                 sizes.append(int(np.prod(shape, dtype=np.int64)))
                 shapes.append(tuple(shape))

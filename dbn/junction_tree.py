@@ -272,6 +272,7 @@ class JunctionTree:
         ]
         self._programs: dict = {}
         self._level_plans: dict = {}
+        self._path_costs: dict = {}
         self._belief_plans: dict = {}
         self._homes: dict = {}
 
@@ -495,11 +496,15 @@ class JunctionTree:
             log Z (B,) and, if ``full``, the flat unnormalised clique beliefs, from
             which :meth:`LevelResult.marginals` reads clique-contained marginals.
         """
-        present = tuple(f is not None for f in factors)
+        return self._level_plan(tuple(f is not None for f in factors)).run(factors, batch, full)
+
+    def _level_plan(self, present: tuple) -> LevelPlan:
+        """The level-batched pass's index maps for a pattern of present factors (built
+        once per pattern)."""
         plan = self._level_plans.get(present)
         if plan is None:
             plan = self._level_plans[present] = LevelPlan(self, present)
-        return plan.run(factors, batch, full)
+        return plan
 
     def query(
         self,
@@ -555,13 +560,10 @@ class JunctionTree:
 
     def _levels_cheaper(self, present: tuple, batch: int, full: bool) -> bool:
         """The cost model of :meth:`query`: estimated time of each path, in ns."""
-        key = ("cost", present, full)
-        costs = self._programs.get(key)
+        key = (present, full)
+        costs = self._path_costs.get(key)
         if costs is None:
-            plan = self._level_plans.get(present)
-            if plan is None:
-                plan = self._level_plans[present] = LevelPlan(self, present)
-            level = plan.cost(full)
+            level = self._level_plan(present).cost(full)
             steps, _ = self._program(present, full)
             calls, elements = 0, 0
             for (src, _dst), step, _up in steps:
@@ -574,7 +576,7 @@ class JunctionTree:
                     calls += 3 * operands
                     elements += self.size(clique)
                 calls += 3 * len(self.cards)
-            costs = self._programs[key] = (level, (calls, elements))
+            costs = self._path_costs[key] = (level, (calls, elements))
         (lc, le), (mc, me) = costs
         return lc * _CALL_NS + le * batch * _LEVEL_ELEMENT_NS <= (
             mc * _CALL_NS + me * batch * _MESSAGE_ELEMENT_NS
